@@ -1,0 +1,77 @@
+"""The `sportscap` command line: assembles one sub-app per pipeline package and turns errors into one line.
+
+No logic lives here: each command module under `commands/` parses its options, calls one library function
+and prints. Heavy imports (torch, cv2, pyvista) happen inside commands, so `sportscap --help` stays fast.
+"""
+from __future__ import annotations
+
+import sys
+
+import typer
+
+try:  # typer >= 0.26 vendors click under typer._click; older typer depends on click itself
+    from typer._click import exceptions as _click_exc
+except ImportError:  # pragma: no cover - depends on the installed typer
+    from click import exceptions as _click_exc
+
+from commands import REGISTRY
+from core.errors import SportscapError
+from core.version import __version__
+
+app = typer.Typer(
+    name="sportscap",
+    help="Turn motion-capture sessions into SportsCap motion priors: capture, ingest, fit, build priors, train.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+
+def _version_callback(value: bool) -> None:
+    if value:
+        typer.echo(f"sportscap {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version_callback, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """Turn motion-capture sessions into SportsCap motion priors: capture, ingest, fit, build priors, train."""
+
+
+for _name, _register in REGISTRY:
+    _register(app, _name)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point. Returns the exit code (0 ok, 1 user error, 2 usage error, 130 interrupted)."""
+    command = typer.main.get_command(app)
+    args = sys.argv[1:] if argv is None else list(argv)
+    try:
+        command.main(args=args, prog_name="sportscap", standalone_mode=False)
+    except typer.Exit as exc:  # --help, --version, typer.Exit(code)
+        return int(exc.exit_code or 0)
+    except getattr(_click_exc, "NoArgsIsHelpError", ()) as exc:  # a bare group: show its help
+        typer.echo(exc.ctx.get_help() if exc.ctx is not None else "")
+        return 0
+    except _click_exc.UsageError as exc:
+        where = exc.ctx.command_path if exc.ctx is not None else "sportscap"
+        typer.echo(f"{where}: error: {exc.format_message()} (see '{where} --help')", err=True)
+        return 2
+    except SportscapError as exc:
+        typer.echo(f"sportscap: error: {exc}", err=True)
+        return exc.exit_code
+    except (typer.Abort, KeyboardInterrupt):
+        typer.echo("sportscap: interrupted", err=True)
+        return 130
+    except BrokenPipeError:  # `sportscap ... | head`
+        return 0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

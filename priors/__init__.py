@@ -1,0 +1,3 @@
+"""Sub-motion bins, PCA embedding spaces, versioned prior artifacts and the registry trainers pull from."""
+
+__all__: list[str] = []

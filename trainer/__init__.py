@@ -1,0 +1,3 @@
+"""The monocular motion embedding network: data, model, losses, training and inference."""
+
+__all__: list[str] = []
