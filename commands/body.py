@@ -1,4 +1,4 @@
-"""`sportscap body`: Body models (SMPL-format files and the built-in default) and marker layouts."""
+"""`sportscap body`: body models and marker layouts."""
 from __future__ import annotations
 
 import typer
@@ -10,4 +10,7 @@ app = group(HELP)
 
 
 def register(root: typer.Typer, name: str) -> None:
+    from commands import body_layout  # the `layout` command lives beside, owned with body/markers/
+
+    body_layout.register(app)
     root.add_typer(app, name=name, help=HELP)
