@@ -1,0 +1,22 @@
+"""Domain errors of mocap_ingest (all `SportscapError`s: one line naming the file and the problem)."""
+from __future__ import annotations
+
+from core.errors import NotFoundError, SportscapError, UserInputError
+
+__all__ = ["C3DFormatError", "ManifestError", "StoreError", "StoreVersionError", "NotFoundError"]
+
+
+class C3DFormatError(SportscapError):
+    """A C3D file cannot be read or holds nothing usable (damaged, truncated, markerless, no rate, ...)."""
+
+
+class ManifestError(UserInputError):
+    """A session.toml is malformed or inconsistent (exit code 2: the user wrote it)."""
+
+
+class StoreError(SportscapError):
+    """The lab store is damaged or inconsistent (verify failed, missing object, bad catalog)."""
+
+
+class StoreVersionError(StoreError):
+    """A store or array file has a format version this sportscap does not know."""
