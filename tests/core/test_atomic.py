@@ -64,3 +64,12 @@ def test_atomic_path_for_libraries_that_write_by_name(tmp_path):
         tmp.write_text("hello")
         assert not target.exists()
     assert target.read_text() == "hello"
+
+
+def test_written_files_get_normal_permissions(tmp_path):
+    import os
+
+    mask = os.umask(0o022)
+    os.umask(mask)
+    target = atomic_write_bytes(tmp_path / "p.bin", b"x")
+    assert (target.stat().st_mode & 0o777) == (0o666 & ~mask)
