@@ -8,8 +8,9 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-# Allowed imports per package: everything earlier in the pipeline.
-ORDER = ["core", "body", "capture", "mocap_ingest", "priors", "trainer"]
+# Allowed imports per package: everything earlier in the list. `reports` (renders what the stages made)
+# and `pipeline` (the main job end to end) sit after the stages they read.
+ORDER = ["core", "body", "capture", "mocap_ingest", "priors", "trainer", "reports", "pipeline"]
 PROJECT = set(ORDER) | {"cli", "commands"}
 
 
