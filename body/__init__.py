@@ -1,3 +1,30 @@
-"""Body models in SMPL format (loaders, linear blend skinning, the built-in default) and marker layouts."""
+"""Body models in SMPL format (loaders, linear blend skinning, the built-in default) and marker layouts.
 
-__all__: list[str] = []
+Names that need torch (`BodyModel`, the `lbs` functions, `load_body_model`) are imported on first use,
+so `import body` stays light for code that only needs the arrays or the marker vocabulary.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from body.arrays import SMPL_JOINT_NAMES, SMPL_PARENTS, BodyModelFormatError, SMPLArrays
+
+_LAZY = {
+    "BodyModel": "body.model", "BodyOutput": "body.model", "SubsetBodyModel": "body.model",
+    "load_body_model": "body.loaders", "load_body_arrays": "body.loaders", "DEFAULT_MODEL_PATH": "body.loaders",
+    "LBSOutput": "body.lbs", "lbs": "body.lbs", "rotvec_to_rotmat": "body.lbs", "blend_shapes": "body.lbs",
+    "regress_joints": "body.lbs", "rest_joints": "body.lbs", "pose_features": "body.lbs",
+    "pose_blend_shapes": "body.lbs", "forward_kinematics": "body.lbs", "world_transforms": "body.lbs",
+    "skin_vertices": "body.lbs",
+}
+
+__all__ = ["SMPL_JOINT_NAMES", "SMPL_PARENTS", "BodyModelFormatError", "SMPLArrays", *_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'body' has no attribute {name!r}")

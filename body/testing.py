@@ -16,11 +16,15 @@ end pieces for the head, hands and feet: 672 vertices, 896 triangles. Properties
 """
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 
 from body.arrays import SMPL_JOINT_NAMES, SMPL_PARENTS, SMPLArrays
+from core.atomic import atomic_write
 
-__all__ = ["TOY_JOINTS", "make_toy_smpl_arrays"]
+__all__ = ["TOY_JOINTS", "make_toy_smpl_arrays", "write_smplx_npz"]
 
 # Rest joint positions (24, 3), metres, Y up, facing +Z, +X = body's left, feet on y = 0.
 TOY_JOINTS = np.array([
@@ -150,3 +154,24 @@ def make_toy_smpl_arrays(num_betas: int = 4, with_posedirs: bool = True, seed: i
         meta={"source": "body.testing.make_toy_smpl_arrays", "licence": "synthetic test model (no restrictions)",
               "seed": seed},
     ).validate("<toy model>")
+
+
+def write_smplx_npz(arrays: SMPLArrays, path: str | Path, *, with_names: bool = True) -> Path:
+    """Save `arrays` as an smplx-style .npz (the keys `body.loaders` reads), atomically; returns the path.
+
+    with_names: also store joint_names, model_id and meta_json as the built-in default does.
+    """
+    entries = {
+        "v_template": arrays.v_template, "shapedirs": arrays.shapedirs, "J_regressor": arrays.J_regressor,
+        "weights": arrays.weights, "f": arrays.faces.astype(np.uint32),
+        "kintree_table": np.stack([np.where(arrays.parents < 0, 2**32 - 1, arrays.parents),
+                                   np.arange(arrays.num_joints)]).astype(np.uint32),
+    }
+    if arrays.posedirs is not None:
+        entries["posedirs"] = arrays.posedirs
+    if with_names:
+        entries.update(joint_names=np.array(arrays.joint_names), model_id=np.array(arrays.model_id),
+                       meta_json=np.array(json.dumps(arrays.meta)))
+    with atomic_write(path, "wb") as fh:
+        np.savez(fh, **entries)
+    return Path(path)
