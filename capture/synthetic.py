@@ -1,0 +1,130 @@
+"""Synthetic calibration views: a ChArUco board seen by a KNOWN camera, for tests without a lab.
+
+Rendering follows the OpenCV camera model, distortion included: every output pixel is undistorted
+(fixed-point inverse of the distortion polynomial), cast as a ray, intersected with the board
+plane, and looked up in the board's printed image (`cv2.remap`). It is done at `supersample` x the output
+resolution and area-averaged down, then blurred and given Gaussian noise, like a real sensor.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from capture.calibration import BoardSpec
+
+
+def undistort_normalized(uv: np.ndarray, K: np.ndarray, dist: np.ndarray, iterations: int = 30) -> np.ndarray:
+    """(..., 2) distorted pixels -> (..., 2) ideal normalized coordinates (x/z, y/z), OpenCV model (k1 k2 p1 p2 k3)."""
+    k1, k2, p1, p2, k3 = (list(np.ravel(dist)) + [0.0] * 5)[:5]
+    xd = (uv[..., 0] - K[0, 2]) / K[0, 0]
+    yd = (uv[..., 1] - K[1, 2]) / K[1, 1]
+    x, y = xd.copy(), yd.copy()
+    for _ in range(iterations):  # x = (xd - tangential(x)) / radial(x): converges for lens-like distortion
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        x, y = (xd - dx) / radial, (yd - dy) / radial
+    return np.stack([x, y], axis=-1)
+
+
+@dataclass(frozen=True)
+class BoardView:
+    image: np.ndarray        # (H, W) uint8
+    corners: np.ndarray      # (N, 2) float64 true pixel positions of every ChArUco corner (by id)
+    in_view: np.ndarray      # (N,) bool: the corner projects inside the image, in front of the camera
+    rvec: np.ndarray         # (3,) board -> camera rotation (axis-angle)
+    tvec: np.ndarray         # (3,) metres
+
+
+def board_image(spec: BoardSpec, px_per_m: float, margin_px: int) -> np.ndarray:
+    """The printed board (uint8, white margin): pixel (u, v) shows board point ((u - margin)/px_per_m, ...)."""
+    w = int(round(spec.cols * spec.square_m * px_per_m)) + 2 * margin_px
+    h = int(round(spec.rows * spec.square_m * px_per_m)) + 2 * margin_px
+    return spec.board().generateImage((w, h), marginSize=margin_px, borderBits=1)
+
+
+def camera_rays(K: np.ndarray, dist: np.ndarray, image_size: tuple[int, int], supersample: int = 2) -> np.ndarray:
+    """(H*s, W*s, 3) ray directions (camera frame, z = 1) through the supersampled pixel centres.
+
+    Solving the undistortion is the costly step of rendering: compute this once per camera and pass it
+    to every `render_board_view` of that camera.
+    """
+    W, H = image_size
+    us = (np.arange(W * supersample) + 0.5) / supersample - 0.5
+    vs = (np.arange(H * supersample) + 0.5) / supersample - 0.5
+    xy = undistort_normalized(np.stack(np.meshgrid(us, vs), axis=-1), K, dist)
+    return np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+
+
+def render_board_view(spec: BoardSpec, K: np.ndarray, dist: np.ndarray, image_size: tuple[int, int],
+                      rvec: np.ndarray, tvec: np.ndarray, *, rng: np.random.Generator | None = None,
+                      noise_sigma: float = 1.5, blur_sigma: float = 0.6, supersample: int = 2,
+                      background: int = 110, rays: np.ndarray | None = None) -> BoardView:
+    """Render the board at pose (rvec, tvec) (board -> camera, metres) through camera (K, dist).
+
+    rays: `camera_rays(K, dist, image_size, supersample)`, to share between views of one camera.
+    """
+    import cv2
+
+    rng = rng if rng is not None else np.random.default_rng(0)
+    W, H = image_size
+    s = supersample
+    R = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64))[0]
+    t = np.asarray(tvec, dtype=np.float64).ravel()
+    d = camera_rays(K, dist, image_size, s) if rays is None else rays
+    n = R[:, 2]
+    denom = d @ n
+    lam = (n @ t) / np.where(np.abs(denom) > 1e-12, denom, 1e-12)
+    Pb = (lam[..., None] * d - t) @ R  # R^T (P_c - t), row-vector form: board-frame hit point
+    margin = 40
+    px_per_m = 2400.0
+    img = board_image(spec, px_per_m, margin)
+    mapx = (Pb[..., 0] * px_per_m + margin - 0.5).astype(np.float32)
+    mapy = (Pb[..., 1] * px_per_m + margin - 0.5).astype(np.float32)
+    mapx[lam <= 0] = -1e4
+    tex = rng.normal(background, 12, size=(H * s // 8 + 1, W * s // 8 + 1)).clip(0, 255).astype(np.uint8)
+    bg = cv2.resize(tex, (W * s, H * s), interpolation=cv2.INTER_CUBIC)
+    hi = cv2.remap(img, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    inside = cv2.remap(np.ones_like(img, dtype=np.uint8), mapx, mapy, cv2.INTER_NEAREST,
+                       borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+    hi = np.where(inside, hi, bg).astype(np.float32)
+    lo = cv2.resize(hi, (W, H), interpolation=cv2.INTER_AREA)
+    if blur_sigma > 0:
+        lo = cv2.GaussianBlur(lo, (0, 0), blur_sigma)
+    lo = lo + rng.normal(0, noise_sigma, lo.shape)
+    out = np.clip(np.rint(lo), 0, 255).astype(np.uint8)
+    P = spec.corner_points()
+    corners = cv2.projectPoints(P, np.asarray(rvec, np.float64), t, K, dist)[0].reshape(-1, 2)
+    z = (P @ R.T + t)[:, 2]
+    in_view = (z > 0) & (corners[:, 0] >= 0) & (corners[:, 0] <= W - 1) & (corners[:, 1] >= 0) & (corners[:, 1] <= H - 1)
+    return BoardView(out, corners, in_view, np.asarray(rvec, np.float64).ravel(), t)
+
+
+def random_board_poses(spec: BoardSpec, K: np.ndarray, image_size: tuple[int, int], n: int,
+                       rng: np.random.Generator, *, distance_m: tuple[float, float] = (0.5, 0.9),
+                       max_tilt_deg: float = 40.0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`n` board poses (rvec, tvec) that keep the whole board in the image, tilted up to `max_tilt_deg`."""
+    import cv2
+
+    W, H = image_size
+    P = spec.corner_points()
+    centre = np.array([spec.cols * spec.square_m / 2, spec.rows * spec.square_m / 2, 0.0])
+    poses = []
+    while len(poses) < n:
+        tilt = np.deg2rad(rng.uniform(-max_tilt_deg, max_tilt_deg, 2))
+        spin = np.deg2rad(rng.uniform(-20, 20))
+        Rm = cv2.Rodrigues(np.array([tilt[0], tilt[1], 0.0]))[0] @ cv2.Rodrigues(np.array([0, 0, spin]))[0]
+        z = rng.uniform(*distance_m)
+        off = np.array([rng.uniform(-0.25, 0.25) * z, rng.uniform(-0.18, 0.18) * z, z])
+        tvec = off - Rm @ centre
+        rvec = cv2.Rodrigues(Rm)[0].ravel()
+        uv = cv2.projectPoints(P, rvec, tvec, K, np.zeros(5))[0].reshape(-1, 2)
+        margin = 0.04 * W
+        if uv[:, 0].min() > margin and uv[:, 0].max() < W - margin and uv[:, 1].min() > margin and uv[:, 1].max() < H - margin:
+            poses.append((rvec, tvec))
+    return poses
+
+
+__all__ = ["BoardView", "board_image", "camera_rays", "random_board_poses", "render_board_view", "undistort_normalized"]
