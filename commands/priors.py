@@ -1,12 +1,168 @@
 """`sportscap priors`: Build, publish, inspect and pull versioned sub-motion embedding spaces (PCA priors)."""
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
 import typer
 
-from commands._common import group
+from commands._common import BodyModelOption, JsonOption, RegistryOption, StoreOption, group
 
 HELP = "Build, publish, inspect and pull motion priors."
 app = group(HELP)
+
+SpecArg = Annotated[str, typer.Argument(help="NAME@VERSION, NAME@latest, an artifact .h5 or an SMES .json.")]
+
+
+def _echo_json(data) -> None:
+    typer.echo(json.dumps(data, indent=2, sort_keys=True, default=str))
+
+
+@app.command("build")
+def build(
+    sport: Annotated[str, typer.Option("--sport", help="Sport whose taxonomy labels the bins (diving, boxing, gymnastics).")],
+    name: Annotated[str, typer.Option("--name", help="Prior name, e.g. diving.")],
+    version: Annotated[str, typer.Option("--version", help="Semantic version, e.g. 1.0.0.")],
+    store: StoreOption = None,
+    fits: Annotated[Optional[Path], typer.Option("--fits", help="Folder of AMASS-style .npz fits (instead of --store).")] = None,
+    representation: Annotated[str, typer.Option("--representation", help="smpl_body, smpl_full, joints3d or joints2d.")] = "smpl_body",
+    variance: Annotated[float, typer.Option("--variance", help="Share of variance K must explain, in (0, 1].")] = 0.95,
+    components: Annotated[Optional[int], typer.Option("--components", help="Fixed K (overrides --variance).")] = None,
+    stride: Annotated[int, typer.Option("--stride", help="Keep every n-th frame.")] = 1,
+    mirror: Annotated[bool, typer.Option("--mirror", help="Add left/right mirrored frames.")] = False,
+    max_residual_mm: Annotated[float, typer.Option("--max-residual-mm", help="Quality gate: max fit residual.")] = 30.0,
+    max_outlier_frac: Annotated[float, typer.Option("--max-outlier-frac", help="Quality gate: max outlier share.")] = 0.25,
+    held_out: Annotated[Optional[list[str]], typer.Option("--held-out", help="Athlete held out for evaluation (repeat).")] = None,
+    default_label: Annotated[Optional[str], typer.Option("--default-label", help="Sub-motion of trials no other source labels.")] = None,
+    taxonomy: Annotated[Optional[str], typer.Option("--taxonomy", help="Taxonomy .toml (default: the sport's built-in one).")] = None,
+    parent: Annotated[str, typer.Option("--parent", help="Version this one derives from.")] = "",
+    body_model: BodyModelOption = "default",
+    registry: RegistryOption = None,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Write the artifact here instead of publishing it.")] = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Build per-sub-motion and general PCA spaces from fits, evaluate them on held-out athletes, publish."""
+    from priors.actions import build as do_build
+    from priors.evaluate import format_evaluation
+
+    res = do_build(sport=sport, name=name, version=version, fits=fits, store=store, representation=representation,
+                   variance=variance, n_components=components, stride=stride, mirror=mirror,
+                   max_residual_mm=max_residual_mm, max_outlier_frac=max_outlier_frac,
+                   held_out=tuple(held_out) if held_out else None, default_label=default_label, taxonomy=taxonomy,
+                   parent_version=parent, body_model=body_model, registry=registry, out=out)
+    if as_json:
+        return _echo_json(res.to_dict())
+    d = res.to_dict()
+    typer.echo(f"{d['name']}@{d['version']} {d['status']}: {d['path']} ({d['digest'][:19]}...)")
+    for m, s in d["spaces"].items():
+        typer.echo(f"  {m:>12}: K={s['k']:<3} frames={s['n_frames']:<8} explained={s['explained']:.3f}")
+    typer.echo(f"  dropped frames: {d['binning']['dropped']}")
+    typer.echo(format_evaluation(res.artifact.evaluation))
+    for w in res.warnings:
+        typer.echo(f"warning: {w}", err=True)
+
+
+@app.command("list")
+def list_(registry: RegistryOption = None, as_json: JsonOption = False) -> None:
+    """List published priors."""
+    from priors.registry import Registry
+
+    recs = Registry(registry).records()
+    if as_json:
+        return _echo_json([r.to_dict() for r in recs])
+    for r in recs:
+        dep = f"  DEPRECATED: {r.deprecated}" if r.deprecated else ""
+        typer.echo(f"{r.spec:<28} {r.representation:<12} {r.content_digest[:19]}  {r.published_utc}{dep}")
+
+
+@app.command("show")
+def show(spec: SpecArg, registry: RegistryOption = None, as_json: JsonOption = False) -> None:
+    """Show a prior's metadata, spaces and evaluation."""
+    from priors.actions import show as do_show
+    from priors.evaluate import format_evaluation
+
+    d = do_show(spec, registry)
+    if as_json:
+        return _echo_json(d)
+    for key in ("name", "version", "digest", "schema_version", "representation", "units", "origin",
+                "body_model_id", "body_model_digest", "taxonomy", "code_version", "created_utc", "parent_version"):
+        typer.echo(f"{key:<18} {d[key]}")
+    for m, s in d["spaces"].items():
+        typer.echo(f"{'space ' + m:<18} K={s['k']} frames={s['n_frames']} eigenvalues={s['eigenvalue_kind']}")
+    typer.echo(format_evaluation(d["evaluation"]))
+
+
+@app.command("pull")
+def pull(spec: Annotated[str, typer.Argument(help="NAME@VERSION or NAME@latest.")],
+         to: Annotated[Path, typer.Option("--to", help="Folder to copy the artifact into.")],
+         registry: RegistryOption = None, as_json: JsonOption = False) -> None:
+    """Copy a published prior (digest-checked) into a folder."""
+    from priors.registry import Registry
+
+    path = Registry(registry).pull(spec, to)
+    _echo_json({"spec": spec, "path": str(path)}) if as_json else typer.echo(str(path))
+
+
+@app.command("verify")
+def verify(file: Annotated[Path, typer.Argument(help="Artifact .h5 file.")], registry: RegistryOption = None,
+           as_json: JsonOption = False) -> None:
+    """Recompute an artifact's content digest (exit 1 when it does not match)."""
+    from priors.actions import verify as do_verify
+
+    d = do_verify(file, registry)
+    if as_json:
+        return _echo_json(d)
+    reg = d["registry"]
+    extra = "" if reg is None else f"; registry: {'matches' if reg['matches'] else 'DIFFERS from the published one'}"
+    typer.echo(f"{file}: ok, {d['name']}@{d['version']} {d['digest']}{extra}")
+
+
+@app.command("diff")
+def diff(a: SpecArg, b: SpecArg, registry: RegistryOption = None, as_json: JsonOption = False) -> None:
+    """Compare two priors: principal angles between subspaces per space, variance changes."""
+    from priors.actions import diff as do_diff
+    from priors.diff import format_diff
+
+    d = do_diff(a, b, registry)
+    _echo_json(d) if as_json else typer.echo(format_diff(d))
+
+
+@app.command("deprecate")
+def deprecate(spec: Annotated[str, typer.Argument(help="NAME@VERSION.")],
+              reason: Annotated[str, typer.Option("--reason", help="Why it should no longer be used.")],
+              registry: RegistryOption = None, as_json: JsonOption = False) -> None:
+    """Mark a published version deprecated (never deleted; @latest skips it)."""
+    from priors.registry import Registry
+
+    rec = Registry(registry).deprecate(spec, reason)
+    _echo_json(rec.to_dict()) if as_json else typer.echo(f"{rec.spec} deprecated: {rec.deprecated}")
+
+
+@app.command("import-smes")
+def import_smes(file: Annotated[Path, typer.Argument(help="SMES v1.0 JSON (mean, basis, eigenv).")],
+                name: Annotated[str, typer.Option("--name", help="Prior name.")],
+                version: Annotated[str, typer.Option("--version", help="Semantic version.")],
+                registry: RegistryOption = None, as_json: JsonOption = False) -> None:
+    """Import a SportsCap SMES JSON into the registry (states what it assumes)."""
+    from priors.actions import import_smes as do_import
+
+    rec, path, status, assumptions = do_import(file, name=name, version=version, registry=registry)
+    if as_json:
+        return _echo_json({**rec.to_dict(), "path": str(path), "status": status, "assumptions": assumptions})
+    typer.echo(f"{rec.spec} {status}: {path}")
+    typer.echo(f"assumed: {assumptions}")
+
+
+@app.command("export-smes")
+def export_smes(spec: SpecArg, out: Annotated[Path, typer.Option("--out", help="JSON file to write.")],
+                space: Annotated[str, typer.Option("--space", help="Which space (default: general).")] = "general",
+                registry: RegistryOption = None, as_json: JsonOption = False) -> None:
+    """Export one space of a prior as SMES v1.0 JSON."""
+    from priors.actions import export_smes as do_export
+
+    path = do_export(spec, out, space=space, registry=registry)
+    _echo_json({"spec": spec, "space": space, "path": str(path)}) if as_json else typer.echo(str(path))
 
 
 def register(root: typer.Typer, name: str) -> None:

@@ -1,0 +1,156 @@
+"""One function per `sportscap priors` command: what the CLI calls (parse there, work here, print there)."""
+from __future__ import annotations
+
+import logging
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+from core.errors import NotFoundError, UserInputError
+from priors.artifact import PriorArtifact, file_sha256, read_artifact, write_artifact
+from priors.bins import BinningConfig, GateConfig
+from priors.build import BuildConfig, build_prior
+from priors.registry import Record, Registry
+from priors.representations import get_representation
+from priors.space import EmbeddingSpace
+from priors.taxonomy import load_taxonomy
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class BuildOutcome:
+    artifact: PriorArtifact
+    path: Path
+    status: str           # "published" | "unchanged" | "written"
+    binning: dict
+    warnings: tuple[str, ...]
+
+    def to_dict(self) -> dict:
+        a = self.artifact
+        return {"name": a.name, "version": a.version, "path": str(self.path), "status": self.status,
+                "digest": a.content_digest, "representation": a.representation,
+                "spaces": {m: {"k": s.num_components, "n_frames": s.n_frames,
+                               "explained": float(s.eigenvalues.sum() / s.total_variance) if s.total_variance > 0 else None}
+                           for m, s in a.spaces.items()},
+                "binning": self.binning, "evaluation": a.evaluation, "warnings": list(self.warnings)}
+
+
+def _body_model(spec: str | None, needed: bool):
+    """SMPLArrays for `spec`; the built-in default may be absent when only rotations are built."""
+    if spec is None:
+        return None, ()
+    import body
+
+    try:
+        return body.load_body_arrays(spec), ()
+    except NotFoundError as exc:
+        if spec == "default" and not needed:
+            return None, (f"built-in body model not installed ({exc.message}): no mm figures, no body model digest",)
+        raise
+
+
+def build(*, sport: str, name: str, version: str, fits: Path | None = None, store: Path | None = None,
+          representation: str = "smpl_body", variance: float | None = 0.95, n_components: int | None = None,
+          stride: int = 1, mirror: bool = False, max_residual_mm: float = 30.0, max_outlier_frac: float = 0.25,
+          held_out: tuple[str, ...] | None = None, default_label: str | None = None, taxonomy: str | None = None,
+          parent_version: str = "", body_model: str | None = "default", registry: Path | None = None,
+          out: Path | None = None) -> BuildOutcome:
+    """Build from a fits folder (AMASS-style .npz) or the lab store, then publish (or write to `out`)."""
+    from priors.sources import sequences_from_npz_folder, sequences_from_store
+
+    rep = get_representation(representation)
+    tax = load_taxonomy(taxonomy or sport)
+    arrays, warnings = _body_model(body_model, needed=not rep.is_rotation)
+    if (fits is None) == (store is None):
+        raise UserInputError("give exactly one of --fits DIR (AMASS-style .npz fits) or --store DIR")
+    if fits is not None:
+        seqs = sequences_from_npz_folder(fits, body_model_digest="", body_model_id=arrays.model_id if arrays else "")
+    else:
+        seqs = sequences_from_store(store, sport)
+    config = BuildConfig(name=name, version=version, representation=representation, variance=variance,
+                         n_components=n_components, held_out=held_out or None, parent_version=parent_version,
+                         binning=BinningConfig(GateConfig(max_residual_mm, max_outlier_frac), stride, mirror,
+                                               default_label))
+    result = build_prior(seqs, tax, config, arrays)
+    warnings += tuple(f"space '{m}' not built: {why}" for m, why in result.skipped.items())
+    if out is not None:
+        art = write_artifact(result.artifact, out)
+        return BuildOutcome(art, Path(out), "written", result.binning.to_dict(), warnings)
+    reg = Registry(registry)
+    tmp = reg.root / ".incoming" / f"{name}@{version}.{uuid.uuid4().hex}.h5"
+    art = write_artifact(result.artifact, tmp)
+    try:
+        pub = reg.publish(tmp)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return BuildOutcome(art, pub.path, pub.status, result.binning.to_dict(), warnings)
+
+
+def import_smes(path: Path, *, name: str, version: str, registry: Path | None = None) -> tuple[Record, Path, str, str]:
+    """Import an SMES v1.0 JSON into the registry -> (record, path, status, assumptions)."""
+    from priors.smes import ASSUMPTIONS, read_smes
+
+    art = read_smes(path, name=name, version=version)
+    reg = Registry(registry)
+    tmp = reg.root / ".incoming" / f"{name}@{version}.{uuid.uuid4().hex}.h5"
+    write_artifact(art, tmp)
+    try:
+        pub = reg.publish(tmp)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return pub.record, pub.path, pub.status, ASSUMPTIONS
+
+
+def export_smes(spec: str, out: Path, *, space: str = "general", registry: Path | None = None) -> Path:
+    from priors.smes import write_smes
+
+    return write_smes(open_prior(spec, registry).artifact, out, space)
+
+
+def open_prior(spec: str | Path, registry: Path | None = None) -> EmbeddingSpace:
+    import priors
+
+    return priors.load(spec, registry)
+
+
+def show(spec: str, registry: Path | None = None) -> dict:
+    sp = open_prior(spec, registry)
+    a = sp.artifact
+    rec = None
+    if "@" in str(spec) and not str(spec).endswith((".h5", ".json")):
+        rec = Registry(registry).resolve(str(spec)).to_dict()
+    return {"name": a.name, "version": a.version, "digest": a.content_digest, "schema_version": a.schema_version,
+            "representation": a.representation, "units": a.units, "dim": a.dim, "origin": a.origin,
+            "body_model_id": a.body_model_id, "body_model_digest": a.body_model_digest,
+            "taxonomy": f"{a.taxonomy_name}@{a.taxonomy_version}" if a.taxonomy_name else "",
+            "code_version": a.code_version, "created_utc": a.created_utc, "parent_version": a.parent_version,
+            "n_sources": len(a.sources), "notes": a.notes, "record": rec,
+            "spaces": {m: {"k": s.num_components, "n_frames": s.n_frames, "eigenvalue_kind": s.eigenvalue_kind,
+                           "total_variance": None if s.total_variance != s.total_variance else s.total_variance,
+                           "first_eigenvalues": s.eigenvalues[:5].tolist()} for m, s in a.spaces.items()},
+            "evaluation": a.evaluation}
+
+
+def verify(path: Path, registry: Path | None = None) -> dict:
+    """Recompute the content digest of `path` (raises ArtifactIntegrityError on mismatch); compare with the
+    registry record of the same name@version when there is one."""
+    art = read_artifact(path, verify=True)
+    out = {"path": str(path), "name": art.name, "version": art.version, "digest": art.content_digest,
+           "schema_version": art.schema_version, "digest_ok": True, "registry": None}
+    try:
+        rec = Registry(registry).resolve(f"{art.name}@{art.version}")
+    except (NotFoundError, UserInputError):
+        return out
+    out["registry"] = {"published_digest": rec.content_digest, "matches": rec.content_digest == art.content_digest,
+                       "same_bytes": rec.sha256 == file_sha256(path)}
+    return out
+
+
+def diff(a: str, b: str, registry: Path | None = None) -> dict:
+    from priors.diff import diff_spaces
+
+    return diff_spaces(open_prior(a, registry), open_prior(b, registry))
+
+
+__all__ = ["BuildOutcome", "build", "import_smes", "export_smes", "open_prior", "show", "verify", "diff"]

@@ -1,0 +1,187 @@
+"""Build a prior: pose sequences -> bins -> per-bin and general PCA spaces -> evaluation -> PriorArtifact.
+
+Passes over the data (each vectorized per trial, memory bounded by one trial's frames):
+1. rotation representations only: per space, the quaternion mean of every joint (the continuity reference);
+2. per space and athlete, streaming moments of the (continuous) feature vectors;
+3. evaluation: the held-out athletes' frames (at most `eval_max_frames` per space, evenly strided).
+The published spaces are fit on all athletes; the evaluation spaces on the training athletes only.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+from collections import defaultdict
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from body.arrays import SMPLArrays
+from core.errors import UserInputError
+from core.version import __version__
+from priors.artifact import PriorArtifact, Subspace, check_name, parse_semver
+from priors.bins import BinningConfig, BinningReport, bin_sequences, split_by_athlete
+from priors.errors import PriorError
+from priors.evaluate import evaluate_spaces
+from priors.pca import Moments, StreamingPCA
+from priors.representations import (DEFAULT_VIEWS, JointModel, Representation, get_representation,
+                                    poses_to_features)
+from priors.rotations import accumulate_quat_scatter, mean_rotvec_from_scatter
+from priors.sources import PoseSequence
+from priors.taxonomy import GENERAL, Taxonomy
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """What to build. variance: share of the total variance K must explain (ignored when n_components is set)."""
+
+    name: str
+    version: str
+    representation: str = "smpl_body"
+    variance: float | None = 0.95
+    n_components: int | None = None
+    binning: BinningConfig = BinningConfig()
+    held_out: tuple[str, ...] | None = None
+    held_out_fraction: float = 0.25
+    views: tuple[float, ...] = DEFAULT_VIEWS
+    parent_version: str = ""
+    eval_max_frames: int = 20000
+    min_frames: int = 10  # a bin with fewer kept frames gets no space (listed in the report)
+
+    def validate(self) -> "BuildConfig":
+        check_name(self.name)
+        parse_semver(self.version)
+        if self.parent_version:
+            parse_semver(self.parent_version)
+        get_representation(self.representation)
+        if self.n_components is None and (self.variance is None or not 0.0 < self.variance <= 1.0):
+            raise UserInputError(f"--variance must lie in (0, 1], got {self.variance}")
+        return self
+
+
+@dataclass
+class BuildResult:
+    artifact: PriorArtifact
+    binning: BinningReport
+    skipped: dict[str, str] = field(default_factory=dict)
+
+
+def _rows_per_frame(rep: Representation, views) -> int:
+    return len(views) if rep.name == "joints2d" else 1
+
+
+def _references(binned, rep, taxonomy) -> dict[str, np.ndarray | None]:
+    """Per space: (J_rep, 3) mean rotation of each joint (rotation reps), else None."""
+    keys = list(taxonomy.submotions) + [GENERAL]
+    if not rep.is_rotation:
+        return {k: None for k in keys}
+    nj = len(rep.joint_names)
+    acc = {k: np.zeros((nj, 4, 4)) for k in keys}
+    for b in binned:
+        r = b.poses()[:, rep.joint_slice]
+        for idx in np.unique(b.labels):
+            acc[taxonomy.submotions[idx]] += accumulate_quat_scatter(r[b.labels == idx])
+        acc[GENERAL] += accumulate_quat_scatter(r)
+    return {k: (mean_rotvec_from_scatter(v) if np.trace(v[0]) > 0 else None) for k, v in acc.items()}
+
+
+def build_prior(sequences: list[PoseSequence], taxonomy: Taxonomy, config: BuildConfig,
+                body_model: SMPLArrays | None = None, *, created_utc: str | None = None) -> BuildResult:
+    """Build the artifact (not written; see `priors.artifact.write_artifact` and `Registry.publish`)."""
+    config.validate()
+    rep = get_representation(config.representation)
+    digests = sorted({s.body_model_digest for s in sequences if s.body_model_digest})
+    if len(digests) > 1:
+        raise PriorError(f"the fits use {len(digests)} different body models ({', '.join(d[:12] for d in digests)}); "
+                         "a prior is built for one", hint="select fits of one body model")
+    jm = JointModel(body_model) if body_model is not None else None
+    if digests and jm is not None and digests[0] != jm.digest:
+        raise PriorError(f"the fits were made with body model {digests[0][:12]}, not the given "
+                         f"{body_model.model_id} ({jm.digest[:12]})", hint="pass the body model the fitter used")
+    bm_digest = digests[0] if digests else (jm.digest if jm else "")
+    bm_id = next((s.body_model_id for s in sequences if s.body_model_id), "") or (body_model.model_id if body_model else "")
+    if not rep.is_rotation and jm is None:
+        raise PriorError(f"representation {rep.name} needs the body model", hint="pass --body-model")
+
+    binned, breport = bin_sequences(sequences, taxonomy, config.binning)
+    train, held = split_by_athlete([b.athlete for b in binned], config.held_out, config.held_out_fraction)
+    refs = _references(binned, rep, taxonomy)
+    rows = _rows_per_frame(rep, config.views)
+
+    # pass 2: moments per (space, athlete)
+    moments: dict[tuple[str, str], Moments] = defaultdict(lambda: Moments.zeros(rep.dim))
+    for b in binned:
+        poses = b.poses()
+        labels = np.repeat(b.labels, rows)
+        if rep.is_rotation:
+            moments[(GENERAL, b.athlete)].add(poses_to_features(poses, rep, reference=refs[GENERAL]))
+            for idx in np.unique(b.labels):
+                m = taxonomy.submotions[idx]
+                moments[(m, b.athlete)].add(poses_to_features(poses[b.labels == idx], rep, reference=refs[m]))
+        else:
+            X = poses_to_features(poses, rep, joint_model=jm, views=config.views)
+            moments[(GENERAL, b.athlete)].add(X)
+            for idx in np.unique(b.labels):
+                moments[(taxonomy.submotions[idx], b.athlete)].add(X[labels == idx])
+
+    def merged(space: str, athletes) -> Moments:
+        out = Moments.zeros(rep.dim)
+        for a in athletes:
+            if (space, a) in moments:
+                out.merge(moments[(space, a)])
+        return out
+
+    spaces: dict[str, Subspace] = {}
+    train_pca: dict[str, StreamingPCA] = {}
+    skipped: dict[str, str] = {}
+    all_athletes = tuple(sorted(set(train) | set(held)))
+    for key in list(taxonomy.submotions) + [GENERAL]:
+        mo = merged(key, all_athletes)
+        if mo.n < max(config.min_frames, 2):
+            skipped[key] = f"{mo.n} frames (< {max(config.min_frames, 2)})"
+            continue
+        pca = StreamingPCA(n_components=min(config.n_components, rep.dim) if config.n_components else None,
+                           variance=config.variance).fit_moments(mo)
+        spaces[key] = Subspace(
+            name=key, mean=pca.mean_, components=pca.components_, eigenvalues=pca.explained_variance_,
+            weights=pca.weights_, eigenvalue_kind="variance", total_variance=pca.total_variance_,
+            n_frames=pca.n_samples_seen_, cumulative_ratio=pca.cumulative_variance_ratio_,
+            reference=refs[key],
+            variance_threshold=float(config.variance) if config.n_components is None else float("nan"))
+        tr = merged(key, train)
+        if held and tr.n >= max(config.min_frames, 2):
+            train_pca[key] = StreamingPCA(n_components=rep.dim, variance=None).fit_moments(tr)
+    if GENERAL not in spaces:
+        raise PriorError(f"too few frames to build any space ({breport.frames_per_bin})")
+
+    evaluation = evaluate_spaces(binned, taxonomy, rep, train_pca, spaces, refs, held, jm, config) if held else {
+        "skipped": "fewer than two athletes: no held-out evaluation"}
+    evaluation.update({"train_athletes": list(train), "held_out_athletes": list(held)})
+
+    sources = tuple({"session_id": s.session_id, "trial_id": s.trial_id, "fit_id": s.fit_id,
+                     "content_hash": s.content_hash, "athlete": s.athlete, "frames": s.num_frames,
+                     "rate_hz": s.rate_hz} for s in sequences)
+    fitter_configs = [s.fitter_config for s in sequences if s.fitter_config]
+    fitter_config = fitter_configs[0] if fitter_configs and all(c == fitter_configs[0] for c in fitter_configs) \
+        else {"per_fit": fitter_configs} if fitter_configs else {}
+    build_config = {k: v for k, v in asdict(config).items() if k not in ("name", "version")}
+    build_config["binning_report"] = breport.to_dict()
+    build_config["skipped_spaces"] = skipped
+    art = PriorArtifact(
+        name=config.name, version=config.version, representation=rep.name, units=rep.units, spaces=spaces,
+        body_model_id=bm_id, body_model_digest=bm_digest, joint_names=rep.joint_names,
+        taxonomy_name=taxonomy.name, taxonomy_version=taxonomy.version, sources=sources,
+        fitter_config=fitter_config, build_config=build_config, evaluation=evaluation,
+        notes="Spaces are fit on all athletes; the evaluation on the training athletes, tested on the held-out "
+              "ones. Rotations are made continuous against each space's reference before PCA.",
+        origin="build", code_version=__version__, created_utc=created_utc or _now(),
+        parent_version=config.parent_version)
+    return BuildResult(art, breport, skipped)
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
+
+
+__all__ = ["BuildConfig", "BuildResult", "build_prior"]

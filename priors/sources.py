@@ -1,0 +1,348 @@
+"""Inputs of a prior build: `PoseSequence` (one fitted trial) and loaders that make them.
+
+A build never waits for the fitter: anything that yields `PoseSequence`s can feed it. Loaders here:
+- `load_annotation(path)`: a per-trial label file (CSV or JSON intervals, or a whole-trial JSON label);
+- `sequences_from_npz_folder(folder)`: AMASS-style `.npz` fits with optional side files;
+- `sequences_from_store(store_dir, sport)`: fits in the lab store (needs the fitter's store API).
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from core.errors import MissingFileError
+from mocap_ingest.trial import Event
+from priors.errors import AnnotationError, PriorError
+
+log = logging.getLogger(__name__)
+
+NUM_SMPL_JOINTS = 24
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A labeled frame range of one trial: frames start..end, both inclusive, 0 = first stored frame."""
+
+    start: int
+    end: int
+    label: str
+
+
+@dataclass(frozen=True, eq=False)
+class PoseSequence:
+    """One fitted trial, as the prior build reads it. T frames, S shape coefficients.
+
+    poses:        (T, 24, 3) float64, axis-angle radians, SMPL joint order (joint 0 = global orientation).
+    valid:        (T,) bool: the fitter's own per-frame validity (an input of the quality gate).
+    residual_mm:  (T,) float64, mm: fit residual per frame (NaN where unknown; unknown passes the gate).
+    outlier_frac: (T,) float64 in [0, 1]: fraction of markers flagged as outliers (NaN where unknown).
+    rate_hz:      frames per second.
+    events:       C3D events (frames relative to the first stored frame), used for sub-motion labels.
+    betas:        (S,) float64 shape coefficients of the athlete.
+    body_model_digest: `SMPLArrays.digest()` of the model the poses were fitted with ("" when unknown).
+    intervals:    labels from a per-trial annotation file, or None when the trial has none.
+    trial_label:  one sub-motion for the whole trial (lowest precedence), or None.
+    """
+
+    poses: np.ndarray
+    valid: np.ndarray
+    residual_mm: np.ndarray
+    outlier_frac: np.ndarray
+    rate_hz: float
+    athlete: str
+    session_id: str
+    trial_id: str
+    fit_id: str
+    content_hash: str
+    events: tuple[Event, ...] = ()
+    betas: np.ndarray = field(default_factory=lambda: np.zeros(10))
+    body_model_digest: str = ""
+    body_model_id: str = ""
+    intervals: tuple[Interval, ...] | None = None
+    trial_label: str | None = None
+    fitter_config: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        T = self.poses.shape[0]
+        if self.poses.ndim != 3 or self.poses.shape[1:] != (NUM_SMPL_JOINTS, 3):
+            raise PriorError(f"trial {self.trial_id}: poses have shape {self.poses.shape}, expected (T, 24, 3)")
+        for name in ("valid", "residual_mm", "outlier_frac"):
+            if np.shape(getattr(self, name)) != (T,):
+                raise PriorError(f"trial {self.trial_id}: {name} has shape {np.shape(getattr(self, name))}, "
+                                 f"expected ({T},)")
+        if not self.rate_hz > 0:
+            raise PriorError(f"trial {self.trial_id}: rate_hz must be > 0, got {self.rate_hz}")
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.poses.shape[0])
+
+
+def make_sequence(poses: np.ndarray, *, athlete: str, trial_id: str, rate_hz: float = 120.0,
+                  session_id: str = "", fit_id: str | None = None, **kw) -> PoseSequence:
+    """A `PoseSequence` with defaults for the per-frame arrays (all valid, residuals unknown).
+
+    poses: (T, 24, 3) or (T, 72) radians. The content hash defaults to sha256 of the poses' float64 bytes.
+    """
+    p = np.asarray(poses, dtype=np.float64)
+    if p.ndim == 2 and p.shape[1] == 3 * NUM_SMPL_JOINTS:
+        p = p.reshape(-1, NUM_SMPL_JOINTS, 3)
+    T = p.shape[0]
+    kw.setdefault("valid", np.ones(T, dtype=bool))
+    kw.setdefault("residual_mm", np.full(T, np.nan))
+    kw.setdefault("outlier_frac", np.full(T, np.nan))
+    kw.setdefault("content_hash", hashlib.sha256(np.ascontiguousarray(p).tobytes()).hexdigest())
+    return PoseSequence(poses=p, rate_hz=float(rate_hz), athlete=athlete, session_id=session_id,
+                        trial_id=trial_id, fit_id=fit_id or trial_id, **kw)
+
+
+# ---------------------------------------------------------------------------------------------- annotations
+
+def _interval(start, end, label, path: Path, row: int) -> Interval:
+    try:
+        s, e = int(start), int(end)
+    except (TypeError, ValueError):
+        raise AnnotationError(f"row {row}: start and end must be integer frames, got {start!r}, {end!r}", path=path)
+    if not label or not str(label).strip():
+        raise AnnotationError(f"row {row}: empty label", path=path)
+    if s < 0 or e < s:
+        raise AnnotationError(f"row {row}: interval {s}..{e} is empty or negative", path=path)
+    return Interval(s, e, str(label).strip())
+
+
+def load_annotation(path: str | Path) -> tuple[tuple[Interval, ...] | None, str | None]:
+    """Read a per-trial label file -> (intervals or None, whole-trial label or None).
+
+    CSV: a header with start/start_frame, end/end_frame, label columns; one interval per row, frames inclusive.
+    JSON: a list of {"start", "end", "label"} objects, {"intervals": [...]}, or {"label": "twist"} for the
+    whole trial. Overlapping intervals are an error.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise MissingFileError("annotation file not found", path=path)
+    intervals: list[Interval] = []
+    if path.suffix.lower() == ".json":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise AnnotationError(f"not valid JSON: {exc}", path=path)
+        if isinstance(data, dict) and "label" in data and "intervals" not in data:
+            return None, str(data["label"])
+        items = data.get("intervals") if isinstance(data, dict) else data
+        if not isinstance(items, list):
+            raise AnnotationError("expected a list of intervals or {'intervals': [...]} or {'label': ...}", path=path)
+        for i, it in enumerate(items):
+            if not isinstance(it, dict):
+                raise AnnotationError(f"interval {i} is not an object", path=path)
+            start = it.get("start", it.get("start_frame"))
+            end = it.get("end", it.get("end_frame"))
+            intervals.append(_interval(start, end, it.get("label"), path, i))
+    elif path.suffix.lower() == ".csv":
+        reader = csv.DictReader(io.StringIO(text))
+        cols = {(c or "").strip().lower(): c for c in (reader.fieldnames or [])}
+        need = {"start": ("start", "start_frame"), "end": ("end", "end_frame"), "label": ("label", "submotion")}
+        found = {}
+        for key, names in need.items():
+            col = next((cols[n] for n in names if n in cols), None)
+            if col is None:
+                raise AnnotationError(f"CSV header lacks a '{key}' column (has {sorted(cols)})", path=path)
+            found[key] = col
+        for i, row in enumerate(reader, start=2):
+            intervals.append(_interval(row[found["start"]], row[found["end"]], row[found["label"]], path, i))
+    else:
+        raise AnnotationError("annotation files must be .csv or .json", path=path)
+    intervals.sort(key=lambda iv: iv.start)
+    for a, b in zip(intervals, intervals[1:]):
+        if b.start <= a.end:
+            raise AnnotationError(f"intervals {a.start}..{a.end} ({a.label}) and {b.start}..{b.end} ({b.label}) "
+                                  "overlap", path=path)
+    return tuple(intervals), None
+
+
+def _load_events(path: Path) -> tuple[Event, ...]:
+    try:
+        items = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise AnnotationError(f"not valid JSON: {exc}", path=path)
+    if isinstance(items, dict):
+        items = items.get("events", [])
+    events = []
+    for i, it in enumerate(items):
+        try:
+            frame = int(it["frame"])
+            events.append(Event(label=str(it["label"]), context=str(it.get("context", "")), frame=frame,
+                                time_s=float(it.get("time_s", np.nan))))
+        except (KeyError, TypeError, ValueError):
+            raise AnnotationError(f"event {i} needs 'label' and integer 'frame'", path=path)
+    return tuple(events)
+
+
+# ---------------------------------------------------------------------------------------------- npz folder
+
+def _side_file(npz: Path, kind: str) -> Path | None:
+    stem = npz.name[:-4]
+    for suffix in (".csv", ".json"):
+        cand = npz.with_name(f"{stem}.{kind}{suffix}")
+        if cand.exists():
+            return cand
+    return None
+
+
+def read_npz_fit(path: str | Path, root: str | Path | None = None, body_model_digest: str = "",
+                 body_model_id: str = "") -> PoseSequence:
+    """One AMASS-style fit file -> PoseSequence.
+
+    Keys: `poses` (T, 72) (or (T, 156) SMPL-H: body joints 0..21 kept, hand joints 22, 23 set to zero),
+    `betas`, `mocap_framerate` (Hz); optional `valid`, `residual_mm`, `outlier_frac` (T,), `athlete`,
+    `session_id`, `submotion` (whole-trial label). Side files beside `X.npz`: `X.labels.csv|json`
+    (annotation), `X.events.json` ([{"label", "frame", "context"}]). Athlete: the `athlete` key, else the
+    name of the file's folder when it is below `root`, else the file name up to its first '_'.
+    """
+    path = Path(path)
+    raw = path.read_bytes()
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (ValueError, OSError) as exc:
+        raise PriorError(f"not a readable .npz fit: {exc}", path=path)
+    if "poses" not in data:
+        raise PriorError("fit file has no 'poses' array", path=path, hint="AMASS-style fits store poses (T, 72)")
+    poses = np.asarray(data["poses"], dtype=np.float64)
+    if poses.ndim != 2 or poses.shape[1] not in (72, 156):
+        raise PriorError(f"'poses' has shape {poses.shape}, expected (T, 72) or (T, 156)", path=path)
+    if poses.shape[1] == 156:  # SMPL-H: 22 body joints + hands; SMPL's hand joints 22/23 have no counterpart
+        poses = np.concatenate([poses[:, :66], np.zeros((poses.shape[0], 6))], axis=1)
+    T = poses.shape[0]
+    rate = float(data.get("mocap_framerate", data.get("mocap_frame_rate", 120.0)))
+    root = Path(root) if root is not None else path.parent
+    rel = path.relative_to(root) if path.is_relative_to(root) else Path(path.name)
+    if "athlete" in data:
+        athlete = str(data["athlete"])
+    elif len(rel.parts) > 1:
+        athlete = rel.parts[-2]
+    else:
+        athlete = path.name[:-4].split("_")[0]
+    intervals, label = None, None
+    ann = _side_file(path, "labels")
+    if ann is not None:
+        intervals, label = load_annotation(ann)
+    if label is None and "submotion" in data:
+        label = str(data["submotion"])
+    ev = _side_file(path, "events")
+    events = _load_events(ev) if ev is not None and ev.suffix == ".json" else ()
+
+    def per_frame(key: str, default):
+        arr = np.asarray(data[key]) if key in data else default
+        if arr.shape != (T,):
+            raise PriorError(f"'{key}' has shape {arr.shape}, expected ({T},)", path=path)
+        return arr
+
+    trial_id = rel.as_posix()[:-4]
+    return PoseSequence(
+        poses=poses.reshape(T, NUM_SMPL_JOINTS, 3),
+        valid=per_frame("valid", np.ones(T, dtype=bool)).astype(bool),
+        residual_mm=per_frame("residual_mm", np.full(T, np.nan)).astype(np.float64),
+        outlier_frac=per_frame("outlier_frac", np.full(T, np.nan)).astype(np.float64),
+        rate_hz=rate, athlete=athlete,
+        session_id=str(data["session_id"]) if "session_id" in data else (rel.parts[0] if len(rel.parts) > 2 else ""),
+        trial_id=trial_id, fit_id=trial_id, content_hash=hashlib.sha256(raw).hexdigest(),
+        events=events, betas=np.asarray(data.get("betas", np.zeros(10)), dtype=np.float64).reshape(-1),
+        body_model_digest=body_model_digest, body_model_id=body_model_id or str(data.get("surface_model_type", "")),
+        intervals=intervals, trial_label=label,
+    )
+
+
+def sequences_from_npz_folder(folder: str | Path, *, body_model_digest: str = "",
+                              body_model_id: str = "") -> list[PoseSequence]:
+    """Every `*.npz` under `folder` (recursively, sorted) as PoseSequences; see `read_npz_fit`."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise MissingFileError("fits folder not found", path=folder)
+    files = sorted(folder.rglob("*.npz"))
+    if not files:
+        raise MissingFileError("no .npz fits in folder", path=folder,
+                               hint="expected AMASS-style files with 'poses' (T, 72), 'betas', 'mocap_framerate'")
+    return [read_npz_fit(f, folder, body_model_digest, body_model_id) for f in files]
+
+
+# ---------------------------------------------------------------------------------------------- lab store
+
+def sequences_from_store(store_dir: str | Path, sport: str, *, session_id: str | None = None,
+                         annotations_dir: str | Path | None = None) -> list[PoseSequence]:
+    """Fits in the lab store whose session's sport is `sport`, as PoseSequences.
+
+    Uses the store API (`mocap_ingest.store.Store.open`, `store.fits()`, `store.fit_path()`) and the fit file
+    reader of `mocap_ingest.fit`. Annotation files, when given, are `<annotations_dir>/<trial_id>.labels.csv|json`.
+    """
+    try:
+        from mocap_ingest.store import Store  # type: ignore[attr-defined]
+        from mocap_ingest.fit import read_fit  # type: ignore[attr-defined]
+    except ImportError as exc:
+        raise PriorError(
+            f"this installation's lab store cannot serve fits yet ({exc})", path=store_dir,
+            hint="build from a folder of AMASS-style .npz fits instead: sportscap priors build --fits DIR")
+    store = Store.open(store_dir)
+    out = []
+    for rec in store.fits(session_id=session_id):
+        fit = read_fit(store.fit_path(rec.fit_id))
+        seq = _sequence_from_fit(rec, fit, store, sport, annotations_dir)
+        if seq is not None:
+            out.append(seq)
+    if not out:
+        raise PriorError(f"the store has no fits for sport '{sport}'", path=store_dir)
+    return out
+
+
+def _sequence_from_fit(rec, fit, store, sport: str, annotations_dir) -> PoseSequence | None:
+    """Adapter from the fitter's record + fit to PoseSequence (the one place that knows the fit's fields)."""
+    trial = store.trial(rec.trial_id) if hasattr(store, "trial") else None
+    session_sport = getattr(trial, "sport", None) or rec.summary.get("sport") if isinstance(rec.summary, dict) else None
+    if session_sport is not None and str(session_sport).lower() != sport.lower():
+        return None
+    intervals, label = None, None
+    if annotations_dir is not None:
+        for suffix in (".csv", ".json"):
+            cand = Path(annotations_dir) / f"{rec.trial_id}.labels{suffix}"
+            if cand.exists():
+                intervals, label = load_annotation(cand)
+                break
+    poses = np.asarray(fit.poses, dtype=np.float64)
+    T = poses.shape[0]
+    return PoseSequence(
+        poses=poses.reshape(T, NUM_SMPL_JOINTS, 3),
+        valid=np.asarray(getattr(fit, "valid", np.ones(T, bool)), dtype=bool),
+        residual_mm=np.asarray(getattr(fit, "residual_mm", np.full(T, np.nan)), dtype=np.float64),
+        outlier_frac=np.asarray(getattr(fit, "outlier_frac", np.full(T, np.nan)), dtype=np.float64),
+        rate_hz=float(fit.rate_hz), athlete=str(getattr(fit, "subject", None) or rec.summary.get("athlete", "")),
+        session_id=str(getattr(rec, "session_id", "")), trial_id=rec.trial_id, fit_id=rec.fit_id,
+        content_hash=str(getattr(rec, "content_hash", rec.fit_id)), events=tuple(getattr(fit, "events", ())),
+        betas=np.asarray(fit.betas, dtype=np.float64).reshape(-1), body_model_digest=rec.body_model_digest,
+        intervals=intervals, trial_label=label, fitter_config=dict(rec.config or {}),
+    )
+
+
+def iter_frames(sequences: Iterable[PoseSequence]) -> int:
+    """Total number of frames over `sequences`."""
+    return int(sum(s.num_frames for s in sequences))
+
+
+__all__ = [
+    "Interval",
+    "PoseSequence",
+    "make_sequence",
+    "load_annotation",
+    "read_npz_fit",
+    "sequences_from_npz_folder",
+    "sequences_from_store",
+    "iter_frames",
+]

@@ -1,0 +1,111 @@
+"""Per-sport sub-motion taxonomies: the valid labels of a sport, their aliases and event pairs, with a version.
+
+Files live in `priors/taxonomies/<sport>.toml` (or any path): `name`, `version` (semver), `submotions`
+(ordered list), optional `[aliases]` (alias -> sub-motion) and `[event_pairs]` (label -> [start, end]).
+Labels are compared after `normalize_submotion` (lower case, spaces/underscores -> '-').
+"""
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+from priors.errors import TaxonomyError
+
+GENERAL = "general"  # key of the space built over all bins; never a sub-motion name
+
+
+def normalize_submotion(label: str) -> str:
+    """'Take Off' -> 'take-off', 'take_off' -> 'take-off', ' Somersault ' -> 'somersault'."""
+    return re.sub(r"[\s_]+", "-", str(label).strip().lower()).strip("-")
+
+
+@dataclass(frozen=True)
+class Taxonomy:
+    """The sub-motions of one sport. `event_pairs`: label -> (start event, end event), normalized."""
+
+    name: str
+    version: str
+    submotions: tuple[str, ...]
+    aliases: dict[str, str] = field(default_factory=dict)
+    event_pairs: dict[str, tuple[str, str]] = field(default_factory=dict)
+    source: str = "<memory>"
+
+    def __post_init__(self) -> None:
+        if not self.submotions:
+            raise TaxonomyError("taxonomy lists no sub-motions", path=self.source)
+        if GENERAL in self.submotions:
+            raise TaxonomyError(f"'{GENERAL}' is reserved for the space over all bins", path=self.source)
+        if len(set(self.submotions)) != len(self.submotions):
+            raise TaxonomyError("taxonomy lists a sub-motion twice", path=self.source)
+        for target in list(self.aliases.values()) + list(self.event_pairs):
+            if target not in self.submotions:
+                raise TaxonomyError(f"alias or event pair names '{target}', not a sub-motion "
+                                    f"({', '.join(self.submotions)})", path=self.source)
+
+    def resolve(self, label: str) -> str | None:
+        """Canonical sub-motion name for `label` (alias resolved), or None when it is not one."""
+        norm = normalize_submotion(label)
+        norm = self.aliases.get(norm, norm)
+        return norm if norm in self.submotions else None
+
+    def index(self, label: str) -> int:
+        return self.submotions.index(label)
+
+    def require(self, labels: list[str] | tuple[str, ...], where: str) -> list[str]:
+        """Resolve every label or raise one TaxonomyError naming all unknown ones and `where` they came from."""
+        resolved = [self.resolve(lb) for lb in labels]
+        unknown = sorted({lb for lb, r in zip(labels, resolved) if r is None})
+        if unknown:
+            raise TaxonomyError(
+                f"unknown sub-motion label(s) {', '.join(repr(u) for u in unknown)} for taxonomy "
+                f"{self.name}@{self.version}", path=where,
+                hint=f"valid: {', '.join(self.submotions)}; add an alias to the taxonomy file if it is a synonym")
+        return resolved  # type: ignore[return-value]
+
+
+def _from_mapping(data: dict, source: str) -> Taxonomy:
+    try:
+        name = str(data["name"])
+        version = str(data["version"])
+        subs = tuple(normalize_submotion(s) for s in data["submotions"])
+    except (KeyError, TypeError) as exc:
+        raise TaxonomyError(f"taxonomy file lacks {exc}; it needs name, version and submotions", path=source)
+    aliases = {normalize_submotion(k): normalize_submotion(v) for k, v in dict(data.get("aliases", {})).items()}
+    pairs = {}
+    for label, pair in dict(data.get("event_pairs", {})).items():
+        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+            raise TaxonomyError(f"event pair for '{label}' must be [start_event, end_event]", path=source)
+        pairs[normalize_submotion(label)] = (normalize_submotion(pair[0]), normalize_submotion(pair[1]))
+    return Taxonomy(name, version, subs, aliases, pairs, source)
+
+
+def builtin_taxonomies() -> tuple[str, ...]:
+    """Names of the taxonomies shipped in `priors/taxonomies/`."""
+    folder = resources.files("priors") / "taxonomies"
+    return tuple(sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml")))
+
+
+def load_taxonomy(sport_or_path: str | Path) -> Taxonomy:
+    """A built-in taxonomy by sport name ('diving', 'boxing', 'gymnastics') or a TOML file by path."""
+    text_path = str(sport_or_path)
+    if text_path.endswith(".toml") or Path(text_path).exists():
+        path = Path(text_path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise TaxonomyError("taxonomy file not found", path=path)
+        except tomllib.TOMLDecodeError as exc:
+            raise TaxonomyError(f"taxonomy file is not valid TOML: {exc}", path=path)
+        return _from_mapping(data, str(path))
+    sport = normalize_submotion(text_path)
+    res = resources.files("priors") / "taxonomies" / f"{sport}.toml"
+    if not res.is_file():
+        raise TaxonomyError(f"no taxonomy for sport '{sport_or_path}'",
+                            hint=f"built in: {', '.join(builtin_taxonomies())}; or pass a .toml file")
+    return _from_mapping(tomllib.loads(res.read_text(encoding="utf-8")), f"priors/taxonomies/{sport}.toml")
+
+
+__all__ = ["GENERAL", "Taxonomy", "normalize_submotion", "load_taxonomy", "builtin_taxonomies"]
