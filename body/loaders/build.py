@@ -33,7 +33,7 @@ def _array(raw: dict[str, Any], key: str, source: str, dtype: Any = np.float64) 
     if isinstance(value, ChumpyStandIn):
         value = value.value(source, key)
     if hasattr(value, "toarray"):                      # scipy sparse (SMPL's J_regressor)
-        value = value.toarray()
+        value = _sparse_to_dense(value, source, key)
     try:
         arr = np.asarray(value)
         if arr.dtype.kind not in "biuf":
@@ -41,6 +41,29 @@ def _array(raw: dict[str, Any], key: str, source: str, dtype: Any = np.float64) 
         return arr.astype(dtype)
     except (TypeError, ValueError) as exc:
         raise BodyModelFormatError(f"entry '{key}' is not a numeric array ({exc})", path=source) from None
+
+
+def _sparse_to_dense(value: Any, source: str, key: str) -> np.ndarray:
+    """Dense copy of a scipy sparse matrix, also one unpickled from an old scipy (its state may name the
+    shape 'shape' instead of '_shape'): rebuilt from its stored arrays."""
+    import scipy.sparse as sp
+
+    try:
+        return value.toarray()
+    except (AttributeError, TypeError, ValueError):
+        pass
+    d = getattr(value, "__dict__", {})
+    shape = d.get("_shape", d.get("shape"))
+    fmt = type(value).__name__[:3]
+    try:
+        if fmt in ("csc", "csr"):
+            cls = sp.csc_matrix if fmt == "csc" else sp.csr_matrix
+            return cls((d["data"], d["indices"], d["indptr"]), shape=shape).toarray()
+        if fmt == "coo":
+            return sp.coo_matrix((d["data"], (d["row"], d["col"])), shape=shape).toarray()
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BodyModelFormatError(f"entry '{key}' is a damaged sparse matrix ({exc})", path=source) from None
+    raise BodyModelFormatError(f"entry '{key}' is an unreadable sparse matrix ({type(value).__name__})", path=source)
 
 
 def _text(raw: dict[str, Any], key: str, source: str) -> str | None:

@@ -65,7 +65,8 @@ class _SafeUnpickler(pickle.Unpickler):
             import scipy.sparse
 
             return getattr(scipy.sparse, name)  # old module paths (scipy.sparse.csc) moved; the class did not
-        if module in ("copy_reg", "copyreg") and name == "_reconstructor":
+        if (module, name) in (("copy_reg", "_reconstructor"), ("copyreg", "_reconstructor"),
+                              ("_codecs", "encode")):  # protocol-2 bytes from Python 3 pickle via encode
             return super().find_class(module, name)
         if module in ("__builtin__", "builtins") and name in _BUILTIN_NAMES:
             return super().find_class(module, name)
