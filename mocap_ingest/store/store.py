@@ -1,0 +1,545 @@
+"""The lab store: raw bytes kept forever, a SQLite catalog, parsed arrays and fits in HDF5.
+
+Layout (spec: docs/store-format.md):
+
+    STORE/store.json          {"format": "sportscap.store", "version": 1}
+    STORE/catalog.sqlite      sessions, files, trials, revisions, fits, prior_provenance
+    STORE/objects/ab/cdef...  raw file bytes by sha256, read-only, never modified
+    STORE/arrays/ab/<sha256>/<subject>-<options>.h5   parsed Trial (sportscap.trial v1)
+    STORE/fits/<fit_id>.h5    fits handed in by the fitter
+    STORE/tmp/                temp files (removed on open)
+    STORE/.lock               store-wide write lock (filelock)
+
+Write order for every change: stage files under tmp/, rename them to their final names, then one
+SQLite transaction. A kill at any moment leaves the catalog pointing only at complete files; what it
+can leave behind are unreferenced files (`verify` lists them as orphans; re-ingest reuses them).
+"""
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import hashlib
+import json
+import os
+import re
+import shutil
+import sqlite3
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+from core.atomic import atomic_write_text
+from core.errors import MissingFileError, NotFoundError, SportscapError, UserInputError
+from core.paths import default_store_dir
+from mocap_ingest.errors import C3DFormatError, StoreError, StoreVersionError
+from mocap_ingest.manifest import SessionManifest
+from mocap_ingest.store import arrays as _arrays
+from mocap_ingest.store.catalog import connect
+from mocap_ingest.store.objects import ObjectStore, sha256_file
+from mocap_ingest.store.records import FitRecord, IngestResult, SessionRecord, TrialRecord, VerifyReport
+from mocap_ingest.trial import Trial
+
+__all__ = ["Store", "STORE_FORMAT", "STORE_VERSION", "READER_VERSION", "config_hash"]
+
+STORE_FORMAT = "sportscap.store"
+STORE_VERSION = 1
+READER_VERSION = 1  # bump when c3d_read changes what it makes of the same bytes
+_SLUG = re.compile(r"[^A-Za-z0-9._-]+")
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def _slug(text: str) -> str:
+    return _SLUG.sub("-", text).strip("-.") or "x"
+
+
+def config_hash(config: dict[str, Any]) -> str:
+    """16 hex digits identifying a fit configuration (canonical JSON, sorted keys)."""
+    blob = json.dumps(config, sort_keys=True, separators=(",", ":"), default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _crash_point(name: str) -> None:
+    """Fault injection for the kill tests: SPORTSCAP_STORE_CRASH_AT=<name> SIGKILLs this process here."""
+    if os.environ.get("SPORTSCAP_STORE_CRASH_AT") == name:
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _layout_labels(marker_set: str | None) -> frozenset[str] | None:
+    """Canonical labels of a named marker layout, if body.markers can say; None when unknown."""
+    if not marker_set:
+        return None
+    from body import markers
+
+    for fn_name in ("get_layout", "load_layout", "layout"):
+        fn = getattr(markers, fn_name, None)
+        if callable(fn):
+            try:
+                lay = fn(marker_set)
+            except Exception:  # an unknown layout name: report against every known label instead
+                return None
+            labels = getattr(lay, "labels", None)
+            if labels is not None:
+                return frozenset(labels)
+    return None
+
+
+def _trial_details(trial: Trial, layout: frozenset[str] | None) -> dict[str, Any]:
+    from mocap_ingest.c3d_read import known_labels
+
+    ref = layout if layout is not None else known_labels()
+    K = trial.num_markers
+    return {
+        "subject": trial.subject,
+        "frames": trial.num_frames,
+        "rate_hz": trial.rate_hz,
+        "markers": K,
+        "matched": sum(1 for x in trial.labels if x in ref),
+        "matched_against": "layout" if layout is not None else "known labels",
+        "unlabeled": int(trial.unlabeled.shape[1]),
+        "model_outputs": len(trial.model_outputs),
+        "missing": float(trial.missing.mean()) if trial.missing.size else 0.0,
+        "unknown_labels": list(trial.unknown_labels),
+        "events": len(trial.events),
+        "units_found": trial.units_found,
+        "up_axis_found": trial.up_axis_found,
+        "conversions": list(trial.conversions),
+        "warnings": list(trial.warnings),
+    }
+
+
+class Store:
+    """A lab store folder. Open with `Store.open(path)`; use as a context manager or call `close()`."""
+
+    def __init__(self, root: Path, con: sqlite3.Connection):
+        self.root = root
+        self._con = con
+        self.objects = ObjectStore(root / "objects", root / "tmp")
+
+    # ---------------------------------------------------------------- opening
+    @classmethod
+    def open(cls, path: str | Path | None = None, create: bool = True) -> Store:
+        """Open (and with `create`, make) the store at `path` (default: core.paths.default_store_dir())."""
+        root = Path(path) if path is not None else default_store_dir()
+        marker = root / "store.json"
+        if root.exists() and not root.is_dir():
+            raise UserInputError("is not a folder", path=root, hint="--store must name a folder")
+        if not marker.exists():
+            if not create:
+                raise NotFoundError("no sportscap store here", path=root, hint="ingest a file to create one")
+            if root.is_dir() and any(p.name not in (".lock", "tmp") for p in root.iterdir()) \
+                    and not (root / "catalog.sqlite").exists():
+                raise UserInputError("folder is not empty and not a sportscap store", path=root)
+            for sub in ("objects", "arrays", "fits", "tmp"):
+                (root / sub).mkdir(parents=True, exist_ok=True)
+            atomic_write_text(marker, json.dumps({"format": STORE_FORMAT, "version": STORE_VERSION}) + "\n")
+        try:
+            info = json.loads(marker.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            raise StoreError("store.json is not readable", path=marker) from None
+        if info.get("format") != STORE_FORMAT:
+            raise StoreError(f"not a sportscap store (format {info.get('format')!r})", path=root)
+        if int(info.get("version", 0)) > STORE_VERSION:
+            raise StoreVersionError(f"store version {info.get('version')} is newer than this sportscap "
+                                    f"({STORE_VERSION})", path=root, hint="upgrade sportscap")
+        for sub in ("objects", "arrays", "fits", "tmp"):
+            (root / sub).mkdir(parents=True, exist_ok=True)
+        store = cls(root, connect(root / "catalog.sqlite", create=True))
+        store._clean_tmp()
+        return store
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self._con.close()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @contextlib.contextmanager
+    def _locked(self, timeout: float = 600.0) -> Iterator[None]:
+        from filelock import FileLock, Timeout
+
+        lock = FileLock(str(self.root / ".lock"))
+        try:
+            lock.acquire(timeout=timeout)
+        except Timeout:
+            raise StoreError("another process holds the store's write lock", path=self.root,
+                             hint="wait for the other ingest to finish") from None
+        try:
+            yield
+        finally:
+            lock.release()
+
+    def _clean_tmp(self) -> None:
+        """Remove temp files of interrupted writes, but only when no writer is active."""
+        from filelock import FileLock, Timeout
+
+        lock = FileLock(str(self.root / ".lock"))
+        try:
+            lock.acquire(timeout=0)
+        except Timeout:
+            return
+        try:
+            for p in (self.root / "tmp").iterdir():
+                with contextlib.suppress(OSError):
+                    shutil.rmtree(p) if p.is_dir() else p.unlink()
+        finally:
+            lock.release()
+
+    @contextlib.contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        con = self._con
+        con.execute("BEGIN IMMEDIATE")
+        try:
+            yield con
+            _crash_point("before_commit")
+            con.execute("COMMIT")
+        except BaseException:
+            with contextlib.suppress(sqlite3.Error):
+                con.execute("ROLLBACK")
+            raise
+
+    # ---------------------------------------------------------------- ingest
+    def _stage(self, src: Path) -> tuple[Path, str]:
+        """Copy `src` into tmp/ hashing as we go; returns (temp path, sha256)."""
+        tmpdir = self.root / "tmp"
+        fd, tmp = tempfile.mkstemp(prefix="stage.", suffix=".c3d", dir=tmpdir)
+        h = hashlib.sha256()
+        try:
+            with os.fdopen(fd, "wb") as out, open(src, "rb") as inp:
+                for chunk in iter(lambda: inp.read(1 << 20), b""):
+                    h.update(chunk)
+                    out.write(chunk)
+                out.flush()
+                os.fsync(out.fileno())
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            raise
+        return Path(tmp), h.hexdigest()
+
+    def _commit_object(self, staged: Path, sha: str) -> None:
+        dest = self.objects.path(sha)
+        if dest.is_file():
+            staged.unlink()
+            return
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.chmod(staged, 0o444)
+        os.replace(staged, dest)
+
+    def _latest(self, session_id: str, name: str) -> list[sqlite3.Row]:
+        return self._con.execute(
+            "SELECT r.* FROM revisions r JOIN trials t ON t.trial_id = r.trial_id "
+            "WHERE t.session_id = ? AND t.name = ? AND r.revision = "
+            "(SELECT MAX(revision) FROM revisions WHERE trial_id = r.trial_id)", (session_id, name)).fetchall()
+
+    def ingest_file(self, path: str | Path, session_id: str | None = None, manifest: SessionManifest | None = None,
+                    *, trial_name: str | None = None, kind: str | None = None, annotation: str | Path | None = None,
+                    up_axis: str | None = None, allow_truncated: bool = False, reader: Any = None,
+                    safe: bool = True) -> IngestResult:
+        """Ingest one C3D file; idempotent (same bytes under the same trial = 'unchanged', nothing written).
+
+        session_id: defaults to the manifest's id, else the file's folder name. trial_name: defaults to
+        the file stem. A changed file under an existing trial name becomes a new revision. Raises
+        C3DFormatError / MissingFileError for a file that cannot be ingested; the store is then unchanged.
+        """
+        from mocap_ingest.c3d_read import read_trials
+        from mocap_ingest.safe_read import precheck
+
+        src = Path(path)
+        precheck(src, allow_truncated=allow_truncated)
+        sid = session_id or (manifest.session_id if manifest else _slug(src.resolve().parent.name))
+        name = trial_name or _slug(src.stem)
+        axis = up_axis or (manifest.up_axis if manifest else None)
+        opts = {"reader": READER_VERSION, "up_axis": axis, "allow_truncated": bool(allow_truncated)}
+        opt_hash = config_hash(opts)[:8]
+        if kind is None:
+            kind = "static" if "static" in src.stem.lower() else "motion"
+        ann_path = Path(annotation) if annotation is not None else None
+        if ann_path is not None and not ann_path.is_file():
+            raise MissingFileError("annotation file does not exist", path=ann_path)
+
+        sha = sha256_file(src)
+        ann_sha = sha256_file(ann_path) if ann_path is not None else None
+        prev = self._latest(sid, name)
+        if prev and all(r["sha256"] == sha and json.loads(r["summary"]).get("options") == opt_hash
+                        and r["annotation_sha256"] == ann_sha for r in prev):
+            if manifest is not None:
+                with self._locked(), self._transaction() as con:
+                    self._upsert_session(con, sid, manifest)
+            recs = tuple(self.trial(r["trial_id"]) for r in prev)
+            return IngestResult(path=str(src), status="unchanged", sha256=sha, trials=recs,
+                                details=tuple(r.summary.get("details", {}) for r in recs))
+
+        with self._locked():
+            staged, staged_sha = self._stage(src)
+            try:
+                try:
+                    trials = read_trials(staged, up_axis=axis, safe=safe, reader=reader,
+                                         allow_truncated=allow_truncated)
+                except SportscapError as exc:  # name the user's file, not the staged copy
+                    raise type(exc)(exc.message, path=src, hint=exc.hint) from None
+                trials = [replace(t, source=str(src)) for t in trials]
+                _crash_point("after_parse")
+                self._commit_object(staged, staged_sha)
+            finally:
+                with contextlib.suppress(FileNotFoundError):
+                    staged.unlink()
+            sha = staged_sha
+            if ann_path is not None:
+                staged_ann, ann_sha = self._stage(ann_path)
+                self._commit_object(staged_ann, ann_sha)
+            _crash_point("after_object")
+
+            layout = _layout_labels(manifest.marker_set if manifest else None)
+            multi = len(trials) > 1
+            written = []
+            for t in trials:
+                tid = f"{sid}/{name}" + (f"/{_slug(t.subject or 'none')}" if multi else "")
+                rel = Path("arrays") / sha[:2] / sha / f"{_slug(t.subject or '_')}-{opt_hash}.h5"
+                details = _trial_details(t, layout)
+                _arrays.write_trial_h5(self.root / rel, t, attrs={"sha256": sha, "trial_id": tid, "options": opts})
+                written.append((tid, t, rel, details))
+            _crash_point("after_arrays")
+
+            status = "ingested"
+            now = _now()
+            with self._transaction() as con:
+                self._upsert_session(con, sid, manifest)
+                for s, k, n in ((sha, "c3d", src.name),) + (((ann_sha, "annotation", ann_path.name),) if ann_path else ()):
+                    con.execute("INSERT OR IGNORE INTO files (sha256, size, kind, first_name, added_at) "
+                                "VALUES (?, ?, ?, ?, ?)", (s, self.objects.path(s).stat().st_size, k, n, now))
+                for tid, t, rel, details in written:
+                    con.execute("INSERT OR IGNORE INTO trials (trial_id, session_id, name, subject, kind, created_at) "
+                                "VALUES (?, ?, ?, ?, ?, ?)", (tid, sid, name, t.subject, kind, now))
+                    con.execute("UPDATE trials SET kind = ? WHERE trial_id = ?", (kind, tid))
+                    last = con.execute("SELECT MAX(revision) FROM revisions WHERE trial_id = ?", (tid,)).fetchone()[0]
+                    if last:
+                        status = "new revision"
+                    summary = {"options": opt_hash, "details": details, "events": [
+                        {"label": e.label, "context": e.context, "frame": e.frame, "time_s": e.time_s} for e in t.events]}
+                    con.execute(
+                        "INSERT INTO revisions (trial_id, revision, sha256, source_path, array_path, frames, rate_hz, "
+                        "markers, missing, annotation_sha256, summary, ingested_at) "
+                        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                        (tid, (last or 0) + 1, sha, str(src.resolve()), rel.as_posix(), t.num_frames, t.rate_hz,
+                         t.num_markers, details["missing"], ann_sha, json.dumps(summary), now))
+        recs = tuple(self.trial(tid) for tid, *_ in written)
+        warnings = tuple(w for t in trials for w in t.warnings)
+        return IngestResult(path=str(src), status=status, sha256=sha, trials=recs, warnings=warnings,
+                            details=tuple(d for *_, d in written))
+
+    def _upsert_session(self, con: sqlite3.Connection, sid: str, manifest: SessionManifest | None) -> None:
+        now = _now()
+        row = con.execute("SELECT * FROM sessions WHERE session_id = ?", (sid,)).fetchone()
+        if manifest is None:
+            if row is None:
+                con.execute("INSERT INTO sessions (session_id, created_at, updated_at) VALUES (?, ?, ?)",
+                            (sid, now, now))
+            return
+        doc = json.dumps(manifest.to_toml_dict(), sort_keys=True)
+        vals = (manifest.date, manifest.athlete, manifest.sex, manifest.sport, manifest.marker_set,
+                manifest.up_axis, doc)
+        if row is None:
+            con.execute("INSERT INTO sessions (session_id, date, athlete, sex, sport, marker_set, up_axis, manifest, "
+                        "created_at, updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", (sid, *vals, now, now))
+        elif tuple(row[k] for k in ("date", "athlete", "sex", "sport", "marker_set", "up_axis", "manifest")) != vals:
+            con.execute("UPDATE sessions SET date=?, athlete=?, sex=?, sport=?, marker_set=?, up_axis=?, manifest=?, "
+                        "updated_at=? WHERE session_id=?", (*vals, now, sid))
+
+    # ---------------------------------------------------------------- queries
+    def sessions(self) -> list[SessionRecord]:
+        rows = self._con.execute(
+            "SELECT s.*, (SELECT COUNT(*) FROM trials t WHERE t.session_id = s.session_id) AS n "
+            "FROM sessions s ORDER BY s.session_id").fetchall()
+        return [self._session_record(r) for r in rows]
+
+    def session(self, session_id: str) -> SessionRecord:
+        r = self._con.execute(
+            "SELECT s.*, (SELECT COUNT(*) FROM trials t WHERE t.session_id = s.session_id) AS n "
+            "FROM sessions s WHERE s.session_id = ?", (session_id,)).fetchone()
+        if r is None:
+            raise NotFoundError(f"no session {session_id!r} in the store", path=self.root,
+                                hint="'sportscap session list' shows them")
+        return self._session_record(r)
+
+    @staticmethod
+    def _session_record(r: sqlite3.Row) -> SessionRecord:
+        return SessionRecord(session_id=r["session_id"], date=r["date"], athlete=r["athlete"], sex=r["sex"],
+                             sport=r["sport"], marker_set=r["marker_set"], up_axis=r["up_axis"], trials=int(r["n"]),
+                             manifest=json.loads(r["manifest"]) if r["manifest"] else None)
+
+    _TRIAL_SQL = ("SELECT t.trial_id, t.session_id, t.name, t.subject, t.kind, r.revision, r.sha256, r.source_path, "
+                  "r.array_path, r.frames, r.rate_hz, r.markers, r.missing, r.annotation_sha256, r.summary, "
+                  "r.ingested_at, s.athlete, s.sport, s.sex, s.marker_set "
+                  "FROM trials t JOIN revisions r ON r.trial_id = t.trial_id "
+                  "JOIN sessions s ON s.session_id = t.session_id ")
+
+    def _trial_record(self, r: sqlite3.Row) -> TrialRecord:
+        return TrialRecord(
+            trial_id=r["trial_id"], session_id=r["session_id"], name=r["name"], revision=int(r["revision"]),
+            sha256=r["sha256"], source=r["source_path"], subject=r["subject"], kind=r["kind"],
+            frames=int(r["frames"]), rate_hz=float(r["rate_hz"]), markers=int(r["markers"]),
+            missing=float(r["missing"]), athlete=r["athlete"], sport=r["sport"], sex=r["sex"],
+            marker_set=r["marker_set"], array_path=str(self.root / r["array_path"]),
+            raw_path=str(self.objects.path(r["sha256"])),
+            annotation_path=str(self.objects.path(r["annotation_sha256"])) if r["annotation_sha256"] else None,
+            ingested_at=r["ingested_at"], summary=json.loads(r["summary"]))
+
+    def trials(self, session_id: str | None = None, *, all_revisions: bool = False) -> list[TrialRecord]:
+        """Trials (latest revision each, or every revision), sorted by trial id and revision."""
+        where, args = [], []
+        if session_id is not None:
+            where.append("t.session_id = ?")
+            args.append(session_id)
+        if not all_revisions:
+            where.append("r.revision = (SELECT MAX(revision) FROM revisions WHERE trial_id = t.trial_id)")
+        sql = self._TRIAL_SQL + (("WHERE " + " AND ".join(where)) if where else "") + " ORDER BY t.trial_id, r.revision"
+        return [self._trial_record(r) for r in self._con.execute(sql, args).fetchall()]
+
+    def trial(self, trial_id: str, revision: int | None = None) -> TrialRecord:
+        if revision is None:
+            sql = self._TRIAL_SQL + ("WHERE t.trial_id = ? AND r.revision = "
+                                     "(SELECT MAX(revision) FROM revisions WHERE trial_id = t.trial_id)")
+            r = self._con.execute(sql, (trial_id,)).fetchone()
+        else:
+            r = self._con.execute(self._TRIAL_SQL + "WHERE t.trial_id = ? AND r.revision = ?",
+                                  (trial_id, int(revision))).fetchone()
+        if r is None:
+            raise NotFoundError(f"no trial {trial_id!r}" + (f" revision {revision}" if revision else "") +
+                                " in the store", path=self.root)
+        return self._trial_record(r)
+
+    def load_trial(self, trial_id: str, revision: int | None = None) -> Trial:
+        """The parsed Trial of a stored revision (latest by default), from its HDF5 arrays."""
+        return _arrays.read_trial_h5(self.trial(trial_id, revision).array_path)
+
+    def raw_path(self, sha256: str) -> Path:
+        """Path of the stored raw bytes (read-only). NotFoundError when the store has no such object."""
+        p = self.objects.path(sha256)
+        if not p.is_file():
+            raise NotFoundError(f"no object {sha256[:12]}... in the store", path=self.root)
+        return p
+
+    # ---------------------------------------------------------------- fits and priors
+    config_hash = staticmethod(config_hash)
+
+    def add_fit(self, trial_id: str, fit_file: str | Path, config: dict[str, Any], summary: dict[str, Any],
+                body_model_digest: str, *, revision: int | None = None) -> str:
+        """Copy the fitter's HDF5 file into the store atomically; returns its fit id.
+
+        Idempotent on (trial revision, config hash): the same fit again returns the existing id and
+        copies nothing.
+        """
+        rec = self.trial(trial_id, revision)
+        src = Path(fit_file)
+        if not src.is_file():
+            raise MissingFileError("fit file does not exist", path=src)
+        chash = config_hash(config)
+        existing = self._con.execute("SELECT fit_id FROM fits WHERE trial_id = ? AND revision = ? AND config_hash = ?",
+                                     (rec.trial_id, rec.revision, chash)).fetchone()
+        if existing:
+            return str(existing["fit_id"])
+        fit_id = "fit-" + hashlib.sha256(f"{rec.trial_id}\0{rec.revision}\0{chash}".encode()).hexdigest()[:16]
+        rel = Path("fits") / f"{fit_id}.h5"
+        with self._locked():
+            staged, sha = self._stage(src)
+            try:
+                os.chmod(staged, 0o444)
+                os.replace(staged, self.root / rel)
+            finally:
+                with contextlib.suppress(FileNotFoundError):
+                    staged.unlink()
+            with self._transaction() as con:
+                con.execute("INSERT OR IGNORE INTO fits (fit_id, trial_id, revision, config_hash, config, summary, "
+                            "body_model_digest, path, sha256, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                            (fit_id, rec.trial_id, rec.revision, chash, json.dumps(config, sort_keys=True, default=str),
+                             json.dumps(summary, default=str), body_model_digest, rel.as_posix(), sha, _now()))
+        return fit_id
+
+    def find_fit(self, trial_id: str, config_hash: str) -> str | None:
+        """The fit id for the trial's latest revision and this config hash, or None."""
+        rec = self.trial(trial_id)
+        r = self._con.execute("SELECT fit_id FROM fits WHERE trial_id = ? AND revision = ? AND config_hash = ?",
+                              (rec.trial_id, rec.revision, config_hash)).fetchone()
+        return str(r["fit_id"]) if r else None
+
+    def fits(self, session_id: str | None = None) -> list[FitRecord]:
+        sql = ("SELECT f.*, t.session_id FROM fits f JOIN trials t ON t.trial_id = f.trial_id "
+               + ("WHERE t.session_id = ? " if session_id else "") + "ORDER BY f.trial_id, f.revision, f.fit_id")
+        rows = self._con.execute(sql, (session_id,) if session_id else ()).fetchall()
+        return [FitRecord(fit_id=r["fit_id"], trial_id=r["trial_id"], revision=int(r["revision"]),
+                          session_id=r["session_id"], config_hash=r["config_hash"], config=json.loads(r["config"]),
+                          summary=json.loads(r["summary"]), body_model_digest=r["body_model_digest"],
+                          path=str(self.root / r["path"]), sha256=r["sha256"], created_at=r["created_at"])
+                for r in rows]
+
+    def fit_path(self, fit_id: str) -> Path:
+        r = self._con.execute("SELECT path FROM fits WHERE fit_id = ?", (fit_id,)).fetchone()
+        if r is None:
+            raise NotFoundError(f"no fit {fit_id!r} in the store", path=self.root)
+        return self.root / r["path"]
+
+    def add_prior_provenance(self, prior: str, fit_ids: Iterable[str], detail: dict[str, Any] | None = None) -> None:
+        """Record which fits a prior (`name@version`) was built from (idempotent)."""
+        ids = list(fit_ids)
+        known = {r["fit_id"] for r in self._con.execute("SELECT fit_id FROM fits").fetchall()}
+        unknown = [f for f in ids if f not in known]
+        if unknown:
+            raise NotFoundError(f"no fit {unknown[0]!r} in the store", path=self.root)
+        with self._locked(), self._transaction() as con:
+            for f in ids:
+                con.execute("INSERT OR IGNORE INTO prior_provenance (prior, fit_id, detail, created_at) "
+                            "VALUES (?, ?, ?, ?)", (prior, f, json.dumps(detail or {}, default=str), _now()))
+
+    def prior_provenance(self, prior: str) -> list[str]:
+        return [r["fit_id"] for r in self._con.execute(
+            "SELECT fit_id FROM prior_provenance WHERE prior = ? ORDER BY fit_id", (prior,)).fetchall()]
+
+    # ---------------------------------------------------------------- checking
+    def verify(self, *, rehash: bool = True) -> VerifyReport:
+        """Check that every catalog row points at a complete, intact file; list unreferenced files."""
+        problems: list[str] = []
+        con = self._con
+        ic = con.execute("PRAGMA integrity_check").fetchone()[0]
+        if ic != "ok":
+            problems.append(f"catalog integrity check: {ic}")
+        files = [r["sha256"] for r in con.execute("SELECT sha256 FROM files").fetchall()]
+        for sha in files:
+            p = self.objects.verify(sha) if rehash else (None if self.objects.has(sha) else f"object {sha[:12]} missing")
+            if p:
+                problems.append(p)
+        arrays = set()
+        for r in con.execute("SELECT trial_id, revision, sha256, array_path FROM revisions").fetchall():
+            arrays.add(r["array_path"])
+            try:
+                attrs = _arrays.read_trial_attrs(self.root / r["array_path"])
+                if json.loads(attrs.get("store.sha256", "null")) != r["sha256"]:
+                    problems.append(f"{r['trial_id']} r{r['revision']}: arrays belong to other bytes")
+            except SportscapError as exc:
+                problems.append(f"{r['trial_id']} r{r['revision']}: {exc}")
+        fit_paths = set()
+        for r in con.execute("SELECT fit_id, path, sha256 FROM fits").fetchall():
+            fit_paths.add(r["path"])
+            p = self.root / r["path"]
+            if not p.is_file():
+                problems.append(f"{r['fit_id']}: fit file missing")
+            elif rehash and sha256_file(p) != r["sha256"]:
+                problems.append(f"{r['fit_id']}: fit file damaged")
+        known = set(files)
+        orphans = [f"objects/{s[:2]}/{s[2:]}" for s in self.objects.all() if s not in known]
+        orphans += [p.relative_to(self.root).as_posix() for p in (self.root / "arrays").rglob("*.h5")
+                    if p.relative_to(self.root).as_posix() not in arrays]
+        orphans += [p.relative_to(self.root).as_posix() for p in (self.root / "fits").glob("*.h5")
+                    if p.relative_to(self.root).as_posix() not in fit_paths]
+        orphans += [p.relative_to(self.root).as_posix() for p in (self.root / "tmp").iterdir()]
+        checked = len(files) + len(arrays) + len(fit_paths)
+        return VerifyReport(ok=not problems, problems=tuple(problems), orphans=tuple(sorted(orphans)), checked=checked)
