@@ -1,13 +1,43 @@
 """`sportscap ingest`: Ingest C3D files or session folders into the lab store (raw bytes kept, parsed, catalogued)."""
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
 import typer
 
-from commands._common import group
+from commands._common import JsonOption, StoreOption
 
 HELP = "Ingest C3D files or session folders into the lab store."
-app = group(HELP)
+
+
+def ingest(
+    paths: Annotated[list[Path], typer.Argument(help="C3D files and/or session folders (with or without session.toml).")],
+    store: StoreOption = None,
+    up_axis: Annotated[Optional[str], typer.Option("--up-axis", help="Lab up axis (+Z, Y, ...) instead of detecting it.")] = None,
+    allow_truncated: Annotated[bool, typer.Option("--allow-truncated", help="Keep the frames of files shorter than their header says.")] = False,
+    timeout: Annotated[float, typer.Option("--timeout", help="Seconds the parser may spend on one file.")] = 30.0,
+    memory_mb: Annotated[int, typer.Option("--memory-mb", help="Memory cap of the parser process, MB.")] = 2048,
+    as_json: JsonOption = False,
+) -> None:
+    """Ingest files into the store; prints one row per trial; exits 1 if any file failed (the rest still go in)."""
+    from commands._ingest_view import print_report, progress_bar
+    from mocap_ingest.ingest import ingest_paths
+    from mocap_ingest.store import Store
+
+    with Store.open(store) as st, progress_bar(enabled=not as_json) as progress:
+        report = ingest_paths(paths, st, up_axis=up_axis, allow_truncated=allow_truncated, timeout_s=timeout,
+                              memory_mb=memory_mb, progress=progress)
+    if as_json:
+        typer.echo(json.dumps(report.to_json(), indent=2, default=str))
+    else:
+        print_report(report)
+    if not report.ok:  # one line on stderr and exit 1 (cli.main turns SportscapError into both)
+        from core.errors import SportscapError
+
+        raise SportscapError(f"{len(report.failed)} of {len(report.results)} files failed (see above)")
 
 
 def register(root: typer.Typer, name: str) -> None:
-    root.add_typer(app, name=name, help=HELP)
+    root.command(name, help=HELP)(ingest)

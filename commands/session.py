@@ -1,12 +1,77 @@
 """`sportscap session`: Create, list and inspect capture sessions (session.toml manifests and the store catalog)."""
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
 import typer
 
-from commands._common import group
+from commands._common import JsonOption, StoreOption, group
 
 HELP = "Create, list and inspect capture sessions."
 app = group(HELP)
+
+
+def _echo_json(data) -> None:
+    typer.echo(json.dumps(data, indent=2, sort_keys=True, default=str))
+
+
+@app.command("init")
+def init(
+    folder: Annotated[Path, typer.Argument(help="Session folder holding the .c3d files.")],
+    sport: Annotated[str, typer.Option("--sport", help="Sport (diving, boxing, gymnastics, ...).")],
+    athlete: Annotated[str, typer.Option("--athlete", help="Pseudonymous athlete id, e.g. A01 (never a name).")],
+    sex: Annotated[str, typer.Option("--sex", help="female, male or neutral (picks the body model).")],
+    marker_set: Annotated[str, typer.Option("--marker-set", help="Marker layout, e.g. plug-in-gait-39.")],
+    session_id: Annotated[Optional[str], typer.Option("--id", help="Session id (default: the folder name).")] = None,
+    date: Annotated[Optional[str], typer.Option("--date", help="Capture date YYYY-MM-DD (default: today).")] = None,
+    up_axis: Annotated[Optional[str], typer.Option("--up-axis", help="Lab up axis (+Z, Y...) if detection should not decide.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing session.toml.")] = False,
+    as_json: JsonOption = False,
+) -> None:
+    """Write FOLDER/session.toml listing every .c3d file in FOLDER as a trial."""
+    from mocap_ingest.manifest import scan_session_folder, write_manifest
+
+    m = scan_session_folder(folder, session_id=session_id, date=date, athlete=athlete, sex=sex, sport=sport,
+                            marker_set=marker_set, up_axis=up_axis)
+    path = write_manifest(m, folder, overwrite=force)
+    if as_json:
+        return _echo_json({"path": str(path), **m.to_json()})
+    typer.echo(f"wrote {path}: session {m.session_id}, {len(m.trials)} trials "
+               f"({sum(t.kind == 'static' for t in m.trials)} static)")
+
+
+@app.command("list")
+def list_(store: StoreOption = None, as_json: JsonOption = False) -> None:
+    """List the sessions in the store."""
+    from mocap_ingest.store import Store
+
+    with Store.open(store, create=False) as st:
+        recs = st.sessions()
+    if as_json:
+        return _echo_json([r.to_json() for r in recs])
+    for r in recs:
+        typer.echo(f"{r.session_id:<32} {r.date or '-':<10} {r.athlete or '-':<8} {r.sport or '-':<12} "
+                   f"{r.marker_set or '-':<18} {r.trials} trials")
+
+
+@app.command("show")
+def show(session_id: Annotated[str, typer.Argument(help="Session id (see 'session list').")],
+         store: StoreOption = None, as_json: JsonOption = False) -> None:
+    """Show one session and its trials (latest revision of each)."""
+    from mocap_ingest.store import Store
+
+    with Store.open(store, create=False) as st:
+        rec = st.session(session_id)
+        trials = st.trials(session_id)
+    if as_json:
+        return _echo_json({"session": rec.to_json(), "trials": [t.to_json() for t in trials]})
+    typer.echo(f"session {rec.session_id}: date {rec.date or '-'}, athlete {rec.athlete or '-'}, sex {rec.sex or '-'}, "
+               f"sport {rec.sport or '-'}, marker set {rec.marker_set or '-'}")
+    for t in trials:
+        typer.echo(f"  {t.trial_id:<40} r{t.revision} {t.kind:<6} {t.frames:>6} frames @ {t.rate_hz:g} Hz  "
+                   f"{t.markers} markers  {100 * t.missing:.1f}% missing  sha256 {t.sha256[:12]}")
 
 
 def register(root: typer.Typer, name: str) -> None:

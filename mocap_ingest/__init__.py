@@ -1,3 +1,47 @@
-"""C3D ingest into the lab store, simulated capture sessions and the MoSh-like SMPL fitter."""
+"""C3D ingest into the lab store, simulated capture sessions and the MoSh-like SMPL fitter.
 
-__all__: list[str] = []
+Names are imported lazily (PEP 562): the safe C3D parser's worker process imports this package, and
+it must start fast and small, without torch or the fitter. Add a line to `_EXPORTS` for a new name.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS: dict[str, str] = {
+    # the contract
+    "Trial": "mocap_ingest.trial",
+    "Event": "mocap_ingest.trial",
+    # reading and writing C3D
+    "read_trial": "mocap_ingest.c3d_read",
+    "read_trials": "mocap_ingest.c3d_read",
+    "write_c3d": "mocap_ingest.c3d_write",
+    "SafeReader": "mocap_ingest.safe_read",
+    "C3DFormatError": "mocap_ingest.errors",
+    "ManifestError": "mocap_ingest.errors",
+    "StoreError": "mocap_ingest.errors",
+    # sessions and the lab store
+    "SessionManifest": "mocap_ingest.manifest",
+    "ManifestTrial": "mocap_ingest.manifest",
+    "read_manifest": "mocap_ingest.manifest",
+    "write_manifest": "mocap_ingest.manifest",
+    "Store": "mocap_ingest.store",
+    "TrialRecord": "mocap_ingest.store",
+    "FitRecord": "mocap_ingest.store",
+    "ingest_paths": "mocap_ingest.ingest",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'mocap_ingest' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

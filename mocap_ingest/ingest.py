@@ -1,0 +1,172 @@
+"""Batch ingest: C3D files and session folders -> the lab store, one result per file, the batch goes on.
+
+`ingest_paths(paths, store)` expands folders (a folder with a session.toml is a session; other folders
+contribute every .c3d below them, session id = their folder name), ingests each file through the safe
+reader (one capped worker process reused for the batch) and returns an `IngestReport`. A file that
+fails gives a 'failed' result with its one-line error; nothing of it is written to the store.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from core.errors import SportscapError
+from mocap_ingest.manifest import MANIFEST_NAME, SessionManifest, read_manifest
+from mocap_ingest.store.records import IngestResult
+
+__all__ = ["IngestJob", "IngestReport", "IngestRow", "collect_jobs", "ingest_paths"]
+
+
+@dataclass(frozen=True)
+class IngestJob:
+    """One file to ingest, with what the session manifest says about it (or None for ad-hoc files)."""
+
+    path: Path
+    manifest: SessionManifest | None = None
+    trial_name: str | None = None
+    kind: str | None = None
+    annotation: Path | None = None
+    error: str | None = None      # set when the job could not even be formed (bad manifest, missing path)
+
+
+@dataclass(frozen=True)
+class IngestRow:
+    """One line of the ingest table (one trial of one file, or one failed file)."""
+
+    file: str
+    status: str
+    trial_id: str = ""
+    frames: int = 0
+    rate_hz: float = 0.0
+    markers: int = 0
+    matched: int = 0
+    missing: float = 0.0
+    unknown: int = 0
+    events: int = 0
+    warnings: tuple[str, ...] = ()
+    error: str | None = None
+
+
+@dataclass(frozen=True)
+class IngestReport:
+    results: tuple[IngestResult, ...]
+    rows: tuple[IngestRow, ...]
+    bytes_read: int = 0
+    seconds: float = 0.0
+    failed: tuple[IngestResult, ...] = field(default=())
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for r in self.results:
+            out[r.status] = out.get(r.status, 0) + 1
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        return {"ok": self.ok, "counts": self.counts(), "seconds": self.seconds, "bytes": self.bytes_read,
+                "results": [r.to_json() for r in self.results]}
+
+
+def _manifest_jobs(folder: Path) -> list[IngestJob]:
+    try:
+        m = read_manifest(folder / MANIFEST_NAME, check_files=False)
+    except SportscapError as exc:
+        return [IngestJob(path=folder / MANIFEST_NAME, error=str(exc))]
+    jobs = []
+    for t in m.trials:
+        c3ds = t.c3d_files()
+        for f in c3ds:
+            name = t.name if len(c3ds) == 1 else f"{t.name}-{Path(f).stem}"
+            jobs.append(IngestJob(path=folder / f, manifest=m, trial_name=name, kind=t.kind,
+                                  annotation=(folder / t.annotation) if t.annotation else None))
+    return jobs
+
+
+def collect_jobs(paths: Iterable[str | Path]) -> list[IngestJob]:
+    """Expand files and folders into jobs, in a stable order, without duplicates."""
+    jobs: list[IngestJob] = []
+    seen: set[Path] = set()
+
+    def add(job: IngestJob) -> None:
+        key = job.path.resolve() if job.path.exists() else job.path
+        if key not in seen:
+            seen.add(key)
+            jobs.append(job)
+
+    for raw in paths:
+        p = Path(raw)
+        if not p.exists():
+            add(IngestJob(path=p, error=f"{p}: no such file or folder"))
+        elif p.is_dir() and (p / MANIFEST_NAME).is_file():
+            for j in _manifest_jobs(p):
+                add(j)
+        elif p.is_dir():
+            before = len(jobs)
+            sessions = sorted(m.parent for m in p.rglob(MANIFEST_NAME))
+            for s in sessions:
+                for j in _manifest_jobs(s):
+                    add(j)
+            for f in sorted(q for q in p.rglob("*") if q.suffix.lower() == ".c3d"):
+                if not any(s == f.parent or s in f.parents for s in sessions):
+                    add(IngestJob(path=f))
+            if len(jobs) == before:
+                add(IngestJob(path=p, error=f"{p}: folder holds no .c3d file and no {MANIFEST_NAME}"))
+        elif p.name == MANIFEST_NAME:
+            for j in _manifest_jobs(p.parent):
+                add(j)
+        else:
+            add(IngestJob(path=p))
+    return jobs
+
+
+def _rows(res: IngestResult) -> list[IngestRow]:
+    if not res.ok:
+        return [IngestRow(file=res.path, status="failed", error=res.error)]
+    rows = []
+    for rec, d in zip(res.trials, res.details or [{}] * len(res.trials)):
+        rows.append(IngestRow(file=res.path, status=res.status, trial_id=rec.trial_id, frames=rec.frames,
+                              rate_hz=rec.rate_hz, markers=rec.markers, matched=int(d.get("matched", 0)),
+                              missing=float(rec.missing), unknown=len(d.get("unknown_labels", [])),
+                              events=int(d.get("events", 0)), warnings=tuple(d.get("warnings", ()))))
+    return rows
+
+
+def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = None, allow_truncated: bool = False,
+                 timeout_s: float | None = None, memory_mb: int | None = None, safe: bool = True,
+                 progress: Callable[[int, int, str], None] | None = None) -> IngestReport:
+    """Ingest every file under `paths` into `store` (a `Store`); never raises for one bad file.
+
+    progress(done, total, current_file) is called before each file and once at the end.
+    """
+    import time
+
+    from mocap_ingest.safe_read import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S, SafeReader
+
+    jobs = collect_jobs(paths)
+    results: list[IngestResult] = []
+    t0 = time.perf_counter()
+    nbytes = 0
+    with SafeReader(timeout_s=timeout_s or DEFAULT_TIMEOUT_S, memory_mb=memory_mb or DEFAULT_MEMORY_MB) as reader:
+        for i, job in enumerate(jobs):
+            if progress:
+                progress(i, len(jobs), str(job.path))
+            if job.error:
+                results.append(IngestResult(path=str(job.path), status="failed", error=job.error))
+                continue
+            try:
+                res = store.ingest_file(job.path, manifest=job.manifest, trial_name=job.trial_name, kind=job.kind,
+                                        annotation=job.annotation, up_axis=up_axis, allow_truncated=allow_truncated,
+                                        reader=reader, safe=safe)
+                nbytes += job.path.stat().st_size
+            except SportscapError as exc:
+                res = IngestResult(path=str(job.path), status="failed", error=str(exc))
+            results.append(res)
+    if progress:
+        progress(len(jobs), len(jobs), "")
+    rows = tuple(r for res in results for r in _rows(res))
+    return IngestReport(results=tuple(results), rows=rows, bytes_read=nbytes, seconds=time.perf_counter() - t0,
+                        failed=tuple(r for r in results if not r.ok))
