@@ -221,6 +221,18 @@ def _parser_message(exc: BaseException) -> str:
     return f"parser error: {text[:300]}"
 
 
+def _misbehave(fault: str) -> None:
+    """What ezc3d does to damaged files, on demand: segfault, hang, or allocate without bound."""
+    if fault.startswith("segv"):
+        os.kill(os.getpid(), signal.SIGSEGV)
+    elif fault.startswith("hang"):
+        time.sleep(3600)
+    elif fault.startswith("alloc"):
+        blocks = []
+        while True:
+            blocks.append(bytearray(256 * 1024 * 1024))
+
+
 def _worker(out_fd: int, memory_mb: int) -> None:
     """Child side: cap memory, then answer (path) requests on stdin with (status, payload, peak MB)."""
     import resource
@@ -232,11 +244,14 @@ def _worker(out_fd: int, memory_mb: int) -> None:
 
     out = os.fdopen(out_fd, "wb")
     inp = sys.stdin.buffer
+    fault = os.environ.get("SPORTSCAP_C3D_WORKER_FAULT", "")  # tests: make the worker misbehave on purpose
     while True:
         head = inp.read(_LEN.size)
         if len(head) < _LEN.size:
             return
         path = pickle.loads(inp.read(_LEN.unpack(head)[0]))
+        if fault and fault in Path(path).name:
+            _misbehave(fault)
         try:
             reply: tuple = ("ok", parse_c3d(path))
         except C3DFormatError as exc:
