@@ -1,0 +1,70 @@
+"""`FitConfig`: every knob of the fitter in one frozen dataclass; its dict is part of a fit's identity."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from core.errors import UserInputError
+
+__all__ = ["FitConfig"]
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Weights are relative to a marker residual of `data_sigma_m`; angles in radians, lengths in metres."""
+
+    # stage 1: subject calibration
+    num_betas: int = 10                 # shape coefficients fitted (capped at the model's count)
+    calib_frames: int = 24              # frames spread over the subject's trials
+    anneal: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125)   # prior weight multipliers, one solve each (MoSh++)
+    calib_iters: int = 6                # Gauss-Newton iterations per anneal step
+    skin_distance_m: float = 0.0095     # marker centre above the skin when the layout gives none
+    drift_sigma_m: float = 0.02         # marker slide on the surface costs 1 at this distance from its layout vertex
+    betas_weight: float = 1.0           # weight of |betas|^2 (unit-variance shape space)
+    # both stages
+    data_sigma_m: float = 0.01          # a marker residual of this size costs 1
+    robust_sigma_m: float = 0.03        # Geman-McClure scale: residuals well above it are down-weighted
+    outlier_mm: float = 40.0            # residual over this flags the marker in that frame
+    pose_prior_weight: float = 1.0
+    limit_weight: float = 10.0
+    # stage 2: motion
+    key_stride: int = 32                # frames between the sequentially tracked key frames
+    chain_iters: int = 5                # iterations per key frame (warm start, constant velocity)
+    level_iters: int = 2                # iterations per in-between frame (warm start, interpolation)
+    cold_iters: int = 40                # iterations for the first frame of a trial (rigid init)
+    refine_iters: int = 1               # final batched sweeps with both neighbours fixed
+    temporal_rot_rad_s: float = 4.0     # typical joint speed: temporal term costs 1 at this speed x gap
+    temporal_trans_m_s: float = 2.0
+    min_markers: int = 3                # fewer usable markers: the frame is left NaN and flagged
+    chunk_frames: int = 1200            # frames per resumable chunk on disk
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        for name in ("num_betas", "calib_frames", "key_stride", "chunk_frames", "min_markers"):
+            if getattr(self, name) < 1:
+                raise UserInputError(f"fit config: {name} must be >= 1, got {getattr(self, name)}")
+        if self.device not in ("cpu", "cuda"):
+            raise UserInputError(f"fit config: device must be 'cpu' or 'cuda', got {self.device!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["anneal"] = list(self.anneal)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "FitConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise UserInputError(f"fit config: unknown keys {sorted(unknown)}")
+        d = dict(d)
+        if "anneal" in d:
+            d["anneal"] = tuple(float(a) for a in d["anneal"])
+        return cls(**d)
+
+    def identity(self) -> dict[str, Any]:
+        """The part of the config that changes results (the device does not)."""
+        d = self.to_dict()
+        d.pop("device")
+        return d

@@ -1,0 +1,335 @@
+"""Fit trials end to end: layout matching, subject calibration (cached per subject), chunked resumable
+stage 2, residuals and outlier flags, the `Fit` result. `fit_store` adds the lab store: idempotency by
+config hash, calibration files reused by all of a subject's trials, chunks kept across a kill."""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import logging
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import h5py
+import numpy as np
+
+from body.arrays import SMPLArrays
+from core.atomic import atomic_path, atomic_write_bytes
+from core.errors import NotFoundError, UserInputError
+from core.version import __version__
+from mocap_ingest.fit.calibrate import CalibrationInput, SubjectCalibration, calibrate_subject, marker_rig
+from mocap_ingest.fit.config import FitConfig
+from mocap_ingest.fit.prior import PosePrior, default_pose_prior
+from mocap_ingest.fit.result import Fit, quality_summary
+from mocap_ingest.fit.rig import BodyShape
+from mocap_ingest.fit.rotations import rotmat_to_rotvec
+from mocap_ingest.fit.track import Carry, TrackResult, track_frames
+from mocap_ingest.trial import Trial
+
+__all__ = ["FITTER_VERSION", "LayoutSpec", "FitOutcome", "resolve_layout", "fit_trials", "fit_store", "trial_inputs"]
+
+log = logging.getLogger(__name__)
+FITTER_VERSION = 1          # bump when the same inputs and config would give different numbers
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class LayoutSpec:
+    """Marker layout as the fitter uses it: labels (M,), vertex_ids (M,) on the body model, skin_m (M,) m."""
+
+    name: str
+    labels: tuple[str, ...]
+    vertex_ids: np.ndarray
+    skin_m: np.ndarray
+
+    def digest(self) -> str:
+        h = hashlib.sha256("\n".join(self.labels).encode())
+        h.update(np.asarray(self.vertex_ids, dtype=np.int64).tobytes())
+        h.update(np.round(np.asarray(self.skin_m, dtype=np.float64), 6).tobytes())
+        return h.hexdigest()[:16]
+
+
+def _as_spec(layout: Any, cfg: FitConfig) -> LayoutSpec:
+    if isinstance(layout, LayoutSpec):
+        return layout
+    labels = tuple(layout.labels)
+    vids = np.asarray(layout.vertex_ids, dtype=np.int64)
+    off = getattr(layout, "offsets_m", None)
+    if off is None:
+        skin = np.full(len(labels), cfg.skin_distance_m)
+    else:
+        off = np.asarray(off, dtype=np.float64)
+        skin = np.linalg.norm(off, axis=1) if off.ndim == 2 else off
+    return LayoutSpec(str(getattr(layout, "name", "custom")), labels, vids, skin)
+
+
+def resolve_layout(layout: Any, trial_labels: Sequence[str], cfg: FitConfig) -> LayoutSpec:
+    """A layout object (labels, vertex_ids, offsets_m), a layout name, or None = best match for the labels."""
+    if layout is not None and not isinstance(layout, str):
+        return _as_spec(layout, cfg)
+    try:
+        from body import markers as _markers
+        load, best = _markers.load_layout, _markers.best_layout_for
+    except (ImportError, AttributeError):
+        raise NotFoundError("no marker layouts are installed (body.markers.load_layout)",
+                            hint="pass a layout object from Python") from None
+    return _as_spec(load(layout) if layout is not None else best(list(trial_labels)), cfg)
+
+
+def trial_inputs(trial: Trial, layout: LayoutSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The trial's markers in layout order: obs (T, M, 3) m (NaN where missing), vis (T, M) bool."""
+    T = trial.num_frames
+    M = len(layout.labels)
+    obs = np.full((T, M, 3), np.nan)
+    col = {l: i for i, l in enumerate(trial.labels)}
+    for m, label in enumerate(layout.labels):
+        if label in col:
+            obs[:, m] = trial.markers[:, col[label]]
+            obs[trial.missing[:, col[label]], m] = np.nan
+    vis = np.all(np.isfinite(obs), axis=2)
+    return obs, vis
+
+
+@dataclass(frozen=True)
+class FitOutcome:
+    trial_id: str
+    fit_id: str | None
+    status: str                  # fitted | unchanged
+    frames: int
+    seconds: float
+    frames_per_s: float | None
+    summary: dict[str, Any]
+
+
+def _save_chunk(path: Path, tr: TrackResult) -> None:
+    buf = io.BytesIO()
+    np.savez(buf, R=tr.R, trans=tr.trans, valid=tr.valid)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_chunk(path: Path) -> TrackResult | None:
+    try:
+        with np.load(path) as d:
+            return TrackResult(d["R"], d["trans"], d["valid"])
+    except (OSError, ValueError, KeyError):  # a damaged chunk is recomputed
+        return None
+
+
+def _height(shape: BodyShape, betas: np.ndarray) -> float:
+    v = shape.rest_vertices(betas)
+    return float(v[:, 1].max() - v[:, 1].min())
+
+
+def fit_trial(
+    shape: BodyShape,
+    calib: SubjectCalibration,
+    trial: Trial,
+    layout: LayoutSpec,
+    prior: PosePrior,
+    cfg: FitConfig,
+    *,
+    trial_id: str = "",
+    work_dir: Path | None = None,
+    progress: Progress | None = None,
+    config_record: dict[str, Any] | None = None,
+) -> Fit:
+    """Stage 2 on one trial with a calibrated subject; finished chunks go to `work_dir` and are reused."""
+    obs, vis = trial_inputs(trial, layout)
+    times = trial.times
+    T, M = vis.shape
+    rig = marker_rig(shape, calib)
+    J = rig.num_joints
+    R = np.full((T, J, 3, 3), np.nan)
+    trans = np.full((T, 3), np.nan)
+    valid = np.zeros(T, dtype=bool)
+    carry: Carry | None = None
+    t0 = time.perf_counter()
+    computed = 0
+    C = cfg.chunk_frames
+    for c, s in enumerate(range(0, T, C)):
+        e = min(T, s + C)
+        path = work_dir / f"chunk-{c:05d}.npz" if work_dir is not None else None
+        tr = _load_chunk(path) if path is not None and path.is_file() else None
+        if tr is None or len(tr.valid) != e - s:
+            tr = track_frames(rig, obs[s:e], vis[s:e], times[s:e], prior, cfg, carry)
+            computed += e - s
+            if path is not None:
+                _save_chunk(path, tr)
+        R[s:e], trans[s:e], valid[s:e] = tr.R, tr.trans, tr.valid
+        nxt = tr.carry(times[s:e])
+        carry = nxt if nxt is not None else carry
+        if progress is not None:
+            progress(e, T)
+    seconds = time.perf_counter() - t0
+    x = np.full((T, M, 3), np.nan)
+    if valid.any():
+        x[valid] = rig.forward(R[valid], trans[valid])
+    res = np.linalg.norm(x - obs, axis=2) * 1000.0
+    res = np.where(vis & valid[:, None], res, np.nan)
+    outlier = np.nan_to_num(res, nan=0.0) > cfg.outlier_mm
+    poses = np.full((T, J, 3), np.nan)
+    if valid.any():
+        poses[valid] = rotmat_to_rotvec(R[valid])
+    summary = quality_summary(res, outlier, valid, layout.labels, calib.betas, _height(shape, calib.betas), extra={
+        "stage1_seconds": round(calib.seconds, 3), "stage1_residual_median_mm": calib.residual_mm,
+        "stage2_seconds": round(seconds, 3),
+        "stage2_frames_per_s": round(computed / seconds, 1) if computed and seconds > 0 else None,
+        "layout": layout.name, "markers_in_layout": M,
+        "markers_never_seen": [l for l, v in zip(layout.labels, vis.any(axis=0)) if not v],
+        "trial_labels_ignored": sorted(set(trial.labels) - set(layout.labels)),
+    })
+    return Fit(
+        trial_id=trial_id, subject=trial.subject, rate_hz=float(trial.rate_hz), betas=calib.betas, poses=poses,
+        trans=trans, frame_valid=valid, marker_labels=layout.labels, marker_residual_mm=res, outlier=outlier,
+        marker_anchors=calib.anchors, marker_points=calib.points, marker_drift_mm=calib.drift_m * 1000.0,
+        layout_vertex_ids=np.asarray(layout.vertex_ids), layout_name=layout.name,
+        body_model_id=shape.model.model_id, body_model_digest=shape.model.digest(), events=tuple(trial.events),
+        config=config_record if config_record is not None else {"fit": cfg.to_dict()}, summary=summary,
+        code_version=f"sportscap {__version__} fitter {FITTER_VERSION}",
+    )
+
+
+def calibrate_trials(shape: BodyShape, trials: Sequence[Trial], layout: LayoutSpec, prior: PosePrior,
+                     cfg: FitConfig, static: Sequence[bool] | None = None) -> SubjectCalibration:
+    """Stage 1 over one subject's trials (static ones flagged in `static`)."""
+    inputs = []
+    for i, t in enumerate(trials):
+        obs, vis = trial_inputs(t, layout)
+        inputs.append(CalibrationInput(obs, vis, t.times, bool(static[i]) if static is not None else False))
+    if not any(inp.vis.any() for inp in inputs):
+        raise UserInputError(f"no marker of layout {layout.name!r} is present in the trial(s)",
+                             hint="pick the layout with --layout")
+    try:
+        return calibrate_subject(shape, inputs, layout.labels, layout.vertex_ids, layout.skin_m, prior, cfg)
+    except ValueError as exc:
+        raise UserInputError(f"cannot calibrate the subject: {exc}") from None
+
+
+def fit_trials(model: SMPLArrays, trials: Sequence[Trial], layout: Any = None, cfg: FitConfig | None = None,
+               prior: PosePrior | None = None, static: Sequence[bool] | None = None,
+               progress: Progress | None = None) -> list[Fit]:
+    """Fit one subject's trials in memory (no store): one calibration, then stage 2 per trial."""
+    cfg = cfg or FitConfig()
+    shape = BodyShape.from_model(model, cfg.num_betas)
+    prior = prior or default_pose_prior(model.num_joints)
+    spec = resolve_layout(layout, trials[0].labels, cfg)
+    calib = calibrate_trials(shape, trials, spec, prior, cfg, static)
+    return [fit_trial(shape, calib, t, spec, prior, cfg, trial_id=str(i), progress=progress)
+            for i, t in enumerate(trials)]
+
+
+# ---------------------------------------------------------------- calibration cache files
+def write_calibration(path: Path, calib: SubjectCalibration) -> None:
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["encoding"] = "sportscap.fit-calibration"
+            f.attrs["version"] = 1
+            for name in ("betas", "anchors", "points", "layout_vertex_ids", "skin_m", "drift_m"):
+                f.create_dataset(name, data=np.asarray(getattr(calib, name)))
+            f.attrs["labels"] = json.dumps(list(calib.labels))
+            f.attrs["frames"] = json.dumps([list(x) for x in calib.frames])
+            f.attrs["residual_mm"] = calib.residual_mm
+            f.attrs["seconds"] = calib.seconds
+
+
+def read_calibration(path: Path) -> SubjectCalibration | None:
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("encoding") != "sportscap.fit-calibration" or int(f.attrs["version"]) != 1:
+                return None
+            arr = {n: f[n][()] for n in ("betas", "anchors", "points", "layout_vertex_ids", "skin_m", "drift_m")}
+            return SubjectCalibration(labels=tuple(json.loads(f.attrs["labels"])),
+                                      frames=tuple(tuple(x) for x in json.loads(f.attrs["frames"])),
+                                      residual_mm=float(f.attrs["residual_mm"]), seconds=float(f.attrs["seconds"]),
+                                      **arr)
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def fit_store(
+    store_dir: str | Path | None,
+    target: str,
+    *,
+    body_model: str = "default",
+    layout: Any = None,
+    cfg: FitConfig | None = None,
+    prior: PosePrior | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+    model: SMPLArrays | None = None,
+) -> list[FitOutcome]:
+    """Fit a stored trial or every trial of a stored session; returns one outcome per trial.
+
+    Same trial revisions, body model, layout and config as a stored fit = nothing recomputed
+    (status "unchanged"). Subject calibrations and finished stage-2 chunks live under STORE/fitwork/.
+    """
+    from mocap_ingest.store import Store
+
+    cfg = cfg or FitConfig()
+    if model is None:
+        from body.loaders import load_body_arrays
+        model = load_body_arrays(body_model)
+    shape = BodyShape.from_model(model, cfg.num_betas)
+    prior = prior or default_pose_prior(model.num_joints)
+    digest = model.digest()
+    outcomes: list[FitOutcome] = []
+    with Store.open(store_dir, create=False) as store:
+        ids = {r.trial_id for r in store.trials()}
+        if target in ids:
+            records = [store.trial(target)]
+        else:
+            records = store.trials(target)
+            if not records:
+                raise NotFoundError(f"no trial or session {target!r} in the store", path=store.root,
+                                    hint="'sportscap session list' shows what is stored")
+        groups: dict[tuple[str, str | None], list] = {}
+        for r in records:
+            groups.setdefault((r.session_id, r.subject), []).append(r)
+        for (session_id, subject), recs in groups.items():
+            # The calibration uses every trial of the subject in the session, even when one trial is asked for.
+            allrecs = [r for r in store.trials(session_id) if r.subject == subject]
+            trials = {r.trial_id: store.load_trial(r.trial_id) for r in allrecs}
+            spec = resolve_layout(layout, next(iter(trials.values())).labels, cfg)
+            calib_key = hashlib.sha256(json.dumps({
+                "trials": sorted(r.sha256 + f"@{r.revision}" for r in allrecs), "model": digest,
+                "layout": spec.digest(), "cfg": cfg.identity(), "fitter": FITTER_VERSION, "prior": prior.name,
+            }, sort_keys=True).encode()).hexdigest()[:20]
+            record = {"fit": cfg.identity(), "fitter_version": FITTER_VERSION, "body_model": model.model_id,
+                      "body_model_digest": digest, "layout": spec.name, "layout_digest": spec.digest(),
+                      "calibration": calib_key, "prior": prior.name}
+            chash = store.config_hash(record)
+            todo = []
+            for r in recs:
+                existing = store.find_fit(r.trial_id, chash)
+                if existing:
+                    rec = next(f for f in store.fits(r.session_id) if f.fit_id == existing)
+                    outcomes.append(FitOutcome(r.trial_id, existing, "unchanged", r.frames, 0.0, None, rec.summary))
+                else:
+                    todo.append(r)
+            if not todo:
+                continue
+            work = store.root / "fitwork"
+            cpath = work / f"calib-{calib_key}.h5"
+            calib = read_calibration(cpath) if cpath.is_file() else None
+            if calib is None:
+                calib = calibrate_trials(shape, [trials[r.trial_id] for r in allrecs], spec, prior, cfg,
+                                         [r.kind == "static" for r in allrecs])
+                write_calibration(cpath, calib)
+            for r in todo:
+                wdir = work / f"{r.trial_id}-{chash[:16]}"
+                wdir.mkdir(parents=True, exist_ok=True)
+                t0 = time.perf_counter()
+                cb = (lambda d, n, _id=r.trial_id: progress(_id, d, n)) if progress else None
+                fit = fit_trial(shape, calib, trials[r.trial_id], spec, prior, cfg, trial_id=r.trial_id,
+                                work_dir=wdir, progress=cb, config_record={**record, "fit_config": cfg.to_dict()})
+                out = wdir / "fit.h5"
+                from mocap_ingest.fit.fit_io import write_fit
+                write_fit(out, fit)
+                fit_id = store.add_fit(r.trial_id, out, record, fit.summary, digest)
+                shutil.rmtree(wdir, ignore_errors=True)
+                dt = time.perf_counter() - t0
+                outcomes.append(FitOutcome(r.trial_id, fit_id, "fitted", fit.num_frames, dt,
+                                           fit.num_frames / dt if dt > 0 else None, fit.summary))
+    return outcomes

@@ -1,0 +1,170 @@
+"""Batched Levenberg-Marquardt over many frames at once: pose + trans per frame, body and markers fixed.
+
+Per frame the unknowns are 3 per joint (a right-composed rotation increment, see `rig`) and 3 for trans.
+The cost is a sum of squares, each term scaled so that a typical deviation costs 1:
+  data      sum_m w_m |x_m - o_m|^2 / data_sigma^2, w_m from Geman-McClure IRLS (outliers -> w ~ 0)
+  prior     stiff * pose_prior_weight * (theta_j - mu_j)^T P_j (theta_j - mu_j) over joints 1..J-1
+  limits    limit_weight * hinge(theta - hi, lo - theta)^2
+  temporal  |log(R_pred_j^T R_j)|^2 / sig_rot^2 + |t - t_pred|^2 / sig_trans^2 (when a prediction is given)
+Frames are independent, so B frames make one (B, 3J+3, 3J+3) batched solve; each frame accepts or rejects
+its own step (LM damping per frame).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mocap_ingest.fit.config import FitConfig
+from mocap_ingest.fit.prior import PosePrior
+from mocap_ingest.fit.rig import MarkerRig
+from mocap_ingest.fit.rotations import right_jacobian_inv, rotmat_to_rotvec, rotvec_to_rotmat
+
+__all__ = ["Prediction", "solve_frames", "robust_weights", "marker_residuals", "assemble"]
+
+
+@dataclass(frozen=True, eq=False)
+class Prediction:
+    """Where each frame is expected to be (temporal term): R (B, J, 3, 3), trans (B, 3), sigmas (B,) rad / m."""
+
+    R: np.ndarray
+    trans: np.ndarray
+    sig_rot: np.ndarray
+    sig_trans: np.ndarray
+
+
+def robust_weights(res: np.ndarray, vis: np.ndarray, sigma: float) -> np.ndarray:
+    """Geman-McClure IRLS weights (B, M) from residual norms (B, M) m; the scale adapts to each frame's median."""
+    r = np.where(vis, res, np.nan)
+    with np.errstate(all="ignore"):
+        med = np.nanmedian(r, axis=1, keepdims=True)
+    s = np.maximum(sigma, 2.0 * np.nan_to_num(med, nan=sigma))
+    w = (s * s / (s * s + np.nan_to_num(r, nan=0.0) ** 2)) ** 2
+    return np.where(vis, w, 0.0)
+
+
+def marker_residuals(rig: MarkerRig, R: np.ndarray, trans: np.ndarray, obs: np.ndarray, vis: np.ndarray) -> np.ndarray:
+    """(B, M) distance (m) between fitted and observed markers, NaN where not visible."""
+    x = rig.forward(R, trans)
+    d = np.linalg.norm(x - np.where(vis[..., None], obs, 0.0), axis=-1)
+    return np.where(vis, d, np.nan)
+
+
+def _prior_terms(theta, prior: PosePrior, cfg: FitConfig, stiff):
+    """Cost (B,), gradient (B, J, 3) and Hessian blocks (B, J, 3, 3) of prior + limits w.r.t. local increments."""
+    Jr = right_jacobian_inv(theta)                                   # (B, J, 3, 3)
+    d = theta - prior.mean
+    Pw = prior.precision[None] * (cfg.pose_prior_weight * stiff)[:, None, None, None]
+    Pd = np.einsum("bjik,bjk->bji", Pw, d)
+    cost = np.einsum("bji,bji->b", d, Pd)
+    g = np.einsum("bjki,bjk->bji", Jr, Pd)
+    H = np.einsum("bjki,bjkl,bjlm->bjim", Jr, Pw, Jr)
+    over = np.maximum(theta - prior.hi, 0.0) + np.minimum(theta - prior.lo, 0.0)
+    act = (over != 0).astype(np.float64)
+    lw = cfg.limit_weight
+    cost = cost + lw * np.einsum("bji,bji->b", over, over)
+    g = g + lw * np.einsum("bjki,bjk->bji", Jr, over)
+    H = H + lw * np.einsum("bjki,bjk,bjkm->bjim", Jr, act, Jr)
+    return cost, g, H
+
+
+def _cost(rig, R, trans, obs, vis, w, prior, cfg, stiff, pred):
+    """Cost (B,) at (R, trans) with fixed data weights w (B, M), and the residual norms (B, M) m."""
+    x = rig.forward(R, trans)
+    r = np.where(vis[..., None], x - obs, 0.0)
+    rr = np.einsum("bmc,bmc->bm", r, r)
+    cost = np.einsum("bm,bm->b", w, rr) / cfg.data_sigma_m ** 2
+    theta = rotmat_to_rotvec(R)
+    cost = cost + _prior_terms(theta[:, 1:], _sub(prior), cfg, stiff)[0]
+    if pred is not None:
+        e = rotmat_to_rotvec(np.swapaxes(pred.R, -1, -2) @ R)
+        cost = cost + np.einsum("bji,bji->b", e, e) / pred.sig_rot ** 2
+        dt = trans - pred.trans
+        cost = cost + np.einsum("bi,bi->b", dt, dt) / pred.sig_trans ** 2
+    return cost, np.sqrt(rr)
+
+
+def _sub(prior: PosePrior) -> PosePrior:
+    return PosePrior(prior.mean[1:], prior.precision[1:], prior.lo[1:], prior.hi[1:], prior.name)
+
+
+def assemble(rig, R, trans, obs0, vis, wd, prior_sub, cfg, stiff, pred):
+    """Normal equations of B frames: H (B, n, n), g (B, n), cost (B,); wd (B, M) data weights incl. 1/sigma^2."""
+    B, J = R.shape[:2]
+    n = 3 * J + 3
+    diag = np.arange(n)
+    x, bones = rig.forward(R, trans, with_bones=True)
+    r = np.where(vis[..., None], x - obs0, 0.0)                     # (B, M, 3)
+    H = np.zeros((B, n * n))
+    g = np.zeros((B, n))
+    for mids, ids, jac in rig.jacobian_blocks(bones):
+        m = len(mids)
+        Jm = jac.reshape(B, 3 * m, -1)
+        Jw = Jm * np.repeat(wd[:, mids], 3, axis=1)[:, :, None]
+        flat = (ids[:, None] * n + ids[None, :]).ravel()
+        H[:, flat] += np.matmul(np.swapaxes(Jw, 1, 2), Jm).reshape(B, -1)
+        g[:, ids] += np.einsum("brd,br->bd", Jw, r[:, mids].reshape(B, 3 * m))
+    H = H.reshape(B, n, n)
+    theta = rotmat_to_rotvec(R)
+    c_p, g_p, H_p = _prior_terms(theta[:, 1:], prior_sub, cfg, stiff)
+    jj = np.arange(3, 3 * J).reshape(J - 1, 3)
+    g[:, 3:3 * J] += g_p.reshape(B, -1)
+    H[:, jj[:, :, None], jj[:, None, :]] += H_p
+    cost = np.einsum("bm,bmc,bmc->b", wd, r, r) + c_p
+    if pred is not None:
+        e = rotmat_to_rotvec(np.swapaxes(pred.R, -1, -2) @ R)       # d e / d incr = Jr_inv(e) ~ I (e small)
+        ir = 1.0 / pred.sig_rot ** 2
+        g[:, : 3 * J] += (e * ir[:, None, None]).reshape(B, -1)
+        H[:, diag[: 3 * J], diag[: 3 * J]] += ir[:, None]
+        it = 1.0 / pred.sig_trans ** 2
+        dtr = trans - pred.trans
+        g[:, 3 * J:] += dtr * it[:, None]
+        H[:, diag[3 * J:], diag[3 * J:]] += it[:, None]
+        cost = cost + np.einsum("bji,bji->b", e, e) * ir + np.einsum("bi,bi->b", dtr, dtr) * it
+    return H, g, cost, r
+
+
+def solve_frames(
+    rig: MarkerRig,
+    R: np.ndarray,
+    trans: np.ndarray,
+    obs: np.ndarray,
+    vis: np.ndarray,
+    prior: PosePrior,
+    cfg: FitConfig,
+    iters: int,
+    *,
+    pred: Prediction | None = None,
+    stiff: np.ndarray | None = None,
+    robust: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run `iters` LM iterations on B frames. R (B, J, 3, 3), trans (B, 3), obs (B, M, 3) m, vis (B, M) bool.
+
+    Returns the new (R, trans); inputs are not modified.
+    """
+    B, J = R.shape[:2]
+    n = 3 * J + 3
+    if stiff is None:
+        stiff = np.ones(B)
+    obs0 = np.where(vis[..., None], obs, 0.0)
+    sub = _sub(prior)
+    lam = np.full(B, 1e-3)
+    inv_s2 = 1.0 / cfg.data_sigma_m ** 2
+    diag = np.arange(n)
+    res = np.linalg.norm(np.where(vis[..., None], rig.forward(R, trans) - obs0, 0.0), axis=-1)
+    for _ in range(iters):
+        w = robust_weights(res, vis, cfg.robust_sigma_m) if robust else vis.astype(np.float64)
+        wd = w * inv_s2
+        H, g, cost0, _ = assemble(rig, R, trans, obs0, vis, wd, sub, cfg, stiff, pred)
+        H[:, diag, diag] *= 1.0 + lam[:, None]
+        H[:, diag, diag] += 1e-9
+        step = -np.linalg.solve(H, g[..., None])[..., 0]
+        R_new = R @ rotvec_to_rotmat(step[:, : 3 * J].reshape(B, J, 3))
+        t_new = trans + step[:, 3 * J:]
+        cost1, res1 = _cost(rig, R_new, t_new, obs0, vis, w, prior, cfg, stiff, pred)
+        ok = cost1 <= cost0
+        res = np.where(ok[:, None], res1, res)
+        R = np.where(ok[:, None, None, None], R_new, R)
+        trans = np.where(ok[:, None], t_new, trans)
+        lam = np.where(ok, np.maximum(lam / 3.0, 1e-7), np.minimum(lam * 5.0, 1e4))
+    return R, trans

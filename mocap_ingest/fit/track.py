@@ -1,0 +1,236 @@
+"""Stage 2: per-frame pose + trans for one trial (betas and markers fixed), warm-started and batched.
+
+Order of work inside a chunk of frames (all frames with enough markers; the others stay NaN):
+1. key frames every `key_stride` usable frames are tracked one after another (constant-velocity
+   extrapolation as start and temporal term); a trial's first chunk starts cold at its best-covered key
+   (rigid alignment, four heading hypotheses) and tracks forward and backward from there; later chunks
+   continue from the previous chunk's last two frames (`Carry`), which is what makes a resumed fit equal
+   to an uninterrupted one;
+2. the frames between solved ones are filled in by bisection: every midpoint of every gap is solved in one
+   batch, started from and pulled toward the geodesic interpolation of its two solved neighbours;
+3. `refine_iters` batched sweeps re-solve every frame with both neighbours as the temporal term.
+Each step is a batched `solve_frames` call, so the cost is a handful of big array operations per level.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mocap_ingest.fit.config import FitConfig
+from mocap_ingest.fit.prior import PosePrior
+from mocap_ingest.fit.rig import MarkerRig
+from mocap_ingest.fit.rotations import interpolate_rotmats, rotmat_to_rotvec, rotvec_to_rotmat
+from mocap_ingest.fit.solver import Prediction, marker_residuals, solve_frames
+
+__all__ = ["Carry", "TrackResult", "track_frames", "usable_frames", "rigid_init"]
+
+_BATCH = 256  # frames per solver call (keeps the normal matrices in cache)
+
+
+@dataclass(frozen=True, eq=False)
+class Carry:
+    """The last two solved frames before a chunk: R (2, J, 3, 3), trans (2, 3), time (2,) s (older first)."""
+
+    R: np.ndarray
+    trans: np.ndarray
+    time: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class TrackResult:
+    """R (T, J, 3, 3) and trans (T, 3), NaN where not valid; valid (T,) bool."""
+
+    R: np.ndarray
+    trans: np.ndarray
+    valid: np.ndarray
+
+    def carry(self, times: np.ndarray) -> Carry | None:
+        idx = np.flatnonzero(self.valid)
+        if len(idx) == 0:
+            return None
+        idx = idx[-2:] if len(idx) >= 2 else np.array([idx[0], idx[0]])
+        return Carry(self.R[idx], self.trans[idx], times[idx])
+
+
+def usable_frames(vis: np.ndarray, cfg: FitConfig) -> np.ndarray:
+    """(T,) bool: frames with at least `min_markers` visible markers."""
+    return vis.sum(axis=1) >= cfg.min_markers
+
+
+def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R and translation t minimizing sum w |R src + t - dst|^2; src, dst (N, 3), w (N,)."""
+    w = w / w.sum()
+    cs, cd = w @ src, w @ dst
+    Hm = (src - cs).T @ ((dst - cd) * w[:, None])
+    U, _, Vt = np.linalg.svd(Hm)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return R, cd - R @ cs
+
+
+def rigid_init(rig: MarkerRig, obs: np.ndarray, vis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Root rotation (4, 3, 3) and trans (4, 3) hypotheses for one frame: Kabsch of the rest markers, yawed 0/90/180/270."""
+    J = rig.num_joints
+    rest = rig.forward(np.broadcast_to(np.eye(3), (1, J, 3, 3)).copy(), np.zeros((1, 3)))[0]
+    # Markers skinned to the trunk move least between poses: they dominate the alignment.
+    trunk = np.zeros(J)
+    trunk[[j for j in (0, 3, 6, 9, 12, 13, 14) if j < J]] = 1.0
+    wt = 0.1 + (rig.bone_w * trunk[rig.bones]).sum(axis=1)
+    m = vis
+    R, t = _kabsch(rest[m], obs[m], wt[m])
+    # The rig rotates the root about its rest pelvis p0: x = R0 (p - p0) + p0 + trans, so trans = R p0 + t - p0
+    # puts the pelvis where the alignment put it, whatever the heading.
+    p0 = rig.rest_joints[0]
+    trans = R @ p0 + t - p0
+    Rs = [R @ rotvec_to_rotmat(np.array([0.0, yaw, 0.0])) for yaw in (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi)]
+    return np.stack(Rs), np.repeat(trans[None], 4, axis=0)
+
+
+def _robust_cost(rig, R, trans, obs, vis) -> np.ndarray:
+    res = marker_residuals(rig, R, trans, obs, vis)
+    return np.nanmean(np.minimum(np.nan_to_num(res, nan=0.0), 0.05) ** 2 + np.where(vis, 0.0, np.nan), axis=1)
+
+
+def _solve_batched(rig, R, trans, obs, vis, prior, cfg, iters, pred, stiff):
+    outR, outT = np.empty_like(R), np.empty_like(trans)
+    for s in range(0, len(R), _BATCH):
+        sl = slice(s, s + _BATCH)
+        p = None if pred is None else Prediction(pred.R[sl], pred.trans[sl], pred.sig_rot[sl], pred.sig_trans[sl])
+        outR[sl], outT[sl] = solve_frames(rig, R[sl], trans[sl], obs[sl], vis[sl], prior, cfg, iters,
+                                          pred=p, stiff=stiff[sl])
+    return outR, outT
+
+
+def _sigmas(dt: np.ndarray, cfg: FitConfig) -> tuple[np.ndarray, np.ndarray]:
+    dt = np.abs(np.asarray(dt, dtype=np.float64))
+    return np.maximum(cfg.temporal_rot_rad_s * dt, 0.01), np.maximum(cfg.temporal_trans_m_s * dt, 0.003)
+
+
+def _extrapolate(R0, t0, tm0, R1, t1, tm1, tm2):
+    """Constant-velocity prediction at time tm2 from frames (tm0, tm1) (batched over the first axis)."""
+    span = tm1 - tm0
+    ratio = np.where(np.abs(span) > 0, (tm2 - tm1) / np.where(span == 0, 1.0, span), 0.0)
+    ratio = np.clip(ratio, -1.0, 1.0)
+    vel = rotmat_to_rotvec(np.swapaxes(R0, -1, -2) @ R1)
+    Rp = R1 @ rotvec_to_rotmat(vel * ratio[:, None, None])
+    return Rp, t1 + (t1 - t0) * ratio[:, None]
+
+
+def track_frames(
+    rig: MarkerRig,
+    obs: np.ndarray,
+    vis: np.ndarray,
+    times: np.ndarray,
+    prior: PosePrior,
+    cfg: FitConfig,
+    carry: Carry | None = None,
+) -> TrackResult:
+    """Fit T frames. obs (T, M, 3) m (NaN where missing), vis (T, M) bool, times (T,) s."""
+    T, M = vis.shape
+    J = rig.num_joints
+    obs = np.where(vis[..., None], obs, 0.0)
+    valid = usable_frames(vis, cfg)
+    R_out = np.full((T, J, 3, 3), np.nan)
+    t_out = np.full((T, 3), np.nan)
+    vidx = np.flatnonzero(valid)
+    if len(vidx) == 0:
+        return TrackResult(R_out, t_out, valid)
+    stiff_all = np.minimum(M / np.maximum(vis.sum(axis=1), 1), 10.0).astype(np.float64)
+    n = len(vidx)
+    keys = list(range(0, n, cfg.key_stride))
+    if keys[-1] != n - 1:
+        keys.append(n - 1)
+    keys = np.array(keys)
+    solved = np.zeros(n, dtype=bool)
+    R_v = np.full((n, J, 3, 3), np.nan)
+    t_v = np.full((n, 3), np.nan)
+
+    def solve_at(pos, R0, T0, pred, iters):
+        f = vidx[pos]
+        R1, T1 = _solve_batched(rig, R0, T0, obs[f], vis[f], prior, cfg, iters, pred, stiff_all[f])
+        R_v[pos], t_v[pos] = R1, T1
+        solved[pos] = True
+
+    # 1. key frames, sequentially
+    if carry is None:
+        start = int(np.argmax(vis[vidx[keys]].sum(axis=1)))
+        f = vidx[keys[start]]
+        Rr, tr = rigid_init(rig, obs[f], vis[f])
+        R0 = np.broadcast_to(np.eye(3), (4, J, 3, 3)).copy()
+        R0[:, 0] = Rr
+        ones = np.ones(4, dtype=np.int64)
+        Rc, Tc = _solve_batched(rig, R0, tr, obs[f][None].repeat(4, 0), vis[f][None].repeat(4, 0), prior, cfg,
+                                cfg.cold_iters, None, stiff_all[f] * ones)
+        best = int(np.argmin(_robust_cost(rig, Rc, Tc, obs[f][None].repeat(4, 0), vis[f][None].repeat(4, 0))))
+        R_v[keys[start]], t_v[keys[start]] = Rc[best], Tc[best]
+        solved[keys[start]] = True
+        fwd, bwd = list(keys[start + 1:]), list(keys[:start][::-1])
+        hist = {+1: [keys[start]], -1: [keys[start]]}
+    else:
+        fwd, bwd = list(keys), []
+        hist = {+1: None, -1: []}
+    prevs_carry = carry
+    for step in range(max(len(fwd), len(bwd))):
+        todo = []
+        if step < len(fwd):
+            todo.append((+1, fwd[step]))
+        if step < len(bwd):
+            todo.append((-1, bwd[step]))
+        Rp_l, tp_l, dt_l, pos_l = [], [], [], []
+        for d, pos in todo:
+            tm2 = times[vidx[pos]]
+            h = hist[d]
+            if h is None:  # first key after a carry
+                c = prevs_carry
+                Rp, tp = _extrapolate(c.R[:1], c.trans[:1], c.time[:1], c.R[1:], c.trans[1:], c.time[1:],
+                                      np.array([tm2]))
+                dt = tm2 - c.time[1]
+            elif len(h) == 1:
+                Rp, tp, dt = R_v[h[-1]][None], t_v[h[-1]][None], tm2 - times[vidx[h[-1]]]
+            else:
+                a, b = h[-2], h[-1]
+                Rp, tp = _extrapolate(R_v[a][None], t_v[a][None], np.array([times[vidx[a]]]), R_v[b][None],
+                                      t_v[b][None], np.array([times[vidx[b]]]), np.array([tm2]))
+                dt = tm2 - times[vidx[b]]
+            Rp_l.append(Rp[0]), tp_l.append(tp[0]), dt_l.append(dt), pos_l.append(pos)
+        Rp, tp = np.stack(Rp_l), np.stack(tp_l)
+        sr, st = _sigmas(np.array(dt_l), cfg)
+        solve_at(np.array(pos_l), Rp, tp, Prediction(Rp, tp, sr, st), cfg.chain_iters)
+        for d, pos in todo:
+            if hist[d] is None:
+                hist[d] = []
+            hist[d].append(pos)
+
+    # 2. bisection fill-in between solved frames
+    while not solved.all():
+        s = np.flatnonzero(solved)
+        if not solved[0] or not solved[-1]:  # cannot happen: keys include both ends
+            raise RuntimeError("tracker left an end frame unsolved")
+        a, b = s[:-1], s[1:]
+        gap = (b - a) >= 2
+        a, b = a[gap], b[gap]
+        mid = (a + b) // 2
+        ta, tb, tm = times[vidx[a]], times[vidx[b]], times[vidx[mid]]
+        frac = (tm - ta) / np.where(tb > ta, tb - ta, 1.0)
+        Ri = interpolate_rotmats(R_v[a], R_v[b], np.broadcast_to(frac[:, None], (len(a), J)))
+        ti = t_v[a] + (t_v[b] - t_v[a]) * frac[:, None]
+        sr, st = _sigmas(np.minimum(tm - ta, tb - tm), cfg)
+        # wide gaps (few frames, rough interpolation) get the key-frame iterations, the last levels fewer
+        iters = cfg.chain_iters if np.median(b - a) > 4 else cfg.level_iters
+        solve_at(mid, Ri, ti, Prediction(Ri, ti, sr, st), iters)
+
+    # 3. refinement sweeps with both neighbours fixed (Jacobi)
+    for _ in range(cfg.refine_iters):
+        if n < 3:
+            break
+        p = np.arange(1, n - 1)
+        ta, tb, tm = times[vidx[p - 1]], times[vidx[p + 1]], times[vidx[p]]
+        frac = (tm - ta) / np.where(tb > ta, tb - ta, 1.0)
+        Ri = interpolate_rotmats(R_v[p - 1], R_v[p + 1], np.broadcast_to(frac[:, None], (len(p), J)))
+        ti = t_v[p - 1] + (t_v[p + 1] - t_v[p - 1]) * frac[:, None]
+        sr, st = _sigmas(np.minimum(tm - ta, tb - tm), cfg)
+        solve_at(p, R_v[p], t_v[p], Prediction(Ri, ti, sr, st), 1)
+
+    R_out[vidx], t_out[vidx] = R_v, t_v
+    return TrackResult(R_out, t_out, valid)
