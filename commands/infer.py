@@ -1,13 +1,35 @@
 """`sportscap infer`: Run a trained network on a video or images: per-frame SMPL parameters, 2D joints, overlay."""
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated, Optional
+
 import typer
 
-from commands._common import group
+from commands._common import RegistryOption
 
 HELP = "Run a trained network on a video or images."
-app = group(HELP)
+
+
+def infer(
+    source: Annotated[Path, typer.Argument(help="A video file, an image, or a folder of images.")],
+    run: Annotated[Path, typer.Option("--run", help="Training run folder (from 'sportscap train').")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder: smpl.npz and overlay.mp4.")],
+    submotion: Annotated[str, typer.Option(help="'auto' (the classifier decides) or a sub-motion name.")] = "auto",
+    checkpoint: Annotated[str, typer.Option(help="best or last.")] = "best",
+    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    prior: Annotated[Optional[str], typer.Option("--prior", help="Refuse unless the run was trained with this prior.")] = None,
+    no_overlay: Annotated[bool, typer.Option("--no-overlay", help="Skip the overlay video.")] = False,
+    registry: RegistryOption = None,
+) -> None:
+    """Run a trained network on a video or images."""
+    from trainer import infer as run_inference
+
+    res = run_inference(source, run, out, submotion=submotion, device=device, checkpoint=checkpoint, prior=prior,
+                        registry=None if registry is None else str(registry), overlay=not no_overlay)
+    typer.echo(f"{res.frames} frames -> {res.npz}" + (f", {res.overlay}" if res.overlay else ""))
+    typer.echo("sub-motions: " + ", ".join(f"{k} {v}" for k, v in res.submotions.items() if v))
 
 
 def register(root: typer.Typer, name: str) -> None:
-    root.add_typer(app, name=name, help=HELP)
+    root.command(name, help=HELP)(infer)

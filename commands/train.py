@@ -1,13 +1,87 @@
-"""`sportscap train`: Train the monocular motion embedding network against a prior from the registry."""
+"""`sportscap train` (train the motion embedding network on a prior) and `sportscap train-synth` (render a
+synthetic paired dataset from a prior's sub-motion spaces)."""
 from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
 
 import typer
 
-from commands._common import group
+from commands._common import BodyModelOption, RegistryOption
 
 HELP = "Train the motion embedding network on a prior."
-app = group(HELP)
+SYNTH_HELP = "Render a synthetic paired dataset from a prior."
+
+PriorOption = Annotated[str, typer.Option("--prior", help="Prior: name@version, name@latest, an artifact .h5 or an SMES .json.")]
+
+
+def train(
+    prior: PriorOption,
+    data: Annotated[Path, typer.Option("--data", help="Paired dataset folder (pairs.h5).")],
+    out: Annotated[Path, typer.Option("--out", help="Run folder; an existing run there is resumed.")],
+    epochs: Annotated[int, typer.Option(help="Epochs over the training frames.")] = 10,
+    batch_size: Annotated[int, typer.Option("--batch-size", help="Frames per step.")] = 32,
+    lr: Annotated[float, typer.Option("--lr", help="Adam learning rate.")] = 1e-3,
+    backbone: Annotated[str, typer.Option(help="resnet18, resnet34, resnet50, resnet101 or resnet152.")] = "resnet18",
+    width: Annotated[int, typer.Option(help="ResNet stem channels (64 = the standard ResNets).")] = 64,
+    device: Annotated[str, typer.Option(help="cpu or cuda (cuda trains the encoder in bfloat16 autocast).")] = "cpu",
+    seed: Annotated[int, typer.Option(help="Seed of initialisation, data order and augmentation.")] = 0,
+    no_prior_loss: Annotated[bool, typer.Option("--no-prior-loss", help="Ablation: regress pose parameters directly, no L_prior.")] = False,
+    space: Annotated[str, typer.Option(help="per-submotion (one space per class) or general (one space for all).")] = "per-submotion",
+    prior_target: Annotated[str, typer.Option("--prior-target", help="alpha_bar of L_prior: mean (paper) or gt.")] = "mean",
+    no_augment: Annotated[bool, typer.Option("--no-augment", help="Turn off rotation/scale/flip augmentation.")] = False,
+    w_prior: Annotated[float, typer.Option("--w-prior", help="Weight of L_prior.")] = 1.0,
+    w_data: Annotated[float, typer.Option("--w-data", help="Weight of L_data.")] = 10.0,
+    w_smpl: Annotated[float, typer.Option("--w-smpl", help="Weight of L_smpl.")] = 2.0,
+    w_cls: Annotated[float, typer.Option("--w-cls", help="Weight of the sub-motion cross-entropy.")] = 1.0,
+    val_every: Annotated[int, typer.Option("--val-every", help="Validate every N epochs.")] = 1,
+    body_model: BodyModelOption = "default",
+    registry: RegistryOption = None,
+) -> None:
+    """Train the motion embedding network on a prior."""
+    import json
+
+    from trainer import LossWeights, TrainConfig
+    from trainer import train as run_training
+
+    cfg = TrainConfig(prior=prior, data=str(data), out=str(out), epochs=epochs, batch_size=batch_size, lr=lr,
+                      backbone=backbone, width=width, device=device, seed=seed, no_prior_loss=no_prior_loss,
+                      space=space, prior_target=prior_target, augment=not no_augment,
+                      weights=LossWeights(prior=w_prior, data=w_data, smpl=w_smpl, cls=w_cls), val_every=val_every,
+                      body_model=body_model, registry=None if registry is None else str(registry))
+    res = run_training(cfg)
+    m, b = res.metrics, res.baseline
+    typer.echo(f"run {res.run}: {res.steps} steps, {res.seconds_per_step:.3f} s/step")
+    typer.echo(f"held-out PCK@0.3 {m.get('pck@0.3', float('nan')):.3f}  PCK@0.5 {m.get('pck@0.5', float('nan')):.3f}  "
+               f"(mean-pose baseline {b.get('pck@0.3', float('nan')):.3f} / {b.get('pck@0.5', float('nan')):.3f})")
+    for key in ("mpjpe_mm", "submotion_accuracy"):
+        if key in m:
+            typer.echo(f"{key} {m[key]:.3f}")
+    typer.echo(json.dumps({k: v for k, v in m.get("per_submotion", {}).items()}, sort_keys=True))
+
+
+def synth(
+    prior: PriorOption,
+    out: Annotated[Path, typer.Option("--out", help="Dataset folder to write (pairs.h5).")],
+    n: Annotated[int, typer.Option("--n", help="Number of images.")] = 3000,
+    size: Annotated[int, typer.Option("--size", help="Crop size in pixels (the paper uses 256).")] = 64,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    held_out: Annotated[float, typer.Option("--held-out", help="Share of frames marked held out.")] = 0.1,
+    body_model: BodyModelOption = "default",
+    registry: RegistryOption = None,
+) -> None:
+    """Render a synthetic paired dataset from a prior: images, 2D/3D joints, visibility, SMPL truth."""
+    import priors
+    from body import load_body_model
+    from trainer import SynthConfig, make_synthetic, write_pairs
+
+    space = priors.load(prior, registry=registry)
+    model = load_body_model(body_model)
+    data = make_synthetic(space, model, SynthConfig(n=n, size=size, seed=seed, held_out=held_out))
+    path = write_pairs(out, data)
+    typer.echo(f"wrote {len(data)} pairs ({size}x{size}, sub-motions: {', '.join(data.submotions)}) to {path}")
 
 
 def register(root: typer.Typer, name: str) -> None:
-    root.add_typer(app, name=name, help=HELP)
+    root.command(name, help=HELP)(train)
+    root.command(f"{name}-synth", help=SYNTH_HELP)(synth)

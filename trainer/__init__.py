@@ -1,3 +1,36 @@
-"""The monocular motion embedding network: data, model, losses, training and inference."""
+"""The monocular motion embedding network (SportsCap Sec. 4.1/4.3): data, model, losses, training, inference.
 
-__all__: list[str] = []
+Public API: `train(TrainConfig)`, `infer(source, run, out)`, `make_synthetic(space, body_model, SynthConfig)`,
+`read_pairs` / `write_pairs` (the sportscap-pairs dataset format), `MotionEmbeddingNet`, `PriorTables`,
+the losses and metrics. Torch-dependent names are imported on first use, so `import trainer` stays light.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from trainer.errors import CheckpointMismatchError, DatasetFormatError, TrainerError
+
+_LAZY = {
+    "TrainConfig": "trainer.train", "TrainResult": "trainer.train", "train": "trainer.train",
+    "InferResult": "trainer.infer", "infer": "trainer.infer", "read_frames": "trainer.infer",
+    "SynthConfig": "trainer.synthetic", "make_synthetic": "trainer.synthetic",
+    "PairedData": "trainer.dataset", "read_pairs": "trainer.dataset", "write_pairs": "trainer.dataset",
+    "MotionEmbeddingNet": "trainer.model", "Prediction": "trainer.model",
+    "ResNet": "trainer.resnet", "make_resnet": "trainer.resnet", "BACKBONES": "trainer.resnet",
+    "PriorTables": "trainer.prior",
+    "LossWeights": "trainer.losses", "total_loss": "trainer.losses",
+    "evaluate": "trainer.metrics", "pck": "trainer.metrics",
+    "AugmentConfig": "trainer.augment", "augment_batch": "trainer.augment",
+    "load_checkpoint": "trainer.checkpoint",
+}
+
+__all__ = ["CheckpointMismatchError", "DatasetFormatError", "TrainerError", *_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'trainer' has no attribute {name!r}")

@@ -1,0 +1,215 @@
+"""Synthetic paired data: the body model rendered off-screen in poses sampled from a prior's sub-motion spaces.
+
+For each sample: a sub-motion class (uniform), a pose from that class's space (`space.sample`), random
+shape, a random view (yaw all round, pitch +-30 deg, distance 5-7 m) applied as the root orientation in the
+camera frame, random mesh colour, light and background (flat colour + noise). The camera is a pinhole at
+(0, 0, D) looking down -Z (x right, y up), vertical field of view 30 deg; 2D joints are the exact pinhole
+projections of the SMPL joints mapped to BODY_25. Visibility compares each joint's depth with the rendered
+depth buffer at its pixel: a joint more than `occlusion_tol` metres behind the visible surface is
+"labeled but not visible" (1), else visible (2); joints SMPL cannot give are "not labeled" (0).
+Crops: a square around the projected mesh (15 % margin), resized to `size` x `size`.
+Body forward runs vectorized over chunks of samples; rendering is one reused plotter, one image at a time.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from trainer.dataset import PairedData
+from trainer.errors import UserInputError
+from trainer.prior import GENERAL
+from trainer.skeleton import BODY25_FROM_SMPL, BODY25_LABELED
+
+__all__ = ["SynthConfig", "make_synthetic"]
+
+log = logging.getLogger(__name__)
+_FOV_DEG = 30.0
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """n samples of size x size pixels. Angles in degrees, distances in metres."""
+
+    n: int = 3000
+    size: int = 64
+    seed: int = 0
+    yaw_range: float = 180.0
+    pitch_range: float = 30.0
+    distance: tuple[float, float] = (5.0, 7.0)
+    beta_std: float = 0.8
+    occlusion_tol: float = 0.2
+    held_out: float = 0.1
+
+    def check(self) -> "SynthConfig":
+        if self.n < 1:
+            raise UserInputError(f"--n must be at least 1, got {self.n}")
+        if not 16 <= self.size <= 1024:
+            raise UserInputError(f"--size must lie in 16..1024 pixels, got {self.size}")
+        if not 0.0 <= self.held_out < 1.0:
+            raise UserInputError(f"held-out fraction must lie in [0, 1), got {self.held_out}")
+        return self
+
+
+def _classes(space) -> list[str]:
+    return [str(s) for s in space.submotions if s != GENERAL] or [GENERAL]
+
+
+def _sample_poses(space, classes: list[str], labels: np.ndarray, seed: int) -> np.ndarray:
+    """(N, 72) SMPL poses (root = identity unless the space models it) for the class labels (N,)."""
+    n = len(labels)
+    poses = np.zeros((n, 72), np.float64)
+    rep = str(space.representation)
+    for i, name in enumerate(classes):
+        idx = np.flatnonzero(labels == i)
+        if len(idx) == 0:
+            continue
+        theta = np.asarray(space.sample(name, len(idx), seed=seed + 7919 * i), np.float64).reshape(len(idx), -1)
+        if rep == "smpl_full":
+            poses[idx] = theta
+        else:
+            poses[idx, 3:] = theta
+    return poses
+
+
+def _view_rotations(rng: np.random.Generator, n: int, cfg: SynthConfig):
+    from scipy.spatial.transform import Rotation
+
+    yaw = rng.uniform(-cfg.yaw_range, cfg.yaw_range, n)
+    pitch = rng.uniform(-cfg.pitch_range, cfg.pitch_range, n)
+    return Rotation.from_euler("xy", np.stack([pitch, yaw], 1), degrees=True)  # pitch after yaw (extrinsic)
+
+
+def _posed_bodies(body_model, poses: np.ndarray, betas: np.ndarray, chunk: int = 256):
+    """Vectorized forward in chunks: vertices (N, V, 3) float32 and joints (N, 24, 3), pelvis at the origin."""
+    import torch
+
+    verts, joints = [], []
+    with torch.no_grad():
+        for s in range(0, len(poses), chunk):
+            p = torch.as_tensor(poses[s:s + chunk], dtype=body_model.dtype).reshape(-1, 24, 3)
+            b = torch.as_tensor(betas[s:s + chunk], dtype=body_model.dtype)
+            out = body_model(p, b)
+            pelvis = out.joints[:, :1]
+            verts.append((out.vertices - pelvis).float().numpy())
+            joints.append((out.joints - pelvis).float().numpy())
+    return np.concatenate(verts), np.concatenate(joints)
+
+
+class _Scene:
+    """One reused pyvista plotter: RGB + depth of a mesh seen from (0, 0, D) down -Z."""
+
+    def __init__(self, faces: np.ndarray, vertices: np.ndarray, res: int):
+        from body.render import ensure_offscreen
+
+        ensure_offscreen()
+        import pyvista as pv
+
+        self.pv = pv
+        f = np.asarray(faces, np.int64)
+        cells = np.hstack([np.full((len(f), 1), 3, np.int64), f]).ravel()
+        self.mesh = pv.PolyData(vertices.astype(np.float32), cells)
+        self.plotter = pv.Plotter(off_screen=True, window_size=[res, res])
+        self.actor = self.plotter.add_mesh(self.mesh, color="tan", smooth_shading=True)
+        self.plotter.set_background("black")
+        self.plotter.camera.view_angle = _FOV_DEG
+        self.res = res
+
+    def render(self, vertices, distance, colour, light_pos, intensity, ambient):
+        p = self.plotter
+        self.mesh.points = vertices
+        self.actor.prop.color = colour
+        self.actor.prop.ambient = ambient
+        p.remove_all_lights()
+        p.add_light(self.pv.Light(position=tuple(light_pos), focal_point=(0, 0, 0), intensity=intensity))
+        p.camera_position = [(0.0, 0.0, distance), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0)]
+        p.camera.view_angle = _FOV_DEG
+        p.reset_camera_clipping_range()
+        p.render()
+        rgb = np.asarray(p.screenshot(return_img=True))[..., :3]
+        depth = np.asarray(p.get_image_depth(fill_value=np.nan))  # -(distance along the view axis)
+        return rgb, depth
+
+    def close(self):
+        self.plotter.close()
+
+
+def _project(points: np.ndarray, distance: np.ndarray, res: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pinhole projection. points: (N, P, 3) camera frame; distance: (N,) -> pixels (N, P, 2), depth (N, P)."""
+    f = 0.5 * res / np.tan(np.radians(_FOV_DEG) / 2)
+    depth = distance[:, None] - points[..., 2]
+    uv = np.stack([0.5 * res + f * points[..., 0] / depth, 0.5 * res - f * points[..., 1] / depth], -1)
+    return uv, depth
+
+
+def make_synthetic(space, body_model, cfg: SynthConfig = SynthConfig(),
+                   progress: Callable[[int, int], None] | None = None) -> PairedData:
+    """Render `cfg.n` synthetic pairs from `space` (a priors.EmbeddingSpace) and `body_model` (body.BodyModel)."""
+    import cv2
+    from scipy.spatial.transform import Rotation
+
+    cfg.check()
+    rng = np.random.default_rng(cfg.seed)
+    classes = _classes(space)
+    n, size, res = cfg.n, cfg.size, 2 * cfg.size
+    labels = rng.integers(0, len(classes), n)
+    poses = _sample_poses(space, classes, labels, cfg.seed)
+    view = _view_rotations(rng, n, cfg)
+    poses[:, :3] = (view * Rotation.from_rotvec(poses[:, :3])).as_rotvec()   # root in the camera frame
+    S = min(int(body_model.num_betas), 10)
+    betas = (rng.normal(0.0, cfg.beta_std, (n, S))).astype(np.float32)
+    distance = rng.uniform(*cfg.distance, n)
+    offset = np.concatenate([rng.uniform(-0.3, 0.3, (n, 2)), np.zeros((n, 1))], 1)
+
+    verts, joints = _posed_bodies(body_model, poses, betas)
+    verts += offset[:, None].astype(np.float32)
+    joints += offset[:, None].astype(np.float32)
+    j25 = np.einsum("bs,nsk->nbk", BODY25_FROM_SMPL, joints)
+    uv25, jdepth = _project(j25, distance, res)
+
+    images = np.empty((n, size, size, 3), np.uint8)
+    joints2d = np.empty((n, 25, 2), np.float32)
+    vis = np.zeros((n, 25), np.uint8)
+    bbox = np.empty((n, 4), np.float32)
+    scene = _Scene(body_model.faces.cpu().numpy() if hasattr(body_model.faces, "cpu") else body_model.faces,
+                   verts[0], res)
+    try:
+        for i in range(n):
+            colour = rng.uniform(0.25, 0.95, 3)
+            light = rng.normal(0.0, 1.0, 3) * np.array([4.0, 4.0, 1.0]) + np.array([0.0, 2.0, 8.0])
+            rgb, depth = scene.render(verts[i], distance[i], colour, light, rng.uniform(0.6, 1.2), rng.uniform(0.1, 0.4))
+            fg = np.isfinite(depth)
+            bg = rng.uniform(0, 255, 3) + rng.normal(0, rng.uniform(0, 30), (res, res, 3))
+            frame = np.where(fg[..., None], rgb, np.clip(bg, 0, 255)).astype(np.uint8)
+            # visibility from the depth buffer at each joint's pixel
+            px = np.clip(np.floor(uv25[i]).astype(int), 0, res - 1)
+            surface = -depth[px[:, 1], px[:, 0]]
+            hidden = np.isfinite(surface) & (jdepth[i] - surface > cfg.occlusion_tol)
+            vis[i] = np.where(BODY25_LABELED, np.where(hidden, 1, 2), 0)
+            # square crop around the silhouette
+            ys, xs = np.nonzero(fg)
+            if len(xs) == 0:
+                xs, ys = np.array([res // 2]), np.array([res // 2])
+            cx, cy = 0.5 * (xs.min() + xs.max() + 1), 0.5 * (ys.min() + ys.max() + 1)
+            side = 1.15 * max(xs.max() + 1 - xs.min(), ys.max() + 1 - ys.min(), 8)
+            x0, y0 = cx - side / 2, cy - side / 2
+            k = size / side
+            A = np.array([[k, 0, -k * x0], [0, k, -k * y0]])
+            images[i] = cv2.warpAffine(frame, A, (size, size), flags=cv2.INTER_AREA, borderMode=cv2.BORDER_REPLICATE)
+            joints2d[i] = (uv25[i] - [x0, y0]) * k
+            bbox[i] = (x0, y0, side, side)
+            if progress is not None:
+                progress(i + 1, n)
+    finally:
+        scene.close()
+    split = np.zeros(n, np.uint8)
+    split[rng.permutation(n)[: int(round(cfg.held_out * n))]] = 1
+    meta = {"generator": "trainer.synthetic", "seed": cfg.seed, "n": n, "size": size, "fov_deg": _FOV_DEG,
+            "render_resolution": res, "prior": f"{space.name}@{space.version}", "prior_digest": str(space.digest),
+            "body_model_id": str(body_model.model_id), "body_model_digest": str(body_model.digest),
+            "occlusion_tol_m": cfg.occlusion_tol}
+    return PairedData(images=images, joints2d=joints2d, visibility=vis, bbox=bbox, submotion=labels.astype(np.int16),
+                      submotions=tuple(classes), poses=poses.astype(np.float32), betas=betas,
+                      joints3d=joints.astype(np.float32), split=split, source="synthetic", meta=meta)
