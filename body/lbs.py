@@ -146,10 +146,13 @@ def skin_vertices(weights: Tensor, world_rotmats: Tensor, world_joints: Tensor, 
     Joint j moves a rest point x to world_R[j] (x - rest[j]) + world_t[j]; vertices blend these affinely.
     """
     offset = world_joints - (world_rotmats @ rest[..., None])[..., 0]           # (B, J, 3)
-    A = torch.cat([world_rotmats.flatten(2), offset], dim=-1)                    # (B, J, 12)
+    # Columns of R first (R^T flattened), so that blended column k multiplies coordinate k below.
+    A = torch.cat([world_rotmats.transpose(-1, -2).flatten(2), offset], dim=-1)  # (B, J, 12)
     T = torch.einsum("nj,bjc->bnc", weights, A)                                  # (B, N, 12)
-    R = T[..., :9].unflatten(-1, (3, 3))                                         # (B, N, 3, 3)
-    return (R * vertices[..., None, :]).sum(-1) + T[..., 9:]  # elementwise: faster than N tiny matmuls
+    # R v + o as three fused multiply-adds on (B, N, 3): no (B, N, 3, 3) temporary.
+    out = torch.addcmul(T[..., 9:], T[..., 0:3], vertices[..., 0:1])
+    out = torch.addcmul(out, T[..., 3:6], vertices[..., 1:2])
+    return torch.addcmul(out, T[..., 6:9], vertices[..., 2:3])
 
 
 def lbs(poses: Tensor, betas: Tensor, trans: Tensor, v_template: Tensor, shapedirs: Tensor,

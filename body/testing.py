@@ -59,8 +59,6 @@ _RADIUS = np.array([0.0, 0.08, 0.08, 0.14, 0.07, 0.07, 0.13, 0.05, 0.05, 0.14, 0
 # Leaf end pieces: (owner joint, offset from the joint in m, radius in m).
 _LEAVES = ((15, (0.0, 0.17, 0.0), 0.09), (22, (0.08, 0.0, 0.0), 0.03), (23, (-0.08, 0.0, 0.0), 0.03),
            (10, (0.0, 0.0, 0.08), 0.035), (11, (0.0, 0.0, 0.08), 0.035))
-_RINGS = (0.0, 0.5, 1.0)   # ring positions along each segment
-_AROUND = 8                # vertices per ring
 
 
 def _segments() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -82,19 +80,26 @@ def _point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) ->
     return np.linalg.norm(points[:, None] - closest, axis=-1)
 
 
-def make_toy_smpl_arrays(num_betas: int = 4, with_posedirs: bool = True, seed: int = 0) -> SMPLArrays:
-    """Build the toy model (validated). Deterministic for a given (num_betas, with_posedirs, seed)."""
+def make_toy_smpl_arrays(num_betas: int = 4, with_posedirs: bool = True, seed: int = 0, *, rings: int = 3,
+                         around: int = 8) -> SMPLArrays:
+    """Build the toy model (validated). Deterministic for given arguments.
+
+    rings (>= 2) / around (>= 3): vertices along / around each bone tube; the defaults give 672 vertices,
+    rings=11, around=22 gives 6,776 (about SMPL's 6,890) for benchmarks.
+    """
+    if rings < 2 or around < 3:
+        raise ValueError(f"rings must be >= 2 and around >= 3, got {rings}, {around}")
     rng = np.random.default_rng(seed)
     a, b, radius, owner = _segments()
-    n_seg, n_ring = len(a), len(_RINGS)
+    n_seg, n_ring = len(a), rings
     axis = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
     helper = np.where(np.abs(axis[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]])
     u = np.cross(axis, helper)
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     w = np.cross(axis, u)                                      # u x w = axis: faces wind outward
-    theta = 2 * np.pi * np.arange(_AROUND) / _AROUND
+    theta = 2 * np.pi * np.arange(around) / around
     radial = np.cos(theta)[None, :, None] * u[:, None] + np.sin(theta)[None, :, None] * w[:, None]  # (N,A,3)
-    t = np.array(_RINGS)
+    t = np.linspace(0.0, 1.0, rings)                                                             # ring positions
     centres = a[:, None] + t[None, :, None] * (b - a)[:, None]                                   # (N,R,3)
     verts = centres[:, :, None] + radius[:, None, None, None] * radial[:, None]                  # (N,R,A,3)
     v_template = verts.reshape(-1, 3)
@@ -102,7 +107,7 @@ def make_toy_smpl_arrays(num_betas: int = 4, with_posedirs: bool = True, seed: i
     V = v_template.shape[0]
 
     # Faces: quads between consecutive rings, two triangles each, counter-clockwise seen from outside.
-    idx = np.arange(V).reshape(n_seg, n_ring, _AROUND)
+    idx = np.arange(V).reshape(n_seg, n_ring, around)
     i0, i1 = idx[:, :-1], idx[:, 1:]
     k0, k1 = i0, np.roll(i0, -1, axis=2)
     l0, l1 = i1, np.roll(i1, -1, axis=2)
@@ -122,9 +127,9 @@ def make_toy_smpl_arrays(num_betas: int = 4, with_posedirs: bool = True, seed: i
 
     # Joint regressor: the mean of the ring centred on each joint (t = 1 of its own bone; t = 0 for the root).
     J_regressor = np.zeros((24, V))
-    J_regressor[0, idx[2, 0]] = 1.0 / _AROUND      # segment 2 is pelvis -> spine1 (child index 3)
+    J_regressor[0, idx[2, 0]] = 1.0 / around      # segment 2 is pelvis -> spine1 (child index 3)
     for c in range(1, 24):
-        J_regressor[c, idx[c - 1, n_ring - 1]] = 1.0 / _AROUND
+        J_regressor[c, idx[c - 1, n_ring - 1]] = 1.0 / around
 
     # Shape blend shapes (V, 3, S): height, girth, arm length, then smooth random fields.
     shapedirs = np.zeros((V, 3, num_betas))

@@ -112,3 +112,18 @@ def test_to_dtype_moves_every_buffer(arrays):
     assert m.dtype == torch.float64 and m.joint_shapedirs.dtype == torch.float64 and m.faces.dtype == torch.int64
     out = m(*inputs(1, torch.float64))
     assert out.vertices.dtype == torch.float64
+
+
+def test_default_model_subset_matches_full_forward():
+    from body.loaders import DEFAULT_MODEL_PATH, load_body_model
+
+    if not DEFAULT_MODEL_PATH.is_file():
+        pytest.skip("built-in default body model not generated yet")
+    m = load_body_model("default", dtype=torch.float32)
+    ids = np.random.default_rng(0).choice(m.num_vertices, size=50, replace=False)
+    g = torch.Generator().manual_seed(2)
+    poses, betas = 0.5 * torch.randn(4, 24, 3, generator=g), torch.randn(4, m.num_betas, generator=g)
+    trans = torch.randn(4, 3, generator=g)
+    full, part = m(poses, betas, trans), m.subset(ids)(poses, betas, trans)
+    assert (full.vertices[:, ids] - part.vertices).abs().max() < 1e-6
+    assert 1.6 < float(m.height()) < 1.9
