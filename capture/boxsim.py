@@ -1,7 +1,7 @@
 """A simulated sync/trigger box: protocol v1 on a pseudo-terminal, with clock drift and injectable faults.
 
 `BoxCore` is the box's firmware as a pure state machine (lines in, lines out, time passed in); `PtyBox`
-serves it on a pty from a thread. The host opens `PtyBox.port` (a symlink to the current pty slave, the
+serves it on a pty from a child process (`serve_forever` in the current one). The host opens `PtyBox.port` (a symlink to the current pty slave, the
 way `/dev/serial/by-id/...` names a USB adapter) with pyserial. A simulated disconnect closes the pty
 master (the host's reads fail), waits, then makes a fresh pty and re-points the symlink; the box keeps
 counting pulses meanwhile, as a real box with a pulled cable does.
@@ -12,9 +12,14 @@ regular in device time (`1 / rate_hz`), so in host time they come every `1 / (ra
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import json
 import logging
 import os
 import select
+import signal
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -154,37 +159,33 @@ class BoxCore:
         return out, fired
 
 
-class PtyBox:
-    """Serve a `BoxCore` on a pseudo-terminal from a daemon thread. Use as a context manager.
+@dataclass(frozen=True)
+class BoxParams:
+    rate_hz: float = 120.0
+    drift_ppm: float = 0.0
+    offset_s: float = 1000.0
+    t0: float = 0.0
+    faults: FaultPlan = FaultPlan()
 
-    `port` is a stable path (a symlink to the live pty slave) to hand to pyserial / the driver.
-    """
 
-    def __init__(self, *, rate_hz: float = 120.0, drift_ppm: float = 0.0, offset_s: float = 1000.0,
-                 faults: FaultPlan = FaultPlan(), link: str | Path | None = None, clock=time.monotonic):
-        self._clock = clock
-        self.core = BoxCore(rate_hz=rate_hz, drift_ppm=drift_ppm, offset_s=offset_s, t0=clock(), faults=faults)
-        self._tmpdir = None
-        if link is None:
-            self._tmpdir = tempfile.TemporaryDirectory(prefix="sportscap-box-")
-            link = Path(self._tmpdir.name) / "box"
-        self.port = str(link)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._master = -1
-        self._slave = -1
-        self.disconnects: list[tuple[float, float]] = []  # (host time down, host time up)
-        self.pulse_host_times: list[float] = []            # ground truth: host time of every pulse fired
+class _PtyServer:
+    """The serving loop: owns the pty pair and the `BoxCore`; reports facts through `report(kind, *values)`."""
 
-    # -- pty plumbing -------------------------------------------------------------------------------
+    def __init__(self, params: BoxParams, link: str, report):
+        self.core = BoxCore(rate_hz=params.rate_hz, drift_ppm=params.drift_ppm, offset_s=params.offset_s,
+                            t0=params.t0, faults=params.faults)
+        self.link = link
+        self.report = report
+        self._master = self._slave = -1
+
     def _open_pty(self) -> None:
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)  # no echo, no CR/LF translation: the host sees bytes as sent
-        tmp = self.port + ".new"
+        tmp = self.link + ".new"
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         os.symlink(os.ttyname(self._slave), tmp)
-        os.replace(tmp, self.port)
+        os.replace(tmp, self.link)  # re-pointed atomically: the host never sees a missing name mid-swap
 
     def _close_pty(self) -> None:
         for fd in (self._master, self._slave):
@@ -197,25 +198,134 @@ class PtyBox:
         for line in lines:
             try:
                 os.write(self._master, line)
-            except OSError as exc:  # nobody attached and the buffer is full: the line is lost, as on a wire
+            except OSError as exc:  # buffer full with nobody reading: the line is lost, as on a wire
                 log.debug("box sim write failed: %s", exc)
 
-    # -- lifecycle ----------------------------------------------------------------------------------
-    def start(self) -> "PtyBox":
+    def serve(self, should_stop) -> None:
         self._open_pty()
-        self._thread = threading.Thread(target=self._run, name="boxsim", daemon=True)
-        self._thread.start()
+        self.report("ready", self.link)
+        buf = b""
+        plan = self.core.faults
+        self._send(self.core.boot(time.monotonic()))
+        try:
+            while not should_stop():
+                now = time.monotonic()
+                due = self.core.next_pulse_host_time()
+                wait = 0.05 if due is None else min(0.05, max(0.0, due - now))
+                ready, _, _ = select.select([self._master], [], [], wait)
+                if ready:
+                    try:
+                        buf += os.read(self._master, 4096)
+                    except OSError:
+                        pass
+                    while b"\n" in buf:
+                        line, buf = buf.split(b"\n", 1)
+                        was = self.core.state
+                        self._send(self.core.handle(line, time.monotonic()))
+                        if was != "RUNNING" and self.core.state == "RUNNING":
+                            self.report("start", self.core.start_device_s)
+                lines, fired = self.core.tick(time.monotonic())
+                self._send(lines)
+                if plan.disconnect_at_pulse is not None and plan.disconnect_at_pulse in fired:
+                    self._disconnect(plan.disconnect_for_s, should_stop)
+                    buf = b""
+        finally:
+            self._close_pty()
+
+    def _disconnect(self, seconds: float, should_stop) -> None:
+        """Pull the cable: drop the pty, keep the box counting, come back on a new pty."""
+        down = time.monotonic()
+        self._close_pty()
+        end = down + seconds
+        while not should_stop() and time.monotonic() < end:
+            self.core.tick(time.monotonic())  # pulses fire, their lines are lost
+            time.sleep(0.002)
+        self._open_pty()
+        self.report("disconnect", down, time.monotonic())
+
+
+class PtyBox:
+    """Serve a `BoxCore` on a pseudo-terminal from a child process. Use as a context manager.
+
+    A separate process, like a real box: in-process, the GIL would add milliseconds of wandering latency
+    between the box and the driver's reader thread, which is not what a lab sees. The child is
+    `python -m capture.boxsim PARAMS_JSON LINK`; it reports facts as JSON lines on its stdout and stops on
+    SIGTERM. `port` is a stable path (a symlink to the live pty slave) to hand to pyserial / the driver.
+    Ground truth for tests: `device_time(host_s)`, `start_device_s` (box time of the last START),
+    `disconnects` [(host time down, host time up)].
+    """
+
+    def __init__(self, *, rate_hz: float = 120.0, drift_ppm: float = 0.0, offset_s: float = 1000.0,
+                 faults: FaultPlan = FaultPlan(), link: str | Path | None = None):
+        self.params = BoxParams(rate_hz, drift_ppm, offset_s, time.monotonic(), faults)
+        self._truth = BoxCore(rate_hz=rate_hz, drift_ppm=drift_ppm, offset_s=offset_s, t0=self.params.t0)
+        self._tmpdir = None
+        if link is None:
+            self._tmpdir = tempfile.TemporaryDirectory(prefix="sportscap-box-")
+            link = Path(self._tmpdir.name) / "box"
+        self.port = str(link)
+        self._proc: subprocess.Popen | None = None
+        self._reports: list[list] = []
+        self._ready = threading.Event()
+        self._reader: threading.Thread | None = None
+
+    def start(self, timeout_s: float = 20.0) -> "PtyBox":
+        p = self.params
+        blob = json.dumps({"rate_hz": p.rate_hz, "drift_ppm": p.drift_ppm, "offset_s": p.offset_s, "t0": p.t0,
+                           "faults": dataclasses.asdict(p.faults)})
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parents[1])
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self._proc = subprocess.Popen([sys.executable, "-m", "capture.boxsim", blob, self.port],
+                                      stdout=subprocess.PIPE, text=True, env=env)
+        self._reader = threading.Thread(target=self._collect, name="boxsim-reports", daemon=True)
+        self._reader.start()
+        if not self._ready.wait(timeout_s):
+            self.stop()
+            raise RuntimeError(f"box simulator did not report ready within {timeout_s} s")
         return self
 
+    def _collect(self) -> None:
+        for line in self._proc.stdout:
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            self._reports.append(rec)
+            if rec[0] == "ready":
+                self._ready.set()
+
+    @property
+    def disconnects(self) -> list[tuple[float, float]]:
+        return [(r[1], r[2]) for r in list(self._reports) if r[0] == "disconnect"]
+
+    @property
+    def start_device_s(self) -> float | None:
+        starts = [r[1] for r in list(self._reports) if r[0] == "start"]
+        return starts[-1] if starts else None
+
+    def device_time(self, host_s: float) -> float:
+        """Ground truth: the box's clock (s) at host monotonic time `host_s`."""
+        return self._truth.device_time(host_s)
+
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5)
-        self._close_pty()
+        if self._proc is not None:
+            if self._proc.poll() is None:
+                self._proc.send_signal(signal.SIGTERM)
+                try:
+                    self._proc.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    self._proc.kill()
+                    self._proc.wait(timeout=5)
+            if self._reader is not None:
+                self._reader.join(timeout=2)
+            self._proc.stdout.close()
+            self._proc = None
         with contextlib.suppress(FileNotFoundError):
             os.unlink(self.port)
         if self._tmpdir is not None:
             self._tmpdir.cleanup()
+            self._tmpdir = None
 
     def __enter__(self) -> "PtyBox":
         return self.start()
@@ -223,57 +333,29 @@ class PtyBox:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    def device_time(self, host_s: float) -> float:
-        return self.core.device_time(host_s)
 
-    def _run(self) -> None:
-        buf = b""
-        self._send(self.core.boot(self._clock()))
-        plan = self.core.faults
-        while not self._stop.is_set():
-            now = self._clock()
-            due = self.core.next_pulse_host_time()
-            wait = 0.05 if due is None else min(0.05, max(0.0, due - now))
-            try:
-                ready, _, _ = select.select([self._master], [], [], wait)
-            except (OSError, ValueError):
-                ready = []
-            if ready:
-                try:
-                    chunk = os.read(self._master, 4096)
-                except OSError:
-                    chunk = b""
-                buf += chunk
-                while b"\n" in buf:
-                    line, buf = buf.split(b"\n", 1)
-                    self._send(self.core.handle(line, self._clock()))
-            lines, fired = self.core.tick(self._clock())
-            self.pulse_host_times += [self.core.host_time(self.core.start_device_s + (n - 1) / self.core.rate_hz)
-                                      for n in fired]
-            self._send(lines)
-            if plan.disconnect_at_pulse is not None and plan.disconnect_at_pulse in fired:
-                self._disconnect(plan.disconnect_for_s)
-                buf = b""
-
-    def _disconnect(self, seconds: float) -> None:
-        """Pull the cable: drop the pty, keep the box counting, come back on a new pty."""
-        down = self._clock()
-        self._close_pty()
-        end = down + seconds
-        while not self._stop.is_set() and self._clock() < end:
-            _, fired = self.core.tick(self._clock())  # lines during the outage are lost
-            self.pulse_host_times += [self.core.host_time(self.core.start_device_s + (n - 1) / self.core.rate_hz)
-                                      for n in fired]
-            time.sleep(0.002)
-        self._open_pty()
-        self.disconnects.append((down, self._clock()))
+def serve_forever(params: BoxParams, link: str, should_stop, report=None) -> None:
+    """Serve a box on a pty at `link` in this process until `should_stop()` (for `capture simulate-box`)."""
+    _PtyServer(params, link, report or (lambda kind, *v: log.info("box sim: %s %s", kind, v))).serve(should_stop)
 
 
-def serve_forever(box: PtyBox, stop: threading.Event) -> None:
-    """Run `box` until `stop` is set (used by `sportscap capture simulate-box`)."""
-    with box:
-        while not stop.wait(0.2):
-            pass
+def _main(argv: list[str]) -> int:
+    """Child-process entry: `python -m capture.boxsim PARAMS_JSON LINK`; reports JSON lines, stops on SIGTERM."""
+    d = json.loads(argv[0])
+    params = BoxParams(d["rate_hz"], d["drift_ppm"], d["offset_s"], d["t0"], FaultPlan(**d["faults"]))
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+
+    def report(kind: str, *values: object) -> None:
+        print(json.dumps([kind, *values]), flush=True)
+
+    _PtyServer(params, argv[1], report).serve(stop.is_set)
+    return 0
 
 
-__all__ = ["BoxCore", "FaultPlan", "FIRMWARE", "PtyBox", "serve_forever"]
+__all__ = ["BoxCore", "BoxParams", "FaultPlan", "FIRMWARE", "PtyBox", "serve_forever"]
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))

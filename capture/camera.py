@@ -91,25 +91,33 @@ class DroppedFrames:
                 "nominal_interval_s": self.nominal_interval_s}
 
 
-def detect_dropped_frames(host_s: np.ndarray, fps: float | None = None, *, tolerance: float = 0.5) -> DroppedFrames:
-    """Frames missing between consecutive stamps.
+def detect_dropped_frames(host_s: np.ndarray, fps: float | None = None) -> DroppedFrames:
+    """Frames missing between stamps, robust to host stalls.
 
     host_s: (N,) float64 seconds, the grab time of each written frame (monotonic clock).
-    fps:    nominal rate; default: 1 / median interval. An interval of k nominal periods (within
-            `tolerance` of a period) means k - 1 frames were dropped there.
+    fps:    nominal rate; default: measured (median interval, refined by a line fit over the frames).
+
+    With period T, frame i "should" be at t0 + (i + dropped_before_i) T, so D_i = round((t_i - t0)/T) - i
+    counts drops so far, plus a transient excess while the host stalls and then catches up with a burst of
+    queued frames. Drops only accumulate, so the count is the running minimum of D taken from the end:
+    a stall followed by catch-up is not a drop; frames never delivered are.
     """
     t = np.asarray(host_s, dtype=np.float64)
     if t.size < 2:
         return DroppedFrames(0, (), 1.0 / fps if fps else float("nan"))
-    dt = np.diff(t)
-    nominal = 1.0 / fps if fps else float(np.median(dt))
-    if not nominal > 0:
-        raise AlignmentError(f"frame times do not increase (median interval {nominal} s)")
-    periods = dt / nominal
-    missing = np.where(periods > 1.0 + tolerance, np.rint(periods).astype(np.int64) - 1, 0)
-    missing = np.maximum(missing, (periods > 1.0 + tolerance).astype(np.int64))
-    idx = np.flatnonzero(missing)
-    return DroppedFrames(int(missing.sum()), tuple((int(i) + 1, int(missing[i])) for i in idx), nominal)
+    period = 1.0 / fps if fps else float(np.median(np.diff(t)))
+    if not period > 0:
+        raise AlignmentError(f"frame times do not increase (median interval {period} s)")
+    i = np.arange(t.size)
+    for _ in range(2 if fps is None else 1):
+        D = np.rint((t - t[0]) / period).astype(np.int64) - i
+        drops = np.minimum.accumulate(D[::-1])[::-1]
+        drops = np.maximum(drops - drops[0], 0)
+        if fps is None:  # measure the period over the whole run (a "30 fps" camera may run at 29.97)
+            period = float(np.polyfit(i + drops, t, 1)[0])
+    inc = np.diff(drops, prepend=0)
+    idx = np.flatnonzero(inc > 0)
+    return DroppedFrames(int(drops[-1]), tuple((int(k), int(inc[k])) for k in idx), period)
 
 
 @dataclass(frozen=True)

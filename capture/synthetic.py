@@ -103,9 +103,10 @@ def render_board_view(spec: BoardSpec, K: np.ndarray, dist: np.ndarray, image_si
 
 
 def random_board_poses(spec: BoardSpec, K: np.ndarray, image_size: tuple[int, int], n: int,
-                       rng: np.random.Generator, *, distance_m: tuple[float, float] = (0.5, 0.9),
-                       max_tilt_deg: float = 40.0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """`n` board poses (rvec, tvec) that keep the whole board in the image, tilted up to `max_tilt_deg`."""
+                       rng: np.random.Generator, *, distance_m: tuple[float, float] = (0.35, 0.8),
+                       max_tilt_deg: float = 40.0, min_in_view: float = 0.7) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`n` board poses (rvec, tvec), board -> camera, tilted up to `max_tilt_deg`, spread over the whole
+    image (corners and edges too, where distortion is largest) with >= `min_in_view` of the corners inside."""
     import cv2
 
     W, H = image_size
@@ -114,15 +115,17 @@ def random_board_poses(spec: BoardSpec, K: np.ndarray, image_size: tuple[int, in
     poses = []
     while len(poses) < n:
         tilt = np.deg2rad(rng.uniform(-max_tilt_deg, max_tilt_deg, 2))
-        spin = np.deg2rad(rng.uniform(-20, 20))
+        spin = np.deg2rad(rng.uniform(-25, 25))
         Rm = cv2.Rodrigues(np.array([tilt[0], tilt[1], 0.0]))[0] @ cv2.Rodrigues(np.array([0, 0, spin]))[0]
         z = rng.uniform(*distance_m)
-        off = np.array([rng.uniform(-0.25, 0.25) * z, rng.uniform(-0.18, 0.18) * z, z])
+        # Aim the board centre at a random pixel anywhere in the image.
+        u, v = rng.uniform(0.1, 0.9) * W, rng.uniform(0.1, 0.9) * H
+        off = np.array([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])
         tvec = off - Rm @ centre
         rvec = cv2.Rodrigues(Rm)[0].ravel()
         uv = cv2.projectPoints(P, rvec, tvec, K, np.zeros(5))[0].reshape(-1, 2)
-        margin = 0.04 * W
-        if uv[:, 0].min() > margin and uv[:, 0].max() < W - margin and uv[:, 1].min() > margin and uv[:, 1].max() < H - margin:
+        inside = (uv[:, 0] > 4) & (uv[:, 0] < W - 5) & (uv[:, 1] > 4) & (uv[:, 1] < H - 5)
+        if inside.mean() >= min_in_view:
             poses.append((rvec, tvec))
     return poses
 

@@ -54,9 +54,11 @@ def test_drift_disconnect_and_log_survive_a_pulled_cable(tmp_path):
     early = n[sync.pulse_host_s < down]
     assert np.array_equal(early, np.arange(1, early.size + 1))   # every pulse before the outage, in order
     assert n.max() == int(stop.get("n")) or n.max() >= int(stop.get("n")) - 1
-    # Drift: 100 ppm estimated within a few ppm over ~5 s of 120 Hz pulses on a loaded host.
+    # Drift: 100 ppm. Over only ~5 s the floor of the pty latency wanders by ~30 us on a loaded 2-core
+    # host, i.e. up to ~10 ppm; bench/capture_drift.py measures longer runs (the estimator itself is
+    # checked to < 1 ppm in test_clock.py).
     print(f"drift estimate {fit.drift_ppm:.2f} ppm (truth 100), offset error {truth_offset * 1e6:.0f} us")
-    assert abs(fit.drift_ppm - 100.0) < 8.0
+    assert abs(fit.drift_ppm - 100.0) < 15.0
     assert abs(truth_offset) < 2e-3
 
 

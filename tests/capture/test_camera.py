@@ -1,0 +1,90 @@
+"""Recording: video + per-frame stamps written safely; dropped frames detected from the stamps."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from capture.camera import OpenCVSource, detect_dropped_frames, load_stamps, record
+from capture.errors import CameraError
+from core.errors import MissingFileError, UserInputError
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class FakeCamera:
+    """A 30 fps camera whose driver loses the frames in `drop` (the clock still advances past them)."""
+
+    def __init__(self, clock: FakeClock, n: int, drop: set[int], size=(64, 48)):
+        self.fps, self.size, self.clock, self.n, self.drop, self.i = 30.0, size, clock, n, drop, 0
+
+    def read(self):
+        while self.i in self.drop:
+            self.i += 1
+            self.clock.t += 1 / 30
+        if self.i >= self.n:
+            return False, None
+        img = np.full((self.size[1], self.size[0], 3), (self.i * 7) % 256, np.uint8)
+        self.i += 1
+        self.clock.t += 1 / 30 + np.random.default_rng(self.i).normal(0, 1e-3)
+        return True, img
+
+    def release(self):
+        pass
+
+
+class FakeBox:
+    class P:
+        n, host_s, device_s = 17, 99.5, 1000.25
+
+    latest_pulse = P()
+    faults = [{"event": "disconnect"}]
+
+
+@pytest.mark.parametrize("codec", ["MJPG", "mp4v"])
+def test_record_writes_video_and_stamps_and_finds_dropped_frames(tmp_path, codec):
+    clock = FakeClock()
+    cam = FakeCamera(clock, 60, drop={10, 11, 40})
+    res = record(cam, tmp_path / "s", codec=codec, box=FakeBox(), clock=clock)
+    assert res.n_frames == 57
+    assert res.dropped.n_dropped == 3
+    assert res.dropped.gaps == ((10, 2), (38, 1))  # frame index (in the file) after each gap, frames lost
+    assert not list((tmp_path / "s").glob(".*")) and not (tmp_path / "s" / "frames.csv.partial").exists()
+    st = load_stamps(res.stamps)
+    assert st.frame.tolist() == list(range(57)) and (st.pulse_n == 17).all()
+    src = OpenCVSource(str(res.video))
+    count = 0
+    while src.read()[0]:
+        count += 1
+    src.release()
+    assert count == 57 and src.size == (64, 48)
+    with pytest.raises(CameraError, match="already recorded"):
+        record(FakeCamera(FakeClock(), 5, set()), tmp_path / "s", codec=codec, clock=clock)
+
+
+def test_detect_dropped_frames_oracle():
+    t = np.cumsum(np.r_[0, np.full(9, 0.01), 0.03, np.full(5, 0.01), 0.02])
+    d = detect_dropped_frames(t, 100.0)
+    assert d.n_dropped == 3 and d.gaps == ((10, 2), (16, 1))
+    assert detect_dropped_frames(t).n_dropped == 3  # nominal from the median interval
+    assert detect_dropped_frames(np.arange(5) / 30).n_dropped == 0
+
+
+def test_record_from_file_and_errors(tmp_path):
+    clock = FakeClock()
+    first = record(FakeCamera(clock, 12, set()), tmp_path / "a", clock=clock)
+    res = record(OpenCVSource(str(first.video)), tmp_path / "b", frames=5)
+    assert res.n_frames == 5
+    with pytest.raises(MissingFileError):
+        OpenCVSource(str(tmp_path / "missing.avi"))
+    bad = tmp_path / "bad.avi"
+    bad.write_bytes(b"not a video")
+    with pytest.raises(CameraError, match="cannot open"):
+        OpenCVSource(str(bad))
+    with pytest.raises(UserInputError, match="codec"):
+        record(FakeCamera(clock, 3, set()), tmp_path / "c", codec="H264")
