@@ -1,12 +1,103 @@
-"""`sportscap fit`: Fit SMPL shape, marker placement and per-frame pose to stored trials (MoSh-like)."""
+"""`sportscap fit`: Fit SMPL shape, marker placement and per-frame pose to stored trials (MoSh-like).
+
+`sportscap fit TRIAL_OR_SESSION ...` runs the default command `run`; `show` and `export` are the others.
+"""
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
 import typer
+from typer.core import TyperGroup
 
-from commands._common import group
+from commands._common import BodyModelOption, JsonOption, StoreOption
 
-HELP = "Fit SMPL shape and per-frame pose to stored trials."
-app = group(HELP)
+HELP = "Fit SMPL shape and per-frame pose to stored trials (sportscap fit TRIAL_OR_SESSION, fit show ID, fit export ID)."
+
+
+class _DefaultRunGroup(TyperGroup):
+    """A group whose first argument, when it is not one of its commands, goes to the default `run`."""
+
+    def parse_args(self, ctx, args: list[str]) -> list[str]:
+        if args and args[0] not in self.commands and args[0] not in ("--help", "-h"):
+            args = ["run", *args]
+        return super().parse_args(ctx, args)
+
+
+app = typer.Typer(cls=_DefaultRunGroup, help=HELP, no_args_is_help=True, add_completion=False, rich_markup_mode=None)
+
+
+@app.command("run")
+def run(
+    target: Annotated[str, typer.Argument(help="A trial id or a session id (every trial of it).")],
+    store: StoreOption = None,
+    body_model: BodyModelOption = "default",
+    layout: Annotated[Optional[str], typer.Option("--layout", help="Marker layout name (default: best match).")] = None,
+    device: Annotated[str, typer.Option("--device", help="cpu (numpy) or cuda.")] = "cpu",
+    as_json: JsonOption = False,
+) -> None:
+    """Fit the trial(s); resumes an interrupted fit; an identical earlier fit is reused (says 'unchanged')."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from mocap_ingest.fit import FitConfig, fit_store
+
+    cfg = FitConfig(device=device)
+    tasks: dict[str, int] = {}
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[fps]} frames/s"), TimeRemainingColumn(), disable=as_json,
+                  transient=False) as bar:
+        def progress(trial_id: str, done: int, total: int) -> None:
+            if trial_id not in tasks:
+                tasks[trial_id] = bar.add_task(f"fit {trial_id}", total=total, fps="-")
+            task = bar.tasks[tasks[trial_id]]
+            fps = done / task.elapsed if task.elapsed else 0.0
+            bar.update(tasks[trial_id], completed=done, fps=f"{fps:,.0f}")
+
+        outcomes = fit_store(store, target, body_model=body_model, layout=layout, cfg=cfg, progress=progress)
+    if as_json:
+        typer.echo(json.dumps([o.__dict__ for o in outcomes], indent=2, default=str))
+        return
+    for o in outcomes:
+        s = o.summary
+        speed = f", {o.frames_per_s:,.0f} frames/s" if o.frames_per_s else ""
+        typer.echo(f"{o.trial_id}: {o.status} -> {o.fit_id} ({o.frames} frames{speed}; residual median "
+                   f"{_mm(s.get('residual_median_mm'))}, p95 {_mm(s.get('residual_p95_mm'))})")
+
+
+def _mm(v) -> str:
+    return "-" if v is None else f"{v:.1f} mm"
+
+
+@app.command("show")
+def show(
+    fit_id: Annotated[str, typer.Argument(help="Fit id (from 'sportscap fit TRIAL').")],
+    store: StoreOption = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Print a fit's quality summary."""
+    from mocap_ingest.fit.cli_support import fit_summary
+
+    summary = fit_summary(store, fit_id)
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2, default=str))
+        return
+    for key, value in summary.items():
+        typer.echo(f"{key:28s} {value}")
+
+
+@app.command("export")
+def export(
+    fit_id: Annotated[str, typer.Argument(help="Fit id.")],
+    out: Annotated[Path, typer.Option("--out", help="Output file (.npz for amass, .c3d for c3d).")],
+    fmt: Annotated[str, typer.Option("--format", help="amass (SMPL poses .npz) or c3d (fitted virtual markers).")] = "amass",
+    store: StoreOption = None,
+    body_model: BodyModelOption = "default",
+) -> None:
+    """Export a fit as AMASS-style .npz or as C3D of the fitted virtual markers."""
+    from mocap_ingest.fit.cli_support import export_fit
+
+    typer.echo(f"wrote {export_fit(store, fit_id, fmt, out, body_model)}")
 
 
 def register(root: typer.Typer, name: str) -> None:

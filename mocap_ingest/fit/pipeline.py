@@ -67,9 +67,12 @@ def _as_spec(layout: Any, cfg: FitConfig) -> LayoutSpec:
 
 
 def resolve_layout(layout: Any, trial_labels: Sequence[str], cfg: FitConfig) -> LayoutSpec:
-    """A layout object (labels, vertex_ids, offsets_m), a layout name, or None = best match for the labels."""
-    if layout is not None and not isinstance(layout, str):
+    """A layout object (labels, vertex_ids, offsets_m), a layout name, a .json file with those keys (and
+    "name"), or None = the installed layout that best matches the labels."""
+    if layout is not None and not isinstance(layout, (str, Path)):
         return _as_spec(layout, cfg)
+    if layout is not None and str(layout).lower().endswith(".json"):
+        return _layout_file(Path(layout), cfg)
     try:
         from body import markers as _markers
         load, best = _markers.load_layout, _markers.best_layout_for
@@ -77,6 +80,25 @@ def resolve_layout(layout: Any, trial_labels: Sequence[str], cfg: FitConfig) -> 
         raise NotFoundError("no marker layouts are installed (body.markers.load_layout)",
                             hint="pass a layout object from Python") from None
     return _as_spec(load(layout) if layout is not None else best(list(trial_labels)), cfg)
+
+
+def _layout_file(path: Path, cfg: FitConfig) -> LayoutSpec:
+    from core.errors import MissingFileError
+
+    if not path.is_file():
+        raise MissingFileError("layout file not found", path=path)
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+        labels = tuple(str(x) for x in d["labels"])
+        vids = np.asarray(d["vertex_ids"], dtype=np.int64)
+        skin = np.asarray(d.get("offsets_m", [cfg.skin_distance_m] * len(labels)), dtype=np.float64)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise UserInputError(f"not a marker layout file ({type(exc).__name__}: {exc}); expected JSON with "
+                             "labels, vertex_ids and optional offsets_m", path=path) from None
+    if len(vids) != len(labels) or skin.shape != (len(labels),):
+        raise UserInputError(f"layout has {len(labels)} labels, {len(vids)} vertex ids and {skin.shape} offsets",
+                             path=path)
+    return LayoutSpec(str(d.get("name", path.stem)), labels, vids, skin)
 
 
 def trial_inputs(trial: Trial, layout: LayoutSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -195,6 +217,10 @@ def fit_trial(
 def calibrate_trials(shape: BodyShape, trials: Sequence[Trial], layout: LayoutSpec, prior: PosePrior,
                      cfg: FitConfig, static: Sequence[bool] | None = None) -> SubjectCalibration:
     """Stage 1 over one subject's trials (static ones flagged in `static`)."""
+    V = shape.model.num_vertices
+    if len(layout.vertex_ids) and (layout.vertex_ids.min() < 0 or layout.vertex_ids.max() >= V):
+        raise UserInputError(f"layout {layout.name!r} names vertices up to {int(layout.vertex_ids.max())} but body "
+                             f"model {shape.model.model_id} has {V}", hint="use a layout made for this body model")
     inputs = []
     for i, t in enumerate(trials):
         obs, vis = trial_inputs(t, layout)
@@ -268,6 +294,9 @@ def fit_store(
     from mocap_ingest.store import Store
 
     cfg = cfg or FitConfig()
+    if cfg.device != "cpu":
+        raise UserInputError(f"--device {cfg.device}: this fitter runs on the CPU (numpy); it needs no GPU",
+                             hint="use --device cpu")
     if model is None:
         from body.loaders import load_body_arrays
         model = load_body_arrays(body_model)

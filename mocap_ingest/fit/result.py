@@ -55,8 +55,8 @@ def quality_summary(residual_mm: np.ndarray, outlier: np.ndarray, frame_valid: n
     res = np.where(frame_valid[:, None], residual_mm, np.nan)
     good = np.isfinite(res) & ~outlier
     vals = res[good]
-    with np.errstate(all="ignore"):
-        per_frame = np.nanmean(np.where(good, res, np.nan), axis=1)
+    cnt = good.sum(axis=1)
+    per_frame = np.where(cnt > 0, np.where(good, res, 0.0).sum(axis=1) / np.maximum(cnt, 1), np.nan)
     vis_count = np.isfinite(res).sum(axis=0)
     out_rate = np.where(vis_count > 0, outlier.sum(axis=0) / np.maximum(vis_count, 1), 0.0)
     flagged = [str(l) for l, r in zip(labels, out_rate) if r > 0.05]
