@@ -12,8 +12,8 @@ from typing import Any
 from trainer.errors import CheckpointMismatchError, DatasetFormatError, TrainerError
 
 _LAZY = {
-    "TrainConfig": "trainer.train", "TrainResult": "trainer.train", "train": "trainer.train",
-    "InferResult": "trainer.infer", "infer": "trainer.infer", "read_frames": "trainer.infer",
+    "TrainConfig": "trainer.training", "TrainResult": "trainer.training", "train": "trainer.training",
+    "InferResult": "trainer.inference", "infer": "trainer.inference", "read_frames": "trainer.inference",
     "SynthConfig": "trainer.synthetic", "make_synthetic": "trainer.synthetic",
     "PairedData": "trainer.dataset", "read_pairs": "trainer.dataset", "write_pairs": "trainer.dataset",
     "MotionEmbeddingNet": "trainer.model", "Prediction": "trainer.model",

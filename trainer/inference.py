@@ -124,7 +124,7 @@ def infer(source: str | Path, run: str | Path, out: str | Path, *, submotion: st
     """
     import torch
 
-    from trainer.train import TrainConfig, build_model, predict
+    from trainer.training import TrainConfig, build_model, predict
 
     run = Path(run)
     ck_path = run / "checkpoints" / f"{checkpoint}.pt"

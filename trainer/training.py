@@ -233,6 +233,8 @@ def train(cfg: TrainConfig, *, space=None, body_model=None) -> TrainResult:
     device = torch.device(cfg.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise UserInputError("--device cuda was asked for but torch sees no CUDA device", hint="use --device cpu")
+    data_path = dataset_file(cfg.data)
+    data = read_pairs(data_path)  # the cheapest check first
     if space is None:
         import priors
 
@@ -243,8 +245,6 @@ def train(cfg: TrainConfig, *, space=None, body_model=None) -> TrainResult:
         body_model = load_body_model(cfg.body_model)
     space.check_compatible(body_model)
     tables = PriorTables.from_space(space, cfg.space, spec=cfg.prior)
-    data_path = dataset_file(cfg.data)
-    data = read_pairs(data_path)
     data_digest = _file_digest(data_path)
     body_id = {"model_id": str(body_model.model_id), "digest": str(body_model.digest), "spec": cfg.body_model}
 
