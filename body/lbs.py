@@ -119,13 +119,13 @@ def forward_kinematics(rotmats: Tensor, joints: Tensor, parents: Sequence[int]) 
     world_R[j] = world_R[p] R[j]; world_t[j] = world_R[p] (joint[j] - joint[p]) + world_t[p].
     """
     parents = [int(p) for p in parents]
-    rel = joints - joints[:, [max(p, 0) for p in parents]]                     # bone vectors; root's unused
     world_R = [rotmats[:, 0]]
     world_t = [joints[:, 0]]
     for j in range(1, len(parents)):
         p = parents[j]
+        bone = joints[:, j] - joints[:, p]                                       # (B, 3) rest bone vector
         world_R.append(world_R[p] @ rotmats[:, j])
-        world_t.append(world_t[p] + (world_R[p] @ rel[:, j, :, None])[..., 0])
+        world_t.append(world_t[p] + (world_R[p] @ bone[..., None])[..., 0])
     return torch.stack(world_R, dim=1), torch.stack(world_t, dim=1)
 
 

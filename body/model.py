@@ -142,7 +142,9 @@ class BodyModel(_Evaluator):
         def t(a: np.ndarray) -> Tensor:
             return torch.tensor(np.asarray(a), dtype=dtype, device=device)  # a copy: arrays may be read-only
 
-        J_regressor = np.asarray(arrays.J_regressor, dtype=np.float64)
+        J_regressor = arrays.J_regressor
+        J_regressor = np.asarray(J_regressor.toarray() if hasattr(J_regressor, "toarray") else J_regressor,
+                                 dtype=np.float64)            # dense or scipy sparse
         rows = {
             "v_template": t(arrays.v_template),
             "shapedirs": t(arrays.shapedirs),
