@@ -65,13 +65,15 @@ def detect_up_axis(points: np.ndarray, labels: tuple[str, ...] | list[str], *, h
     1. Head markers above foot markers (when the labels say which is which): the axis of the mean
        head - foot vector, with its sign.
     2. Otherwise the axis of largest per-frame body extent (a body is taller than it is wide, whatever
-       it travels); when no axis stands out (lying, rolling), the axis along which the lowest marker
-       stays steadiest (floor contact). The sign: where the body sits (lab origins are on the floor,
-       so the body is on the + side), else the file's screen hint (POINT:Y_SCREEN, unreliable: Qualisys
-       writes -Z for Z-up labs).
+       it travels); when no axis stands out (seated, lying, rolling), the axis of the file's view hint
+       (POINT:Y_SCREEN), else the axis along which the lowest marker stays steadiest (floor contact).
+       The sign: where the body sits (lab origins are on the floor, so the body is on the + side), else
+       the hint's sign (unreliable on its own: Qualisys writes -Z for Z-up labs).
     Falls back to `hint`, then '+Z' (the most common lab convention) when there is no data at all.
     """
     pts = np.asarray(points, dtype=np.float64)
+    if pts.shape[0] > 120:  # the axis does not need every frame; nan-percentiles per frame are slow
+        pts = pts[np.linspace(0, pts.shape[0] - 1, 120).round().astype(int)]
     labels = list(labels)
     hi = [i for i, x in enumerate(labels) if x in _HIGH]
     lo = [i for i, x in enumerate(labels) if x in _LOW]
@@ -102,6 +104,9 @@ def detect_up_axis(points: np.ndarray, labels: tuple[str, ...] | list[str], *, h
             order = np.argsort(ext)[::-1]
             if ext[order[0]] >= 1.3 * ext[order[1]]:
                 k, how = int(order[0]), "largest per-frame body extent"
+            elif hint_axis is not None:
+                # no axis stands out (seated, lying): the capture software's view axis is the better guess
+                k, how = "XYZ".index(hint_axis[1]), "POINT:Y_SCREEN (body extent ambiguous)"
             elif np.isfinite(floor).all():
                 # lying, rolling or sitting: the body's lowest point stays on the floor while it moves
                 k, how = int(np.argmin(floor)), "steadiest lowest point (floor contact)"
