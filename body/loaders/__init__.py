@@ -8,6 +8,7 @@ them in a `BodyModel`. `spec` is "default" or a path. Every problem with the fil
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +17,9 @@ from body.arrays import BodyModelFormatError, SMPLArrays
 from body.loaders.build import build_arrays
 from body.loaders.smpl_pkl import read_smpl_pkl
 from body.loaders.smplx_npz import read_npz
-from core.errors import MissingFileError, NotFoundError
+from core.errors import MissingFileError, NotFoundError, UserInputError
 
-__all__ = ["DEFAULT_MODEL_PATH", "load_body_arrays", "load_body_model"]
+__all__ = ["DEFAULT_MODEL_PATH", "load_body_arrays", "load_body_model", "truncate_betas"]
 
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parents[1] / "data" / "anny_smpl24.npz"
 _CACHE: dict[tuple[str, int, int], SMPLArrays] = {}
@@ -63,10 +64,26 @@ def load_body_arrays(spec: str | Path = "default") -> SMPLArrays:
     return arrays
 
 
-def load_body_model(spec: str | Path = "default", dtype=None, device="cpu"):
-    """`BodyModel` (torch module) for `spec`; dtype defaults to torch.float32."""
+def truncate_betas(arrays: SMPLArrays, num_betas: int) -> SMPLArrays:
+    """The same model with only its first `num_betas` shape directions (its digest changes accordingly)."""
+    if not 1 <= num_betas <= arrays.num_betas:
+        raise UserInputError(f"num_betas must lie in 1..{arrays.num_betas} for {arrays.model_id}, got {num_betas}")
+    if num_betas == arrays.num_betas:
+        return arrays
+    meta = {**arrays.meta, "dropped": [*arrays.meta.get("dropped", ()),
+                                       f"shape directions {num_betas + 1}..{arrays.num_betas} (num_betas={num_betas})"]}
+    return replace(arrays, shapedirs=arrays.shapedirs[:, :, :num_betas], meta=meta)
+
+
+def load_body_model(spec: str | Path = "default", dtype=None, device="cpu", num_betas: int | None = None):
+    """`BodyModel` (torch module) for `spec`; dtype defaults to torch.float32.
+
+    num_betas: keep only the first shape directions (SMPL 1.1 files carry 300; fits often use 10-16)."""
     import torch
 
     from body.model import BodyModel
 
-    return BodyModel(load_body_arrays(spec), dtype=torch.float32 if dtype is None else dtype, device=device)
+    arrays = load_body_arrays(spec)
+    if num_betas is not None:
+        arrays = truncate_betas(arrays, num_betas)
+    return BodyModel(arrays, dtype=torch.float32 if dtype is None else dtype, device=device)

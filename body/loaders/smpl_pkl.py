@@ -35,7 +35,8 @@ class ChumpyStandIn:
     def __setstate__(self, state: Any) -> None:
         self.state = state
 
-    def value(self, source: str, key: str) -> np.ndarray:
+    def value(self, source: str, key: str) -> Any:
+        """The stored value: an ndarray, or a scipy sparse matrix left as it is."""
         state = getattr(self, "state", None)
         x = state.get("x") if isinstance(state, dict) else None
         if isinstance(x, ChumpyStandIn):
@@ -44,7 +45,7 @@ class ChumpyStandIn:
             raise BodyModelFormatError(
                 f"entry '{key}' is a chumpy expression ({self.chumpy_class}) with no stored value; only plain "
                 "chumpy arrays can be read without chumpy", path=source)
-        return np.asarray(x)
+        return x if hasattr(x, "toarray") else np.asarray(x)
 
 
 @functools.lru_cache(maxsize=None)

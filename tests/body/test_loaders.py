@@ -21,7 +21,7 @@ from body import BodyModel, BodyModelFormatError, SMPL_JOINT_NAMES, load_body_ar
 from body.lbs import lbs
 from body.loaders.reduce import SMPLH_JOINT_NAMES, SMPLX_JOINT_NAMES
 from body.testing import make_toy_smpl_arrays, write_smplx_npz
-from core.errors import MissingFileError, NotFoundError
+from core.errors import MissingFileError, NotFoundError, UserInputError
 
 torch.set_num_threads(1)
 
@@ -145,6 +145,14 @@ def test_smpl_npz_round_trip_and_variants(toy, tmp_path):
     assert load_body_arrays(tmp_path / "sparse.npz").digest() == toy.digest()
 
 
+def test_num_betas_truncates_the_shape_space(toy, tmp_path):
+    p = write_smplx_npz(toy, tmp_path / "toy.npz")
+    m = load_body_model(p, num_betas=3)
+    assert m.num_betas == 3 and m.digest != toy.digest() and "num_betas=3" in m.arrays.meta["dropped"][-1]
+    with pytest.raises(UserInputError, match="num_betas must lie in 1..10"):
+        load_body_model(p, num_betas=11)
+
+
 def test_default_model_from_its_path(toy, tmp_path, monkeypatch):
     raw = {k: (v.astype(np.float32) if v.dtype == np.float64 else v) for k, v in entries(toy).items()}
     raw["kintree_table"] = kintree(toy.parents).astype(np.int64)
@@ -222,7 +230,7 @@ def py2_pickle(obj) -> bytes:
     return buf.getvalue().replace(b"numpy._core.", b"numpy.core.").replace(b"scipy.sparse._csc\n", b"scipy.sparse.csc\n")
 
 
-def write_smpl_pkl(path, toy, *, shapedirs_expression=False, extra=None):
+def write_smpl_pkl(path, toy, *, shapedirs_expression=False, sparse_in_ch=False, extra=None):
     with _FakeChumpy() as fake:
         d = {"v_template": fake.ch(toy.v_template), "weights": toy.weights, "posedirs": toy.posedirs,
              "shapedirs": fake.expression() if shapedirs_expression else fake.ch(toy.shapedirs),
@@ -230,6 +238,8 @@ def write_smpl_pkl(path, toy, *, shapedirs_expression=False, extra=None):
              "f": toy.faces.astype(np.uint32), "bs_style": "lbs", "bs_type": "lrotmin",
              "J": fake.expression(),   # an unused chumpy expression must not stop the load
              "vert_sym_idxs": np.arange(toy.num_vertices)}
+        if sparse_in_ch:
+            d["J_regressor"] = fake.ch(d["J_regressor"])
         d.update(extra or {})
         path.write_bytes(py2_pickle(d))
     assert "chumpy" not in sys.modules
@@ -242,6 +252,8 @@ def test_smpl_pkl_with_chumpy_objects_loads_without_chumpy(toy, tmp_path):
     assert a.digest() == toy.digest() and a.meta["format"] == "smpl-pkl" and a.meta["layout"] == "smpl"
     assert a.model_id == "smpl-basicModel_neutral_lbs_10_207_0_v1.0.0"
     assert "chumpy" not in sys.modules
+    write_smpl_pkl(tmp_path / "ch_sparse.pkl", toy, sparse_in_ch=True)   # a Ch holding the sparse regressor
+    assert load_body_arrays(tmp_path / "ch_sparse.pkl").digest() == toy.digest()
 
 
 def test_smpl_pkl_with_an_old_scipy_sparse_state(toy, tmp_path):

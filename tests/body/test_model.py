@@ -72,6 +72,8 @@ def test_fewer_betas_mean_zeros_for_the_rest(arrays):
         m(poses, torch.zeros(2, 5, dtype=torch.float64))
     with pytest.raises(ValueError, match="poses"):
         m(torch.zeros(2, 23, 3, dtype=torch.float64))
+    with pytest.raises(TypeError, match="float32"):
+        m(poses.float())
     with pytest.raises(ValueError, match="trans"):
         m(poses, betas, torch.zeros(3, 3, dtype=torch.float64))
 
