@@ -217,6 +217,9 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
             writer.release()
         with contextlib.suppress(FileNotFoundError):
             tmp_video.unlink()
+        if n == 0:  # nothing recorded: leave no half-made session behind
+            with contextlib.suppress(FileNotFoundError):
+                partial.unlink()
     dropped = detect_dropped_frames(np.array(times), None if getattr(source, "is_file", False) and not pace else source.fps)
     if dropped.n_dropped:
         log.warning("%d frame(s) dropped in %d gap(s)", dropped.n_dropped, len(dropped.gaps))

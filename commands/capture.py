@@ -1,12 +1,188 @@
 """`sportscap capture`: Acquisition: sync/trigger box, reference cameras, ChArUco calibration, paired export."""
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
 import typer
 
-from commands._common import group
+from commands._common import JsonOption, group
 
 HELP = "Sync box, cameras, calibration, paired export."
 app = group(HELP)
+
+
+@app.command("simulate-box")
+def simulate_box(
+    rate: Annotated[float, typer.Option("--rate", help="Pulse rate, Hz.")] = 120.0,
+    drift_ppm: Annotated[float, typer.Option("--drift-ppm", help="Box clock drift vs the host, ppm.")] = 0.0,
+    offset: Annotated[float, typer.Option("--offset", help="Box clock at start, seconds.")] = 1000.0,
+    link: Annotated[Optional[Path], typer.Option("--link", help="Port name to create (a symlink to the pty).")] = None,
+    disconnect_at: Annotated[Optional[int], typer.Option("--disconnect-at", help="Pull the cable after this pulse.")] = None,
+    disconnect_for: Annotated[float, typer.Option("--disconnect-for", help="Outage length, seconds.")] = 1.0,
+    corrupt_every: Annotated[int, typer.Option("--corrupt-every", help="Bad checksum on every Nth line (0: never).")] = 0,
+    drop_every: Annotated[int, typer.Option("--drop-every", help="Lose every Nth line (0: never).")] = 0,
+) -> None:
+    """Run a simulated sync box on a pty.
+
+    Serves until Ctrl-C and prints the port to connect to.
+    """
+    import signal
+    import tempfile
+    import threading
+    import time
+
+    from capture.boxsim import BoxParams, FaultPlan, serve_forever
+    from core.errors import UserInputError
+
+    if not 0 < rate <= 2000:
+        raise UserInputError(f"--rate must lie in (0, 2000] Hz, got {rate}")
+    faults = FaultPlan(disconnect_at, disconnect_for, corrupt_every, drop_every)
+    tmp = None
+    if link is None:
+        tmp = tempfile.TemporaryDirectory(prefix="sportscap-box-")
+        link = Path(tmp.name) / "box"
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+
+    def report(kind: str, *values: object) -> None:
+        if kind == "ready":
+            typer.echo(f"sync box simulator on {link} (rate {rate:g} Hz, drift {drift_ppm:g} ppm); Ctrl-C to stop")
+        else:
+            typer.echo(f"box sim: {kind} {' '.join(map(str, values))}")
+
+    try:
+        serve_forever(BoxParams(rate, drift_ppm, offset, time.monotonic(), faults), str(link), stop.is_set, report)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        Path(link).unlink(missing_ok=True)
+        if tmp is not None:
+            tmp.cleanup()
+
+
+@app.command("probe")
+def probe(
+    port: Annotated[str, typer.Argument(help="Serial port or pyserial URL of the box.")],
+    seconds: Annotated[float, typer.Option("--seconds", help="How long to ping for the clock estimate.")] = 3.0,
+    log: Annotated[Optional[Path], typer.Option("--log", help="Sync log to append to.")] = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Check a sync box: handshake, status, clock.
+
+    Estimates the clock offset and drift from PING round trips.
+    """
+    from capture.session import probe_box
+
+    res = probe_box(port, seconds=seconds, log_path=log)
+    if as_json:
+        typer.echo(json.dumps(res, indent=2))
+        return
+    for key, value in res.items():
+        typer.echo(f"{key:<16} {value}")
+
+
+@app.command("record")
+def record(
+    camera: Annotated[str, typer.Option("--camera", help="Camera index (0) or a video file.")],
+    session: Annotated[Path, typer.Option("--session", help="Session folder to record into.")],
+    box: Annotated[Optional[str], typer.Option("--box", help="Sync box port: ARM/START it and stamp its pulses.")] = None,
+    frames: Annotated[Optional[int], typer.Option("--frames", help="Stop after N frames.")] = None,
+    seconds: Annotated[Optional[float], typer.Option("--seconds", help="Stop after S seconds.")] = None,
+    codec: Annotated[str, typer.Option("--codec", help="MJPG (AVI) or mp4v (MP4).")] = "MJPG",
+    rate: Annotated[Optional[float], typer.Option("--rate", help="Pulse rate to ARM the box with, Hz.")] = None,
+    pace: Annotated[Optional[bool], typer.Option("--pace/--no-pace", help="Read a file at its fps (default for files).")] = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Record a reference camera into a session.
+
+    Writes the video and per-frame stamps; with --box, ARMs/STARTs the sync box and stamps its pulses.
+    """
+    from capture.session import record_session
+
+    res = record_session(camera, session, box_port=box, frames=frames, duration_s=seconds, codec=codec,
+                         rate_hz=rate, pace=pace)
+    if as_json:
+        typer.echo(json.dumps(res, indent=2))
+        return
+    typer.echo(f"recorded {res['frames']} frames to {res['video']} ({res['fps']:g} fps)")
+    typer.echo(f"dropped frames: {res['dropped']['n_dropped']} in {len(res['dropped']['gaps'])} gap(s)")
+    if res.get("box"):
+        b = res["box"]
+        typer.echo(f"box: {b['pulses']} pulses, drift {b['drift_ppm']:.1f} ppm, faults {b['faults'] or 'none'}")
+
+
+@app.command("calibrate")
+def calibrate(
+    images: Annotated[Path, typer.Argument(help="Folder of images, one image, or a video of the board.")],
+    board: Annotated[str, typer.Option("--board", help="COLSxROWS:SQUARE_M:MARKER_M:DICT, e.g. 7x5:0.04:0.03:DICT_5X5_100.")],
+    out: Annotated[Path, typer.Option("--out", help="Camera file to write (camera.json).")],
+    max_rms: Annotated[float, typer.Option("--max-rms", help="Refuse a calibration with a larger RMS error, px.")] = 1.0,
+    step: Annotated[int, typer.Option("--step", help="Use every Nth video frame / image.")] = 1,
+    points: Annotated[Optional[Path], typer.Option("--world-points", help="CSV u,v,x,y,z (px, metres world Y up): also solve the pose.")] = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Calibrate a camera from ChArUco views.
+
+    Refused over --max-rms; with --world-points also the camera -> mocap world pose.
+    """
+    from capture.session import calibrate_camera
+
+    res = calibrate_camera(images, board, out, max_rms_px=max_rms, step=step, world_points=points)
+    if as_json:
+        typer.echo(json.dumps(res, indent=2))
+        return
+    typer.echo(f"calibrated from {res['n_views']} views ({res['skipped']} skipped): RMS {res['rms_px']:.3f} px")
+    typer.echo(f"fx {res['K'][0][0]:.2f} fy {res['K'][1][1]:.2f} cx {res['K'][0][2]:.2f} cy {res['K'][1][2]:.2f}")
+    if "extrinsics" in res:
+        e = res["extrinsics"]
+        typer.echo(f"pose from {e['n_points']} points: {e['rms_px']:.2f} px RMS, {e['residual_mm']:.1f} mm RMS")
+    typer.echo(f"wrote {out}")
+
+
+@app.command("pose")
+def pose(
+    camera_file: Annotated[Path, typer.Argument(help="camera.json with intrinsics.")],
+    points: Annotated[Path, typer.Option("--points", help="CSV u,v,x,y,z: pixels and mocap world metres (Y up).")],
+    out: Annotated[Optional[Path], typer.Option("--out", help="Camera file to write (default: update in place).")] = None,
+) -> None:
+    """Pose a camera in the mocap world (PnP).
+
+    From points seen by both systems; reports the residual in px and mm.
+    """
+    from capture.session import pose_camera
+
+    e = pose_camera(camera_file, points, out or camera_file)
+    typer.echo(f"pose from {e['n_points']} points: {e['rms_px']:.2f} px RMS (max {e['max_px']:.2f}), "
+               f"{e['residual_mm']:.1f} mm RMS (max {e['max_mm']:.1f}); wrote {out or camera_file}")
+
+
+@app.command("align")
+def align(
+    session: Annotated[Path, typer.Argument(help="Recorded session folder (sync.jsonl + frames.csv).")],
+    first_pulse: Annotated[int, typer.Option("--first-pulse", help="Pulse that exposes mocap frame 0.")] = 1,
+    per_pulse: Annotated[int, typer.Option("--mocap-frames-per-pulse", help="Mocap frames per box pulse.")] = 1,
+    as_json: JsonOption = False,
+) -> None:
+    """Map video frames to mocap frames.
+
+    Fractional mocap frame per video frame from the sync log; writes SESSION/alignment.csv.
+    """
+    from capture.align import align_session, write_alignment_csv
+
+    al = align_session(session, first_pulse=first_pulse, mocap_frames_per_pulse=per_pulse)
+    path = write_alignment_csv(al, Path(session) / "alignment.csv")
+    s = al.summary()
+    if as_json:
+        typer.echo(json.dumps({**s, "alignment": str(path)}, indent=2))
+        return
+    typer.echo(f"{s['frames_in_capture']}/{s['frames']} frames inside the capture, mocap frames "
+               f"{s['mocap_frames'][0]:.2f}..{s['mocap_frames'][1]:.2f}" if s["mocap_frames"] else
+               f"0/{s['frames']} frames inside the capture")
+    typer.echo(f"pulses {s['n_pulses']} at {s['pulse_rate_hz']:.4f} Hz (box clock), drift {s['drift_ppm']:.1f} ppm, "
+               f"faults {s['faults'] or 'none'}")
+    typer.echo(f"wrote {path}")
 
 
 def register(root: typer.Typer, name: str) -> None:

@@ -1,0 +1,74 @@
+"""The `sportscap capture` commands end to end (in-process): calibrate, record with a box, align, errors."""
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+import cli
+from capture.boxsim import PtyBox
+from capture.calibration import BoardSpec, CameraModel
+from capture.synthetic import camera_rays, random_board_poses, render_board_view
+
+K = np.array([[500.0, 0, 320.0], [0, 500.0, 240.0], [0, 0, 1]])
+DIST = np.array([-0.05, 0.01, 0, 0, 0])
+
+
+def test_calibrate_command(tmp_path, capsys):
+    spec = BoardSpec.parse("7x5:0.04:0.03:DICT_5X5_100")
+    rng = np.random.default_rng(7)
+    rays = camera_rays(K, DIST, (640, 480), 2)
+    folder = tmp_path / "views"
+    folder.mkdir()
+    for i, (r, t) in enumerate(random_board_poses(spec, K, (640, 480), 10, rng)):
+        cv2.imwrite(str(folder / f"v{i:02d}.png"), render_board_view(spec, K, DIST, (640, 480), r, t, rng=rng, rays=rays).image)
+    out = tmp_path / "camera.json"
+    assert cli.main(["capture", "calibrate", str(folder), "--board", str(spec), "--out", str(out), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["rms_px"] < 0.5 and res["n_views"] == 10
+    cam = CameraModel.load(out)
+    assert abs(cam.K[0, 0] - 500) < 5
+    # Refused over the limit: one-line error, exit 1, nothing written.
+    assert cli.main(["capture", "calibrate", str(folder), "--board", str(spec), "--out", str(tmp_path / "no.json"),
+                     "--max-rms", "0.001"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("sportscap: error:") and "over the 0.001 px limit" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "no.json").exists()
+    assert cli.main(["capture", "calibrate", str(folder), "--board", "7x5", "--out", str(out)]) == 2
+    assert cli.main(["capture", "calibrate", str(tmp_path / "none"), "--board", str(spec), "--out", str(out)]) == 1
+
+
+def test_record_with_box_then_align(tmp_path, capsys):
+    video = tmp_path / "in.avi"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 60.0, (64, 48))
+    for i in range(30):
+        w.write(np.full((48, 64, 3), i * 8, np.uint8))
+    w.release()
+    session = tmp_path / "session"
+    with PtyBox(rate_hz=120, drift_ppm=100) as sim:
+        assert cli.main(["capture", "record", "--camera", str(video), "--session", str(session), "--box", sim.port,
+                         "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["frames"] == 30 and res["box"]["pulses"] > 0 and res["dropped"]["n_dropped"] == 0
+    assert cli.main(["capture", "align", str(session), "--json"]) == 0
+    al = json.loads(capsys.readouterr().out)
+    assert al["frames_in_capture"] == 30 and abs(al["pulse_rate_hz"] - 120) < 0.01
+    lo, hi = al["mocap_frames"]
+    assert 50 < hi - lo < 62  # 29 frame periods at 60 fps = 0.483 s = 58 mocap frames (host pacing jitter aside)
+    # A second recording into the same session is refused, not overwritten.
+    assert cli.main(["capture", "record", "--camera", str(video), "--session", str(session)]) == 1
+    assert "already recorded" in capsys.readouterr().err
+
+
+def test_record_errors_are_one_line(tmp_path, capsys):
+    assert cli.main(["capture", "record", "--camera", str(tmp_path / "no.avi"), "--session", str(tmp_path / "s")]) == 1
+    assert "video file not found" in capsys.readouterr().err
+    video = tmp_path / "in.avi"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (32, 24))
+    w.write(np.zeros((24, 32, 3), np.uint8))
+    w.release()
+    assert cli.main(["capture", "record", "--camera", str(video), "--session", str(tmp_path / "s"),
+                     "--box", str(tmp_path / "nobox")]) == 1
+    assert "cannot open sync box port" in capsys.readouterr().err
