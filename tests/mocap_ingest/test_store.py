@@ -211,3 +211,15 @@ def test_sigkill_at_random_moments(tmp_path):
         with Store.open(store) as st:
             assert after <= len(st.trials()) < len(files)
         _check_consistent_then_complete(store, files)
+
+
+def test_reads_the_kept_version_1_trial_file():
+    """A trial file written by format version 1, kept in tests/data: every later reader must read it."""
+    t = read_trial_h5(REPO / "tests" / "data" / "mocap_ingest" / "trial_v1.h5")
+    assert t.subject == "Athlete01" and t.rate_hz == 100.0 and t.first_frame == 9
+    assert t.labels == ("LASI", "RASI", "C7") and t.markers.shape == (5, 3, 3)
+    assert t.missing.sum() == 1 and t.missing[2, 1] and np.isnan(t.markers[2, 1]).all()
+    assert t.markers[4, 2, 2] == pytest.approx(0.44)
+    assert t.events[0].label == "take-off" and t.events[0].frame == 3
+    assert t.model_outputs["LKneeAngles"].shape == (5, 3) and t.unlabeled_labels == ("*0",)
+    assert t.conversions[0] == "mm -> m" and t.meta == {"manufacturer": "Vicon"}
