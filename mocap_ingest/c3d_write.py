@@ -69,7 +69,8 @@ def write_c3d(
     residuals: (T, K) metres, optional (default 0.5 mm where present); ignored where missing.
     unlabeled: (T, G, 3) metres Y up, optional ghost points written after the markers, labels default "*0"...
     first_frame: 0-based number of the first stored frame (the C3D header stores first_frame + 1);
-               event times are (first_frame + event.frame) / rate_hz unless the event's time_s is set (> 0).
+               event times are written as (first_frame + event.frame) / rate_hz (event.time_s is ignored,
+               so events exported from a trial with another first frame still land on their frames).
     units, up_axis: the lab conventions of the file ("mm"/"cm"/"m"; "Z", "+Y", ...).
     """
     if not np.isfinite(rate_hz) or rate_hz <= 0:
@@ -145,10 +146,12 @@ def write_c3d(
     c.add_parameter("SPORTSCAP", "UP_AXIS", [up])  # our own record; readers still detect the axis from data
 
     events = list(events)
+    outside = [e.label for e in events if not 0 <= int(e.frame) < T]
+    if outside:
+        raise UserInputError(f"events outside the {T} frames: {', '.join(outside[:5])}")
     if events:
-        times = np.array(
-            [e.time_s if e.time_s > 0 else (first_frame + e.frame) / rate_hz for e in events], dtype=np.float64
-        )
+        # the frame is the authority (Event.frame indexes the arrays written here); time_s is not used
+        times = np.array([(first_frame + e.frame) / rate_hz for e in events], dtype=np.float64)
         minutes = np.floor(times / 60.0)
         c.add_parameter("EVENT", "USED", [len(events)])
         c.add_parameter("EVENT", "TIMES", np.stack([minutes, times - 60.0 * minutes]))
