@@ -30,10 +30,15 @@ test: $(STAMP)
 bench: $(STAMP)
 	@for f in bench/*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
-# Regenerates body/data/ from Anny (dev-only extra, ~530 MB of downloads; not run in CI).
+# Regenerates body/data/ from Anny (dev-only, ~530 MB of downloads, own venv .venv-anny; not run in CI):
+# the npz in the Anny venv, then the marker layouts for it in the project venv.
+ANNY_VENV := .venv-anny
 default-body-model: $(STAMP)
-	$(BIN)/python -m pip install -q -e '.[anny]'
-	$(BIN)/python scripts/make_default_body_model.py
+	test -x $(ANNY_VENV)/bin/python || $(PYTHON) -m venv $(ANNY_VENV)
+	$(ANNY_VENV)/bin/python -m pip install -q "$(TORCH_SPEC)"
+	$(ANNY_VENV)/bin/python -m pip install -q anny==0.6.2 scipy
+	$(ANNY_VENV)/bin/python scripts/make_default_body_model.py
+	$(BIN)/python scripts/make_default_layouts.py
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache

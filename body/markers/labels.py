@@ -16,7 +16,32 @@ ALIASES: dict[str, str] = {
     # Codamotion "L.ASIS", BTS "r asis", Xsens "pLeftASI"
     "LASIS": "LASI", "RASIS": "RASI", "LPSIS": "LPSI", "RPSIS": "RPSI",
     "PLEFTASI": "LASI", "PRIGHTASI": "RASI", "PLEFTPSI": "LPSI", "PRIGHTPSI": "RPSI",
+    # NexGen / older Vicon forearm spelling
+    "LFRA": "LFRM", "RFRA": "RFRM",
+    # Motion Analysis "R.TO" / "L.TO"; BTS "r should", "r knee", "r heel", "r met" (5th metatarsal)
+    "LTO": "LTOE", "RTO": "RTOE", "LSHOULD": "LSHO", "RSHOULD": "RSHO", "LSHOULDER": "LSHO",
+    "RSHOULDER": "RSHO", "LKNEE": "LKNE", "RKNEE": "RKNE", "LHEEL": "LHEE", "RHEEL": "RHEE",
+    "LMET": "LMT5", "RMET": "RMT5", "LANKLE": "LANK", "RANKLE": "RANK", "LELBOW": "LELB", "RELBOW": "RELB",
+    # Motion Analysis / Helen Hayes shank and thigh wands
+    "LSHA": "LTIB", "RSHA": "RTIB",
+    # Qualisys / ISB-style anatomical names (L_IAS, CV7, L_FLE, ...)
+    "LIAS": "LASI", "RIAS": "RASI", "LIPS": "LPSI", "RIPS": "RPSI", "CV7": "C7", "TV10": "T10",
+    "SXS": "STRN", "SJN": "CLAV", "SNJ": "CLAV", "LSAE": "LSHO", "RSAE": "RSHO", "LSAJ": "LSHO",
+    "RSAJ": "RSHO", "LHLE": "LELB", "RHLE": "RELB", "LRSP": "LWRA", "RRSP": "RWRA", "LUSP": "LWRB",
+    "RUSP": "RWRB", "LHM2": "LFIN", "RHM2": "RFIN", "LFLE": "LKNE", "RFLE": "RKNE", "LFAL": "LANK",
+    "RFAL": "RANK", "LFCC": "LHEE", "RFCC": "RHEE", "LFM2": "LTOE", "RFM2": "RTOE", "LFM5": "LMT5",
+    "RFM5": "RMT5",
+    # Xsens MVN virtual markers (pLeftAcromion, ...)
+    "PC7SPINALPROCESS": "C7", "PT10SPINALPROCESS": "T10", "PIJ": "CLAV", "PPX": "STRN",
+    "PLEFTACROMION": "LSHO", "PRIGHTACROMION": "RSHO", "PLEFTARMLATEPICONDYLE": "LELB",
+    "PRIGHTARMLATEPICONDYLE": "RELB", "PLEFTRADIALSTYLOID": "LWRA", "PRIGHTRADIALSTYLOID": "RWRA",
+    "PLEFTULNARSTYLOID": "LWRB", "PRIGHTULNARSTYLOID": "RWRB", "PLEFTKNEELATEPICONDYLE": "LKNE",
+    "PRIGHTKNEELATEPICONDYLE": "RKNE", "PLEFTLATMALLEOLUS": "LANK", "PRIGHTLATMALLEOLUS": "RANK",
+    "PLEFTHEELFOOT": "LHEE", "PRIGHTHEELFOOT": "RHEE", "PLEFTFIFTHMETATARSAL": "LMT5",
+    "PRIGHTFIFTHMETATARSAL": "RMT5",
 }
+# Not aliases on purpose: CMU's LSHN (front of the shin) and Plug-in Gait's LTIB (lateral shank) are
+# different markers; CMU's LMT5 has no Plug-in Gait twin. Both stay canonical labels of their own.
 
 _UNLABELED = re.compile(r"^(\*\d+|MARKER\d+|UNLABELED\d*|UNNAMED\d*|M\d{3,})$")
 _STRIP = re.compile(r"[\s._\-]+")

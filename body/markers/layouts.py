@@ -1,0 +1,253 @@
+"""Marker layouts: each canonical marker label -> (vertex of the body model, distance from the skin).
+
+A layout belongs to one body-model topology, recorded by `model_id` and `model_digest` (SMPLArrays.digest).
+The default model's layouts ship as JSON in body/data/layouts/; for any other SMPL-like model they are
+derived with the same anatomical rules (body/markers/rules.py). Labels are canonical (see labels.py):
+CMU's LFWT/LBWT/RBAC are stored as LASI/LPSI/RBAK.
+
+File format (JSON, "format": "sportscap-marker-layout", "version": 1): name, model_id, model_digest,
+default_offset_m, rules_doc and markers: [{label, vertex_id, offset_m, rule}, ...].
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from body.arrays import SMPLArrays
+from body.markers.labels import canonical_label, is_unlabeled
+from body.markers.rules import MARKER_SETS, place_markers, rules_for
+from body.markers import rules as _rules_module
+from core.atomic import atomic_write_text
+from core.errors import MissingFileError, SportscapError, UserInputError
+
+__all__ = [
+    "DEFAULT_OFFSET_M", "LAYOUT_DIR", "LayoutFormatError", "LayoutMismatchError", "MarkerLayout",
+    "available_layouts", "best_layout_for", "derive_layout", "known_labels", "load_layout", "save_layout",
+    "write_derived_layout",
+]
+
+FORMAT = "sportscap-marker-layout"
+VERSION = 1
+DEFAULT_OFFSET_M = 0.0095  # 14 mm markers: 7 mm radius + ~2.5 mm base and tape
+LAYOUT_DIR = Path(__file__).resolve().parents[1] / "data" / "layouts"
+DEFAULT_MODEL_ID = "default-anny-smpl24"
+
+
+class LayoutFormatError(SportscapError):
+    """A marker-layout file is damaged, of an unknown version or inconsistent."""
+
+
+class LayoutMismatchError(SportscapError):
+    """A marker layout was made for another body model than the one it is used with."""
+
+
+@dataclass(frozen=True, eq=False)
+class MarkerLayout:
+    """Where each marker of a set sits on one body model. M markers.
+
+    labels:       M canonical labels (unique).
+    vertex_ids:   (M,) int64 vertex index on the model's topology.
+    offsets_m:    (M,) float64 metres: marker centre to skin, along the vertex normal.
+    rules:        M anatomical rules (text) that chose each vertex.
+    model_id, model_digest: the body model the vertex ids refer to (SMPLArrays.model_id / digest()).
+    """
+
+    name: str
+    labels: tuple[str, ...]
+    vertex_ids: np.ndarray
+    offsets_m: np.ndarray
+    rules: tuple[str, ...]
+    model_id: str
+    model_digest: str
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def index(self, label: str) -> int:
+        """Position of a (raw or canonical) label in this layout; NotFound -> UserInputError."""
+        canon = canonical_label(label)
+        try:
+            return self.labels.index(canon)
+        except ValueError:
+            raise UserInputError(f"marker '{label}' is not in layout '{self.name}'") from None
+
+    def place(self, vertices, normals):
+        """Marker centres (..., M, 3) = vertices[..., ids, :] + offsets * normals[..., ids, :].
+
+        vertices, normals: (..., V, 3) numpy arrays or torch tensors (unit normals), metres.
+        """
+        ids = self.vertex_ids
+        offs = self.offsets_m
+        if not isinstance(vertices, np.ndarray):  # torch: index and scale on its own device/dtype
+            import torch
+
+            ids_t = torch.as_tensor(ids, device=vertices.device)
+            offs_t = torch.as_tensor(offs, device=vertices.device, dtype=vertices.dtype)
+            return vertices[..., ids_t, :] + offs_t[:, None] * normals[..., ids_t, :]
+        return vertices[..., ids, :] + offs[:, None] * normals[..., ids, :]
+
+    def check_model(self, arrays: SMPLArrays, source: str = "<layout>") -> None:
+        """Raise LayoutMismatchError unless this layout was made for `arrays`."""
+        if self.model_digest != arrays.digest():
+            raise LayoutMismatchError(
+                f"layout '{self.name}' was made for body model '{self.model_id}' "
+                f"(digest {self.model_digest[:12]}), not for '{arrays.model_id}' (digest {arrays.digest()[:12]})",
+                path=source if source != "<layout>" else None,
+                hint="derive one for this model: sportscap body layout --body-model MODEL --out FILE")
+
+
+def available_layouts() -> tuple[str, ...]:
+    """Names of the standard marker sets (each ships for the default model and derives for others)."""
+    return tuple(MARKER_SETS)
+
+
+@lru_cache(maxsize=1)
+def known_labels() -> frozenset[str]:
+    """Every canonical label of every standard layout (the ingest reader reports the others)."""
+    return frozenset(label for labels in MARKER_SETS.values() for label in labels)
+
+
+def best_layout_for(labels: Iterable[str]) -> tuple[str, tuple[str, ...], tuple[str, ...]]:
+    """The standard layout that covers most of `labels` (raw C3D labels; prefixes and aliases resolved).
+
+    Returns (layout name, matched canonical labels, unmatched canonical labels), both in input order without
+    duplicates; unlabeled points ('*12') are ignored. Ties go to the layout with fewer markers left unused.
+    """
+    seen: list[str] = []
+    for raw in labels:
+        if is_unlabeled(raw):
+            continue
+        canon = canonical_label(raw)
+        if canon and canon not in seen:
+            seen.append(canon)
+    best = None
+    for name, layout_labels in MARKER_SETS.items():
+        have = set(layout_labels)
+        matched = tuple(c for c in seen if c in have)
+        key = (len(matched), -(len(have) - len(matched)))
+        if best is None or key > best[0]:
+            best = (key, name, matched, tuple(c for c in seen if c not in have))
+    return best[1], best[2], best[3]  # type: ignore[index]  (MARKER_SETS is never empty)
+
+
+def derive_layout(arrays: SMPLArrays, marker_set: str = "plug-in-gait-39",
+                  offset_m: float = DEFAULT_OFFSET_M) -> MarkerLayout:
+    """Place `marker_set` on `arrays` with the anatomical rules (rest mesh, beta = 0, T-pose).
+
+    offset_m: marker centre to skin for every marker whose rule does not set its own (the wrist bar's).
+    """
+    if not (math.isfinite(offset_m) and 0.0 < offset_m < 0.05):
+        raise UserInputError(f"marker offset {offset_m} m is out of range (0, 0.05)")
+    rules = rules_for(marker_set)
+    ids = place_markers(arrays, rules)
+    return MarkerLayout(
+        name=marker_set,
+        labels=tuple(r.label for r in rules),
+        vertex_ids=ids,
+        offsets_m=np.array([float(offset_m) if r.skin_offset_m is None else r.skin_offset_m for r in rules]),
+        rules=tuple(r.describe() for r in rules),
+        model_id=arrays.model_id,
+        model_digest=arrays.digest(),
+    )
+
+
+def _to_json(layout: MarkerLayout) -> str:
+    doc = {
+        "format": FORMAT,
+        "version": VERSION,
+        "name": layout.name,
+        "model_id": layout.model_id,
+        "model_digest": layout.model_digest,
+        "default_offset_m": DEFAULT_OFFSET_M,
+        "rules_doc": " ".join((_rules_module.__doc__ or "").split()),
+        "markers": [
+            {"label": lab, "vertex_id": int(v), "offset_m": float(o), "rule": rule}
+            for lab, v, o, rule in zip(layout.labels, layout.vertex_ids, layout.offsets_m, layout.rules)
+        ],
+    }
+    return json.dumps(doc, indent=1) + "\n"
+
+
+def save_layout(layout: MarkerLayout, path: str | Path) -> Path:
+    """Write `layout` as JSON, atomically. Returns the path."""
+    return atomic_write_text(Path(path), _to_json(layout))
+
+
+def _read(path: Path) -> MarkerLayout:
+    if not path.is_file():
+        raise MissingFileError("marker layout file not found", path=path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise LayoutFormatError(f"not a readable JSON marker layout ({exc.__class__.__name__})", path=path) from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise LayoutFormatError(f"not a marker layout (expected \"format\": \"{FORMAT}\")", path=path)
+    if doc.get("version") != VERSION:
+        raise LayoutFormatError(f"marker-layout version {doc.get('version')!r} is not supported (this sportscap "
+                                f"reads version {VERSION})", path=path, hint="upgrade sportscap")
+    try:
+        markers = doc["markers"]
+        labels = tuple(str(m["label"]) for m in markers)
+        ids = np.array([int(m["vertex_id"]) for m in markers], dtype=np.int64)
+        offs = np.array([float(m["offset_m"]) for m in markers], dtype=np.float64)
+        rules = tuple(str(m.get("rule", "")) for m in markers)
+        layout = MarkerLayout(name=str(doc["name"]), labels=labels, vertex_ids=ids, offsets_m=offs, rules=rules,
+                              model_id=str(doc["model_id"]), model_digest=str(doc["model_digest"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise LayoutFormatError(f"incomplete marker layout ({exc.__class__.__name__}: {exc})", path=path) from None
+    if len(set(labels)) != len(labels) or not labels:
+        raise LayoutFormatError("marker labels are empty or repeated", path=path)
+    if np.any(ids < 0) or not np.all(np.isfinite(offs)) or np.any(offs < 0):
+        raise LayoutFormatError("negative vertex id or invalid offset", path=path)
+    return layout
+
+
+def load_layout(name_or_path: str | Path, arrays: SMPLArrays | None = None) -> MarkerLayout:
+    """A marker layout by standard name ("plug-in-gait-39", "cmu-41") or file path.
+
+    A standard name gives the shipped layout when `arrays` is None or is the default model, and a layout
+    derived with the rules for any other `arrays`. A file must have been made for `arrays` when given
+    (LayoutMismatchError otherwise) and its vertex ids must exist on it.
+    """
+    if isinstance(name_or_path, str) and name_or_path in MARKER_SETS:
+        if arrays is not None and arrays.model_id != DEFAULT_MODEL_ID:
+            return derive_layout(arrays, name_or_path)
+        shipped = LAYOUT_DIR / f"{name_or_path}.json"
+        if not shipped.is_file():
+            if arrays is not None:
+                return derive_layout(arrays, name_or_path)
+            raise MissingFileError(f"the shipped layout '{name_or_path}' is not installed", path=shipped,
+                                   hint="run 'make default-body-model'")
+        layout = _read(shipped)
+        if arrays is None or layout.model_digest == arrays.digest():
+            return layout
+        return derive_layout(arrays, name_or_path)
+    path = Path(name_or_path)
+    if not path.exists() and isinstance(name_or_path, str) and path.suffix == "":
+        raise UserInputError(f"unknown marker layout '{name_or_path}'",
+                             hint="a file path or one of: " + ", ".join(MARKER_SETS))
+    layout = _read(path)
+    if arrays is not None:
+        layout.check_model(arrays, str(path))
+        if layout.vertex_ids.max() >= arrays.num_vertices:
+            raise LayoutFormatError(f"vertex id {int(layout.vertex_ids.max())} is outside the model's "
+                                    f"{arrays.num_vertices} vertices", path=path)
+    return layout
+
+
+def write_derived_layout(body_model: str | Path, marker_set: str, out: str | Path,
+                         offset_m: float = DEFAULT_OFFSET_M) -> MarkerLayout:
+    """Load `body_model` ("default" or an SMPL .pkl/.npz path), derive `marker_set` on it, write it to `out`."""
+    from body.loaders import load_body_arrays  # the loaders import torch-free numpy only, but keep it lazy
+
+    if marker_set not in MARKER_SETS:
+        raise UserInputError(f"unknown marker set '{marker_set}'", hint="choose one of: " + ", ".join(MARKER_SETS))
+    layout = derive_layout(load_body_arrays(body_model), marker_set, offset_m)
+    save_layout(layout, out)
+    return layout

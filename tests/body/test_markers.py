@@ -1,0 +1,162 @@
+"""Marker layouts: the shipped ones on the default model, derivation on other topologies, files, aliases, real C3D labels."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from body import load_body_arrays
+from body.arrays import SMPL_JOINT_NAMES, SMPLArrays
+from body.markers import (
+    ALIASES, DEFAULT_OFFSET_M, MARKER_SETS, LayoutFormatError, LayoutMismatchError, available_layouts,
+    best_layout_for, canonical_label, derive_layout, is_unlabeled, known_labels, load_layout, save_layout,
+)
+from core.errors import MissingFileError, UserInputError
+
+# label -> (joint it must lie near, max distance in metres) on the default model
+NEAR = {"LKNE": ("left_knee", 0.08), "RKNE": ("right_knee", 0.08), "LANK": ("left_ankle", 0.06),
+        "RANK": ("right_ankle", 0.06), "LELB": ("left_elbow", 0.06), "RELB": ("right_elbow", 0.06),
+        "LWRA": ("left_wrist", 0.05), "LWRB": ("left_wrist", 0.05), "RWRA": ("right_wrist", 0.05),
+        "LSHO": ("left_shoulder", 0.08), "RSHO": ("right_shoulder", 0.08), "C7": ("neck", 0.08),
+        "LFHD": ("head", 0.16), "RBHD": ("head", 0.16), "LTOE": ("left_foot", 0.06), "RHEE": ("right_ankle", 0.1),
+        "LASI": ("left_hip", 0.16), "RPSI": ("right_hip", 0.16), "LFIN": ("left_hand", 0.06)}
+
+
+@pytest.fixture(scope="module")
+def arrays() -> SMPLArrays:
+    return load_body_arrays("default")
+
+
+@pytest.fixture(scope="module")
+def joints(arrays) -> dict[str, np.ndarray]:
+    j = arrays.J_regressor @ arrays.v_template
+    return {n: j[i] for i, n in enumerate(SMPL_JOINT_NAMES)}
+
+
+@pytest.mark.parametrize("name", ["plug-in-gait-39", "cmu-41"])
+def test_shipped_layout_matches_the_default_model_and_the_rules(name, arrays, joints):
+    lay = load_layout(name)
+    assert lay.name == name and len(lay) == int(name.rsplit("-", 1)[1])
+    assert lay.model_id == arrays.model_id and lay.model_digest == arrays.digest()
+    assert lay.labels == MARKER_SETS[name] and len(set(lay.labels)) == len(lay)
+    assert lay.vertex_ids.dtype == np.int64 and np.all((lay.vertex_ids >= 0) & (lay.vertex_ids < arrays.num_vertices))
+    assert np.all(lay.offsets_m > 0) and np.all(lay.offsets_m < 0.03)
+    assert all(rule for rule in lay.rules)
+    # the shipped file is what the rules give today (regenerate with `make default-body-model`)
+    derived = derive_layout(arrays, name)
+    assert np.array_equal(derived.vertex_ids, lay.vertex_ids)
+    pos = arrays.v_template[lay.vertex_ids]
+    for label, p in zip(lay.labels, pos):
+        if label[0] == "L" and label not in ("LFHD", "LBHD") or label in ("LFHD", "LBHD"):
+            assert p[0] > 0.02, label
+        if label[0] == "R" and label != "RBAK" or label == "RBAK":
+            assert p[0] < -0.02, label
+        if label in NEAR:
+            joint, dist = NEAR[label]
+            assert np.linalg.norm(p - joints[joint]) < dist, (label, np.linalg.norm(p - joints[joint]))
+    L = dict(zip(lay.labels, pos))
+    assert L["C7"][2] < joints["neck"][2] and L["CLAV"][2] > joints["neck"][2]  # back vs front
+    assert L["LASI"][2] > L["LPSI"][2] and L["STRN"][1] < L["CLAV"][1] < L["C7"][1]
+    assert L["LHEE"][2] < L["LANK"][2] < L["LTOE"][2] and L["LFHD"][2] > L["LBHD"][2]
+
+
+def test_left_and_right_markers_mirror_each_other(arrays):
+    lay = load_layout("cmu-41")
+    pos = dict(zip(lay.labels, arrays.v_template[lay.vertex_ids]))
+    for label in lay.labels:
+        if label.startswith("L") and "R" + label[1:] in pos:
+            assert np.allclose(pos[label] * [-1, 1, 1], pos["R" + label[1:]], atol=0.01), label
+
+
+def test_derive_on_a_decimated_topology(arrays):
+    """Rules use joints and geometry only: they work on another mesh of the same body (every 2nd vertex)."""
+    from scipy.spatial import cKDTree
+
+    keep = np.arange(0, arrays.num_vertices, 2)
+    sub = arrays.v_template[keep]
+    w = arrays.weights[keep]
+    # the same joint regressor, each weight moved to the nearest kept vertex
+    _, nearest = cKDTree(sub).query(arrays.v_template)
+    R = np.zeros((24, keep.size))
+    np.add.at(R.T, nearest, arrays.J_regressor.T)
+    other = SMPLArrays(v_template=sub, shapedirs=arrays.shapedirs[keep], posedirs=None, J_regressor=R,
+                       weights=w / w.sum(1, keepdims=True), parents=arrays.parents, faces=np.zeros((0, 3), np.int64),
+                       joint_names=arrays.joint_names, model_id="test-decimated", meta={})
+    lay = derive_layout(other, "plug-in-gait-39")
+    ref = load_layout("plug-in-gait-39")
+    d = np.linalg.norm(sub[lay.vertex_ids] - arrays.v_template[ref.vertex_ids], axis=1)
+    assert np.median(d) < 0.02 and d.max() < 0.06, dict(zip(lay.labels, np.round(d, 3)))
+    # load_layout by name on a non-default model derives it
+    assert np.array_equal(load_layout("plug-in-gait-39", other).vertex_ids, lay.vertex_ids)
+
+
+def test_save_load_round_trip_and_mismatch(tmp_path, arrays):
+    lay = derive_layout(arrays, "cmu-41", offset_m=0.012)
+    path = save_layout(lay, tmp_path / "cmu.json")
+    back = load_layout(str(path), arrays)
+    assert back.labels == lay.labels and np.array_equal(back.vertex_ids, lay.vertex_ids)
+    assert np.allclose(back.offsets_m[back.labels.index("LKNE")], 0.012)
+    assert back.offsets_m[back.labels.index("LWRA")] > 0.012  # wrist-bar markers keep their own offset
+    doc = json.loads(path.read_text())
+    assert doc["format"] == "sportscap-marker-layout" and doc["version"] == 1 and "rules_doc" in doc
+    other = SMPLArrays(**{**{k: getattr(arrays, k) for k in ("v_template", "shapedirs", "posedirs", "J_regressor",
+                                                              "weights", "parents", "faces", "joint_names")},
+                          "v_template": arrays.v_template * 1.01, "model_id": "scaled", "meta": {}})
+    with pytest.raises(LayoutMismatchError, match="scaled"):
+        load_layout(path, other)
+
+
+def test_bad_layout_files(tmp_path):
+    with pytest.raises(MissingFileError):
+        load_layout(tmp_path / "nope.json")
+    with pytest.raises(UserInputError):
+        load_layout("no-such-set")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(LayoutFormatError, match="JSON"):
+        load_layout(bad)
+    bad.write_text(json.dumps({"format": "sportscap-marker-layout", "version": 99}))
+    with pytest.raises(LayoutFormatError, match="version 99"):
+        load_layout(bad)
+    bad.write_text(json.dumps({"format": "sportscap-marker-layout", "version": 1, "name": "x", "markers": []}))
+    with pytest.raises(LayoutFormatError):
+        load_layout(bad)
+    with pytest.raises(UserInputError):
+        derive_layout(load_body_arrays("default"), "nope")
+
+
+def test_known_labels_and_best_layout():
+    assert available_layouts() == ("plug-in-gait-39", "cmu-41")
+    k = known_labels()
+    assert {"LASI", "RBAK", "LTIB", "LSHN", "LMT5", "C7"} <= k and "LFWT" not in k
+    name, matched, unmatched = best_layout_for(["male:LFWT", "male:LSHN", "male:RBAC", "male:LMT5", "*3", "FOO"])
+    assert name == "cmu-41" and matched == ("LASI", "LSHN", "RBAK", "LMT5") and unmatched == ("FOO",)
+    name, matched, _ = best_layout_for(["Derrick:LTIB", "Derrick:LASI"])
+    assert name == "plug-in-gait-39" and matched == ("LTIB", "LASI")
+
+
+def test_alias_table_is_consistent():
+    for raw, canon in ALIASES.items():
+        assert canon in known_labels(), (raw, canon)       # every alias lands on a layout label
+        assert canon not in ALIASES                        # no chains
+        assert raw not in known_labels()                   # an alias never shadows a canonical label
+    assert canonical_label("male:LFWT") == "LASI" and canonical_label("RBAC") == "RBAK"
+    assert canonical_label("L_IAS") == "LASI" and canonical_label("r should") == "RSHO"
+    assert canonical_label("LSHN") == "LSHN" and canonical_label("LTIB") == "LTIB"  # different markers
+    assert canonical_label("pLeftAcromion") == "LSHO" and canonical_label("L.Knee") == "LKNE"
+
+
+@pytest.mark.parametrize("rel, expect", [("cmu/135_02.c3d", "cmu-41"),
+                                         ("kineticstoolkit/kinematics_tennis_serve.c3d", "plug-in-gait-39")])
+def test_real_c3d_labels_resolve(c3d_dir, rel, expect):
+    ezc3d = pytest.importorskip("ezc3d")
+    c = ezc3d.c3d(str(c3d_dir / rel))
+    raw = [l for l in c["parameters"]["POINT"]["LABELS"]["value"] if not is_unlabeled(l)]
+    assert raw
+    name, matched, unmatched = best_layout_for(raw)
+    assert name == expect and unmatched == () and len(matched) == len(raw)
+    lay = load_layout(name)
+    for label in raw:
+        lay.index(label)  # raises if a label does not resolve
+    assert DEFAULT_OFFSET_M == pytest.approx(0.0095)
