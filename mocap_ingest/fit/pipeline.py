@@ -66,20 +66,17 @@ def _as_spec(layout: Any, cfg: FitConfig) -> LayoutSpec:
     return LayoutSpec(str(getattr(layout, "name", "custom")), labels, vids, skin)
 
 
-def resolve_layout(layout: Any, trial_labels: Sequence[str], cfg: FitConfig) -> LayoutSpec:
+def resolve_layout(layout: Any, trial_labels: Sequence[str], cfg: FitConfig, model: SMPLArrays | None = None) -> LayoutSpec:
     """A layout object (labels, vertex_ids, offsets_m), a layout name, a .json file with those keys (and
-    "name"), or None = the installed layout that best matches the labels."""
+    "name"), or None = the standard layout that best matches the labels (derived for non-default models)."""
     if layout is not None and not isinstance(layout, (str, Path)):
         return _as_spec(layout, cfg)
     if layout is not None and str(layout).lower().endswith(".json"):
         return _layout_file(Path(layout), cfg)
-    try:
-        from body import markers as _markers
-        load, best = _markers.load_layout, _markers.best_layout_for
-    except (ImportError, AttributeError):
-        raise NotFoundError("no marker layouts are installed (body.markers.load_layout)",
-                            hint="pass a layout object from Python") from None
-    return _as_spec(load(layout) if layout is not None else best(list(trial_labels)), cfg)
+    from body.markers import layouts as _layouts
+
+    name = layout if layout is not None else _layouts.best_layout_for(list(trial_labels))[0]
+    return _as_spec(_layouts.load_layout(name, model), cfg)
 
 
 def _layout_file(path: Path, cfg: FitConfig) -> LayoutSpec:
@@ -241,7 +238,7 @@ def fit_trials(model: SMPLArrays, trials: Sequence[Trial], layout: Any = None, c
     cfg = cfg or FitConfig()
     shape = BodyShape.from_model(model, cfg.num_betas)
     prior = prior or default_pose_prior(model.num_joints)
-    spec = resolve_layout(layout, trials[0].labels, cfg)
+    spec = resolve_layout(layout, trials[0].labels, cfg, model)
     calib = calibrate_trials(shape, trials, spec, prior, cfg, static)
     return [fit_trial(shape, calib, t, spec, prior, cfg, trial_id=str(i), progress=progress)
             for i, t in enumerate(trials)]
@@ -320,7 +317,7 @@ def fit_store(
             # The calibration uses every trial of the subject in the session, even when one trial is asked for.
             allrecs = [r for r in store.trials(session_id) if r.subject == subject]
             trials = {r.trial_id: store.load_trial(r.trial_id) for r in allrecs}
-            spec = resolve_layout(layout, next(iter(trials.values())).labels, cfg)
+            spec = resolve_layout(layout, next(iter(trials.values())).labels, cfg, model)
             calib_key = hashlib.sha256(json.dumps({
                 "trials": sorted(r.sha256 + f"@{r.revision}" for r in allrecs), "model": digest,
                 "layout": spec.digest(), "cfg": cfg.identity(), "fitter": FITTER_VERSION, "prior": prior.name,

@@ -53,18 +53,19 @@ def marker_residuals(rig: MarkerRig, R: np.ndarray, trans: np.ndarray, obs: np.n
 def _prior_terms(theta, prior: PosePrior, cfg: FitConfig, stiff):
     """Cost (B,), gradient (B, J, 3) and Hessian blocks (B, J, 3, 3) of prior + limits w.r.t. local increments."""
     Jr = right_jacobian_inv(theta)                                   # (B, J, 3, 3)
+    JrT = np.swapaxes(Jr, -1, -2)
     d = theta - prior.mean
-    Pw = prior.precision[None] * (cfg.pose_prior_weight * stiff)[:, None, None, None]
-    Pd = np.einsum("bjik,bjk->bji", Pw, d)
+    sw = (cfg.pose_prior_weight * stiff)[:, None, None]
+    Pd = np.einsum("jik,bjk->bji", prior.precision, d) * sw
     cost = np.einsum("bji,bji->b", d, Pd)
-    g = np.einsum("bjki,bjk->bji", Jr, Pd)
-    H = np.einsum("bjki,bjkl,bjlm->bjim", Jr, Pw, Jr)
+    g = (JrT @ Pd[..., None])[..., 0]
+    H = (JrT @ prior.precision[None]) @ Jr * sw[..., None]
     over = np.maximum(theta - prior.hi, 0.0) + np.minimum(theta - prior.lo, 0.0)
-    act = (over != 0).astype(np.float64)
-    lw = cfg.limit_weight
-    cost = cost + lw * np.einsum("bji,bji->b", over, over)
-    g = g + lw * np.einsum("bjki,bjk->bji", Jr, over)
-    H = H + lw * np.einsum("bjki,bjk,bjkm->bjim", Jr, act, Jr)
+    if np.any(over):
+        lw = cfg.limit_weight
+        cost = cost + lw * np.einsum("bji,bji->b", over, over)
+        g = g + lw * (JrT @ over[..., None])[..., 0]
+        H = H + lw * (JrT * (over != 0)[:, :, None, :]) @ Jr
     return cost, g, H
 
 

@@ -13,6 +13,8 @@ Each step is a batched `solve_frames` call, so the cost is a handful of big arra
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +27,7 @@ from mocap_ingest.fit.solver import Prediction, marker_residuals, solve_frames
 
 __all__ = ["Carry", "TrackResult", "track_frames", "usable_frames", "rigid_init"]
 
-_BATCH = 256  # frames per solver call (keeps the normal matrices in cache)
+_BATCH = 128  # frames per solver call (keeps the normal matrices in cache)
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,13 +94,33 @@ def _robust_cost(rig, R, trans, obs, vis) -> np.ndarray:
     return np.nanmean(np.minimum(np.nan_to_num(res, nan=0.0), 0.05) ** 2 + np.where(vis, 0.0, np.nan), axis=1)
 
 
+def _threads() -> int:
+    return max(1, min(os.cpu_count() or 1, int(os.environ.get("SPORTSCAP_FIT_THREADS", "2"))))
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
 def _solve_batched(rig, R, trans, obs, vis, prior, cfg, iters, pred, stiff):
+    """solve_frames over batches of <= _BATCH frames; big levels run on a small thread pool (numpy releases
+    the GIL in the heavy calls). Batches are independent, so the result does not depend on the threading."""
+    global _POOL
     outR, outT = np.empty_like(R), np.empty_like(trans)
-    for s in range(0, len(R), _BATCH):
+
+    def one(s):
         sl = slice(s, s + _BATCH)
         p = None if pred is None else Prediction(pred.R[sl], pred.trans[sl], pred.sig_rot[sl], pred.sig_trans[sl])
         outR[sl], outT[sl] = solve_frames(rig, R[sl], trans[sl], obs[sl], vis[sl], prior, cfg, iters,
                                           pred=p, stiff=stiff[sl])
+
+    starts = list(range(0, len(R), _BATCH))
+    if len(starts) > 1 and _threads() > 1:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(_threads(), thread_name_prefix="fit")
+        list(_POOL.map(one, starts))
+    else:
+        for s in starts:
+            one(s)
     return outR, outT
 
 
@@ -217,7 +239,8 @@ def track_frames(
         ti = t_v[a] + (t_v[b] - t_v[a]) * frac[:, None]
         sr, st = _sigmas(np.minimum(tm - ta, tb - tm), cfg)
         # wide gaps (few frames, rough interpolation) get the key-frame iterations, the last levels fewer
-        iters = cfg.chain_iters if np.median(b - a) > 4 else cfg.level_iters
+        gapw = np.median(b - a)
+        iters = cfg.chain_iters if gapw > 4 else (cfg.level_iters if gapw > 2 else max(1, cfg.level_iters - 1))
         solve_at(mid, Ri, ti, Prediction(Ri, ti, sr, st), iters)
 
     # 3. refinement sweeps with both neighbours fixed (Jacobi)
