@@ -6,7 +6,8 @@ derived with the same anatomical rules (body/markers/rules.py). Labels are canon
 CMU's LFWT/LBWT/RBAC are stored as LASI/LPSI/RBAK.
 
 File format (JSON, "format": "sportscap-marker-layout", "version": 1): name, model_id, model_digest,
-default_offset_m, rules_doc and markers: [{label, vertex_id, offset_m, rule}, ...].
+default_offset_m, rules_doc, and per marker, in order: labels [M], vertex_ids [M], offsets_m [M] (metres) and
+rules {label: rule text}.
 """
 from __future__ import annotations
 
@@ -166,10 +167,10 @@ def _to_json(layout: MarkerLayout) -> str:
         "model_digest": layout.model_digest,
         "default_offset_m": DEFAULT_OFFSET_M,
         "rules_doc": " ".join((_rules_module.__doc__ or "").split()),
-        "markers": [
-            {"label": lab, "vertex_id": int(v), "offset_m": float(o), "rule": rule}
-            for lab, v, o, rule in zip(layout.labels, layout.vertex_ids, layout.offsets_m, layout.rules)
-        ],
+        "labels": list(layout.labels),
+        "vertex_ids": [int(v) for v in layout.vertex_ids],
+        "offsets_m": [float(o) for o in layout.offsets_m],
+        "rules": {lab: rule for lab, rule in zip(layout.labels, layout.rules)},
     }
     return json.dumps(doc, indent=1) + "\n"
 
@@ -192,14 +193,16 @@ def _read(path: Path) -> MarkerLayout:
         raise LayoutFormatError(f"marker-layout version {doc.get('version')!r} is not supported (this sportscap "
                                 f"reads version {VERSION})", path=path, hint="upgrade sportscap")
     try:
-        markers = doc["markers"]
-        labels = tuple(str(m["label"]) for m in markers)
-        ids = np.array([int(m["vertex_id"]) for m in markers], dtype=np.int64)
-        offs = np.array([float(m["offset_m"]) for m in markers], dtype=np.float64)
-        rules = tuple(str(m.get("rule", "")) for m in markers)
+        labels = tuple(str(x) for x in doc["labels"])
+        ids = np.array([int(x) for x in doc["vertex_ids"]], dtype=np.int64)
+        offs = np.array([float(x) for x in doc["offsets_m"]], dtype=np.float64)
+        rules_doc = doc.get("rules", {})
+        rules = tuple(str(rules_doc.get(lab, "")) for lab in labels)
+        if not (len(labels) == ids.shape[0] == offs.shape[0]):
+            raise ValueError(f"{len(labels)} labels, {ids.shape[0]} vertex ids, {offs.shape[0]} offsets")
         layout = MarkerLayout(name=str(doc["name"]), labels=labels, vertex_ids=ids, offsets_m=offs, rules=rules,
                               model_id=str(doc["model_id"]), model_digest=str(doc["model_digest"]))
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise LayoutFormatError(f"incomplete marker layout ({exc.__class__.__name__}: {exc})", path=path) from None
     if len(set(labels)) != len(labels) or not labels:
         raise LayoutFormatError("marker labels are empty or repeated", path=path)

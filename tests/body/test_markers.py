@@ -119,8 +119,10 @@ def test_bad_layout_files(tmp_path):
     bad.write_text(json.dumps({"format": "sportscap-marker-layout", "version": 99}))
     with pytest.raises(LayoutFormatError, match="version 99"):
         load_layout(bad)
-    bad.write_text(json.dumps({"format": "sportscap-marker-layout", "version": 1, "name": "x", "markers": []}))
-    with pytest.raises(LayoutFormatError):
+    bad.write_text(json.dumps({"format": "sportscap-marker-layout", "version": 1, "name": "x", "model_id": "m",
+                               "model_digest": "d", "labels": ["LASI", "RASI"], "vertex_ids": [1],
+                               "offsets_m": [0.01, 0.01]}))
+    with pytest.raises(LayoutFormatError, match="2 labels, 1 vertex ids"):
         load_layout(bad)
     with pytest.raises(UserInputError):
         derive_layout(load_body_arrays("default"), "nope")
