@@ -1,7 +1,8 @@
 """Build a prior: pose sequences -> bins -> per-bin and general PCA spaces -> evaluation -> PriorArtifact.
 
 Passes over the data (each vectorized per trial, memory bounded by one trial's frames):
-1. rotation representations only: per space, the quaternion mean of every joint (the continuity reference);
+1. rotation representations only: per space, the quaternion mean of every joint (the continuity reference,
+   from every REFERENCE_STRIDE-th frame);
 2. per space and athlete, streaming moments of the (continuous) feature vectors;
 3. evaluation: the held-out athletes' frames (at most `eval_max_frames` per space, evenly strided).
 The published spaces are fit on all athletes; the evaluation spaces on the training athletes only.
@@ -25,7 +26,7 @@ from priors.evaluate import evaluate_spaces
 from priors.pca import Moments, StreamingPCA
 from priors.representations import (DEFAULT_VIEWS, JointModel, Representation, get_representation,
                                     poses_to_features)
-from priors.rotations import accumulate_quat_scatter, mean_rotvec_from_scatter
+from priors.rotations import ContinuityCandidates, mean_rotvec_from_scatter, rotvec_to_quat
 from priors.sources import PoseSequence
 from priors.taxonomy import GENERAL, Taxonomy
 
@@ -46,7 +47,7 @@ class BuildConfig:
     held_out_fraction: float = 0.25
     views: tuple[float, ...] = DEFAULT_VIEWS
     parent_version: str = ""
-    eval_max_frames: int = 20000
+    eval_max_frames: int = 5000
     min_frames: int = 10  # a bin with fewer kept frames gets no space (listed in the report)
 
     def validate(self) -> "BuildConfig":
@@ -71,24 +72,41 @@ def _rows_per_frame(rep: Representation, views) -> int:
     return len(views) if rep.name == "joints2d" else 1
 
 
+REFERENCE_STRIDE = 4  # the continuity anchor is a mean rotation; every 4th kept frame estimates it well
+
+
 def _references(binned, rep, taxonomy) -> dict[str, np.ndarray | None]:
-    """Per space: (J_rep, 3) mean rotation of each joint (rotation reps), else None."""
+    """Per space: (J_rep, 3) quaternion mean rotation of each joint (rotation reps), else None."""
     keys = list(taxonomy.submotions) + [GENERAL]
     if not rep.is_rotation:
         return {k: None for k in keys}
     nj = len(rep.joint_names)
     acc = {k: np.zeros((nj, 4, 4)) for k in keys}
     for b in binned:
-        r = b.poses()[:, rep.joint_slice]
-        for idx in np.unique(b.labels):
-            acc[taxonomy.submotions[idx]] += accumulate_quat_scatter(r[b.labels == idx])
-        acc[GENERAL] += accumulate_quat_scatter(r)
+        every = slice(None, None, REFERENCE_STRIDE)
+        q = rotvec_to_quat(b.poses()[every, rep.joint_slice]).transpose(1, 0, 2)  # (J, N, 4)
+        labels = b.labels[every]
+        acc[GENERAL] += q.transpose(0, 2, 1) @ q
+        for idx in np.unique(labels):
+            qs = q[:, labels == idx]
+            acc[taxonomy.submotions[idx]] += qs.transpose(0, 2, 1) @ qs
     return {k: (mean_rotvec_from_scatter(v) if np.trace(v[0]) > 0 else None) for k, v in acc.items()}
 
 
 def build_prior(sequences: list[PoseSequence], taxonomy: Taxonomy, config: BuildConfig,
                 body_model: SMPLArrays | None = None, *, created_utc: str | None = None) -> BuildResult:
-    """Build the artifact (not written; see `priors.artifact.write_artifact` and `Registry.publish`)."""
+    """Build the artifact (not written; see `priors.artifact.write_artifact` and `Registry.publish`).
+
+    BLAS is pinned to one thread meanwhile: the work is many small (frames-of-one-trial x D) products, for
+    which thread start-up costs more than it gains (17x slower on a loaded 2-core machine).
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _build(sequences, taxonomy, config, body_model, created_utc)
+
+
+def _build(sequences, taxonomy, config, body_model, created_utc) -> BuildResult:
     config.validate()
     rep = get_representation(config.representation)
     digests = sorted({s.body_model_digest for s in sequences if s.body_model_digest})
@@ -114,11 +132,13 @@ def build_prior(sequences: list[PoseSequence], taxonomy: Taxonomy, config: Build
     for b in binned:
         poses = b.poses()
         labels = np.repeat(b.labels, rows)
-        if rep.is_rotation:
-            moments[(GENERAL, b.athlete)].add(poses_to_features(poses, rep, reference=refs[GENERAL]))
+        if rep.is_rotation:  # both representatives once per trial, then one choice per space
+            cand = ContinuityCandidates(poses[:, rep.joint_slice])
+            moments[(GENERAL, b.athlete)].add(cand.choose(refs[GENERAL]).reshape(len(poses), -1))
             for idx in np.unique(b.labels):
                 m = taxonomy.submotions[idx]
-                moments[(m, b.athlete)].add(poses_to_features(poses[b.labels == idx], rep, reference=refs[m]))
+                sel = b.labels == idx
+                moments[(m, b.athlete)].add(cand.choose(refs[m], sel).reshape(int(sel.sum()), -1))
         else:
             X = poses_to_features(poses, rep, joint_model=jm, views=config.views)
             moments[(GENERAL, b.athlete)].add(X)

@@ -131,9 +131,12 @@ class StreamingPCA:
 
     def fit(self, X: np.ndarray) -> "StreamingPCA":
         """Fit on X (N, D) in chunks of `chunk_size` rows; X is not modified or copied whole."""
+        from threadpoolctl import threadpool_limits
+
         if hasattr(self, "moments_"):
             del self.moments_
-        return self.partial_fit(X).finalize()
+        with threadpool_limits(limits=1, user_api="blas"):  # chunk-sized products: threads cost more than they gain
+            return self.partial_fit(X).finalize()
 
     def fit_moments(self, moments: Moments) -> "StreamingPCA":
         """Fit from accumulated moments (e.g. merged per-athlete accumulators)."""

@@ -36,9 +36,10 @@ def canonicalize_rotvecs(rotvecs: np.ndarray) -> np.ndarray:
 def rotvec_to_quat(rotvecs: np.ndarray) -> np.ndarray:
     """(..., 3) rotvecs (radians) -> (..., 4) unit quaternions (w, x, y, z), w >= 0 for norms <= pi."""
     r = np.asarray(rotvecs, dtype=np.float64)
-    theta = np.linalg.norm(r, axis=-1, keepdims=True)
-    # sin(t/2)/t without a 0/0 at t = 0: np.sinc(x) = sin(pi x)/(pi x)
-    scale = 0.5 * np.sinc(theta / TWO_PI)
+    theta = np.sqrt(np.einsum("...i,...i->...", r, r))[..., None]
+    small = theta < 1e-6
+    # sin(t/2)/t, with its Taylor series where t -> 0 (0/0)
+    scale = np.where(small, 0.5 - theta * theta / 48.0, np.sin(theta / 2.0) / np.where(small, 1.0, theta))
     return np.concatenate([np.cos(theta / 2.0), r * scale], axis=-1)
 
 
@@ -67,20 +68,38 @@ def mean_rotvec_from_scatter(scatter: np.ndarray) -> np.ndarray:
     return quat_to_rotvec(vecs[..., :, -1])
 
 
+class ContinuityCandidates:
+    """Both representatives of every rotation of a batch, computed once and reused for several references.
+
+    rotvecs: (..., J, 3) any norms. `choose(reference)` returns what `make_continuous(rotvecs, reference)` does.
+    """
+
+    def __init__(self, rotvecs: np.ndarray):
+        r = canonicalize_rotvecs(rotvecs)
+        theta = np.sqrt(np.einsum("...i,...i->...", r, r))[..., None]
+        self.r = r
+        self.alt = r - TWO_PI * r / np.where(theta > 1e-9, theta, 1.0)
+        self.movable = theta[..., 0] > 1e-9
+        # |alt - ref|^2 - |r - ref|^2 = (|alt|^2 - |r|^2) - 2 (alt - r) . ref
+        self._dnorm = np.einsum("...i,...i->...", self.alt, self.alt) - theta[..., 0] ** 2
+
+    def choose(self, reference: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """Continuous rotvecs for `reference`; `rows` (bool or index over the first axis) selects a subset."""
+        ref = np.asarray(reference, dtype=np.float64)
+        r, alt, mov, dn = self.r, self.alt, self.movable, self._dnorm
+        if rows is not None:
+            r, alt, mov, dn = r[rows], alt[rows], mov[rows], dn[rows]
+        use_alt = mov & (dn - 2.0 * np.einsum("...ji,ji->...j", alt - r, ref) < 0)
+        return np.where(use_alt[..., None], alt, r)
+
+
 def make_continuous(rotvecs: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Choose per joint the representative of each rotation closest to `reference`.
 
     rotvecs: (..., J, 3) radians, any norms; reference: (J, 3) radians, norm <= pi. Returns float64 (..., J, 3)
     describing the same rotations (see the module docstring).
     """
-    r = canonicalize_rotvecs(rotvecs)
-    ref = np.asarray(reference, dtype=np.float64)
-    theta = np.linalg.norm(r, axis=-1, keepdims=True)
-    safe = np.where(theta > 1e-9, theta, 1.0)
-    alt = r - TWO_PI * r / safe
-    use_alt = (theta > 1e-9) & (
-        np.sum((alt - ref) ** 2, axis=-1, keepdims=True) < np.sum((r - ref) ** 2, axis=-1, keepdims=True))
-    return np.where(use_alt, alt, r)
+    return ContinuityCandidates(rotvecs).choose(reference)
 
 
 def make_continuous_torch(rotvecs, reference):
@@ -101,13 +120,18 @@ def make_continuous_torch(rotvecs, reference):
 
 
 def geodesic_angle(rotvecs_a: np.ndarray, rotvecs_b: np.ndarray) -> np.ndarray:
-    """(..., 3), (..., 3) rotvecs -> (...,) angle of the relative rotation, radians in [0, pi] (stable atan2 form)."""
-    qa, qb = rotvec_to_quat(rotvecs_a), rotvec_to_quat(rotvecs_b)
-    wa, va = qa[..., 0], qa[..., 1:]
-    wb, vb = qb[..., 0], qb[..., 1:]
-    w = wa * wb + np.sum(va * vb, axis=-1)
-    v = wa[..., None] * vb - wb[..., None] * va - np.cross(va, vb)
-    return 2.0 * np.arctan2(np.linalg.norm(v, axis=-1), np.abs(w))
+    """(..., 3), (..., 3) rotvecs -> (...,) angle of the relative rotation, radians in [0, pi]."""
+    return quat_angle(rotvec_to_quat(rotvecs_a), rotvec_to_quat(rotvecs_b))
+
+
+def quat_angle(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """(..., 4), (..., 4) unit quaternions (w, x, y, z) -> (...,) angle of qa^-1 qb, radians in [0, pi].
+
+    2 arccos|<qa, qb>|: in float64 it resolves angles down to ~3e-8 rad, ample for errors in degrees, and
+    costs a quarter of the relative-quaternion form.
+    """
+    dot = np.abs(np.einsum("...i,...i->...", qa, qb))
+    return 2.0 * np.arccos(np.minimum(dot, 1.0))
 
 
 def mirror_permutation(joint_names: tuple[str, ...] = SMPL_JOINT_NAMES) -> np.ndarray:
@@ -143,9 +167,11 @@ __all__ = [
     "quat_to_rotvec",
     "accumulate_quat_scatter",
     "mean_rotvec_from_scatter",
+    "ContinuityCandidates",
     "make_continuous",
     "make_continuous_torch",
     "geodesic_angle",
+    "quat_angle",
     "mirror_permutation",
     "mirror_poses",
 ]
