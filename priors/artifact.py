@@ -122,40 +122,72 @@ def _canon_value(value: Any) -> Any:
     return value
 
 
-def compute_digest(h5file) -> str:
-    """sha256 over every group, dataset (path, dtype, shape, C-order bytes) and attribute (name, JSON value)
-    except DIGEST_EXCLUDED_ATTRS, visited in sorted path order: the same data gives the same digest."""
+class Node:
+    """An HDF5 group or dataset read into memory once: `attrs` (dict), children by name, data at `node[()]`."""
+
+    __slots__ = ("attrs", "children", "data", "is_group", "kind")
+
+    def __init__(self, attrs: dict, children: dict | None = None, data: Any = None, kind: str = ""):
+        self.attrs = attrs
+        self.children = children or {}
+        self.data = data
+        self.is_group = children is not None
+        self.kind = kind  # dataset dtype kind
+
+    def __getitem__(self, key):
+        return self.data if key == () else self.children[key]
+
+    def __contains__(self, key) -> bool:
+        return key in self.children
+
+    def __iter__(self):
+        return iter(self.children)
+
+
+def load_tree(obj) -> Node:
+    """Read an open h5py File/Group (recursively) into Nodes: every attribute and dataset once."""
     import h5py
 
+    attrs = {k: obj.attrs[k] for k in obj.attrs}
+    if isinstance(obj, h5py.Group):
+        return Node(attrs, {k: load_tree(obj[k]) for k in obj})
+    return Node(attrs, None, obj[()], obj.dtype.kind)
+
+
+def compute_digest(tree) -> str:
+    """sha256 over every group, dataset (path, dtype, shape, C-order bytes) and attribute (name, JSON value)
+    except DIGEST_EXCLUDED_ATTRS, visited in sorted path order: the same data gives the same digest.
+    `tree`: a Node (see `load_tree`) or an open h5py file."""
+    if not isinstance(tree, Node):
+        tree = load_tree(tree)
     h = hashlib.sha256()
 
-    def attrs(obj, path: str) -> None:
-        for key in sorted(obj.attrs):
+    def attrs(node: Node, path: str) -> None:
+        for key in sorted(node.attrs):
             if path == "/" and key in DIGEST_EXCLUDED_ATTRS:
                 continue
             h.update(f"A {path} {key} ".encode())
-            h.update(json.dumps(_canon_value(obj.attrs[key]), sort_keys=True).encode())
+            h.update(json.dumps(_canon_value(node.attrs[key]), sort_keys=True).encode())
 
-    def visit(group, path: str) -> None:
-        attrs(group, path)
-        for key in sorted(group):
-            item = group[key]
+    def visit(node: Node, path: str) -> None:
+        attrs(node, path)
+        for key in sorted(node.children):
+            item = node.children[key]
             sub = f"{path.rstrip('/')}/{key}"
-            if isinstance(item, h5py.Group):
+            if item.is_group:
                 h.update(f"G {sub} ".encode())
                 visit(item, sub)
             else:
-                data = item[()]
-                if isinstance(data, bytes) or item.dtype.kind in "OSU":
-                    blob = _canon_value(data)
-                    h.update(f"S {sub} ".encode() + json.dumps(blob).encode())
+                data = item.data
+                if isinstance(data, (bytes, str)) or item.kind in "OSU":
+                    h.update(f"S {sub} ".encode() + json.dumps(_canon_value(data)).encode())
                 else:
-                    arr = np.ascontiguousarray(data, dtype=np.float64 if item.dtype.kind == "f" else np.int64)
+                    arr = np.ascontiguousarray(data, dtype=np.float64 if item.kind == "f" else np.int64)
                     h.update(f"D {sub} {arr.dtype.str} {arr.shape} ".encode())
                     h.update(arr.tobytes())
                 attrs(item, sub)
 
-    visit(h5file, "/")
+    visit(tree, "/")
     return "sha256:" + h.hexdigest()
 
 
@@ -331,17 +363,18 @@ def read_artifact(path: str | Path, *, verify: bool = True) -> PriorArtifact:
                 f"prior artifact schema version {schema} is unknown to sportscap "
                 f"(this one reads {', '.join(map(str, READABLE_SCHEMAS))})", path=path,
                 hint="upgrade sportscap (pip install -U sportscap) to read it")
-        if verify:
-            stored = _str(f.attrs.get("content_digest", ""))
-            actual = compute_digest(f)
-            if stored != actual:
-                raise ArtifactIntegrityError(f"content digest mismatch: stored {stored[:19]}..., computed "
-                                             f"{actual[:19]}...; the file was modified after it was written",
-                                             path=path, hint="pull it again from the registry")
-        try:
-            return reader(f, path)
-        except (KeyError, ValueError, TypeError) as exc:
-            raise ArtifactFormatError(f"damaged prior artifact (schema {schema}): {exc}", path=path)
+        tree = load_tree(f)  # one read of everything; the digest and the reader both use it
+    if verify:
+        stored = _str(tree.attrs.get("content_digest", ""))
+        actual = compute_digest(tree)
+        if stored != actual:
+            raise ArtifactIntegrityError(f"content digest mismatch: stored {stored[:19]}..., computed "
+                                         f"{actual[:19]}...; the file was modified after it was written",
+                                         path=path, hint="pull it again from the registry")
+    try:
+        return reader(tree, path)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise ArtifactFormatError(f"damaged prior artifact (schema {schema}): {exc}", path=path)
 
 
 def file_sha256(path: str | Path) -> str:
@@ -359,6 +392,8 @@ __all__ = [
     "Subspace",
     "PriorArtifact",
     "compute_digest",
+    "load_tree",
+    "Node",
     "write_artifact",
     "artifact_digest",
     "read_artifact",
