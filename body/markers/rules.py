@@ -203,7 +203,7 @@ def place_markers(arrays: SMPLArrays, rules: tuple[MarkerRule, ...]) -> np.ndarr
         perp = np.linalg.norm(rel - t[:, None] * d, axis=1)
         ok = allowed & (t > 0) & (t < MAX_REACH_M * scale)
         chosen = -1
-        for radius in (0.006, 0.012, 0.024, 0.048):
+        for radius in (0.006, 0.012, 0.024, 0.048, 0.096):
             cand = np.flatnonzero(ok & (perp < radius * scale))
             if cand.size:
                 chosen = int(cand[np.argmax(t[cand])])

@@ -162,3 +162,40 @@ def test_real_c3d_labels_resolve(c3d_dir, rel, expect):
     for label in raw:
         lay.index(label)  # raises if a label does not resolve
     assert DEFAULT_OFFSET_M == pytest.approx(0.0095)
+
+
+@pytest.mark.parametrize("kw", [{}, {"rings": 11, "around": 22}])
+def test_rules_place_every_marker_on_the_toy_tube_body(kw):
+    """Another SMPL-format topology altogether (body.testing's tube body): every rule finds its side and segment."""
+    from body.testing import make_toy_smpl_arrays
+
+    toy = make_toy_smpl_arrays(**kw)
+    j = toy.J_regressor @ toy.v_template
+    for name in available_layouts():
+        lay = derive_layout(toy, name)
+        pos = toy.v_template[lay.vertex_ids]
+        if kw:  # a mesh about SMPL's density: every marker on its own vertex
+            assert len(set(lay.vertex_ids.tolist())) == len(lay)
+        for label, p in zip(lay.labels, pos):
+            if label.startswith("L") and label != "LFHD" or label == "LFHD":
+                assert p[0] > 0, label
+            if label.startswith("R"):
+                assert p[0] < 0, label
+        knee = j[SMPL_JOINT_NAMES.index("left_knee")]
+        assert np.linalg.norm(pos[lay.labels.index("LKNE")] - knee) < 0.12
+
+
+def test_cli_body_layout_writes_a_derived_layout(tmp_path, capsys):
+    import cli
+    from body.testing import make_toy_smpl_arrays, write_smplx_npz
+
+    toy = make_toy_smpl_arrays(rings=11, around=22)
+    model = write_smplx_npz(toy, tmp_path / "toy.npz")
+    out = tmp_path / "toy-cmu.json"
+    assert cli.main(["body", "layout", "--body-model", str(model), "--marker-set", "cmu-41", "--out", str(out)]) == 0
+    assert "41 markers" in capsys.readouterr().out
+    lay = load_layout(out, load_body_arrays(model))
+    assert lay.name == "cmu-41" and len(lay) == 41
+    assert cli.main(["body", "layout", "--marker-set", "nope", "--out", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "nope" in err and not (tmp_path / "x.json").exists()
