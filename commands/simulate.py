@@ -1,12 +1,59 @@
 """`sportscap simulate`: Simulate capture sessions (virtual Vicon on the built-in body) with ground truth."""
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
-from commands._common import group
+from commands._common import BodyModelOption, JsonOption, group
 
 HELP = "Simulate capture sessions with ground truth."
 app = group(HELP)
+
+
+@app.command("session")
+def session(
+    out: Annotated[Path, typer.Argument(help="Folder to write (one session folder per athlete inside).")],
+    sport: Annotated[str, typer.Option("--sport", help="diving | boxing | gymnastics")] = "diving",
+    athletes: Annotated[int, typer.Option("--athletes", min=1, max=99, help="Number of athletes.")] = 3,
+    trials: Annotated[int, typer.Option("--trials", min=0, max=99, help="Motion trials per athlete.")] = 4,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed (same seed, same files).")] = 0,
+    marker_set: Annotated[str, typer.Option("--marker-set", help="plug-in-gait-39 | cmu-41 | a layout file.")]
+    = "plug-in-gait-39",
+    faults: Annotated[bool, typer.Option("--faults/--no-faults", help="Noise, gaps, swaps, ghosts (or clean).")]
+    = True,
+    noise_mm: Annotated[float, typer.Option("--noise-mm", help="Marker noise, mm per axis.")] = 1.5,
+    gap_rate: Annotated[float, typer.Option("--gap-rate", help="Share of missing samples (occlusion incl.).")] = 0.08,
+    swap_rate: Annotated[float, typer.Option("--swap-rate", help="Share of frames inside a label swap.")] = 0.01,
+    ghost_rate: Annotated[float, typer.Option("--ghost-rate", help="Mean ghost points per frame.")] = 0.5,
+    static: Annotated[bool, typer.Option("--static/--no-static", help="A static calibration trial first.")] = True,
+    body_model: BodyModelOption = "default",
+    force: Annotated[bool, typer.Option("--force", help="Replace an earlier simulation in OUT.")] = False,
+    json_out: JsonOption = False,
+) -> None:
+    """Write simulated C3D trials, sub-motion annotations, session.toml manifests and ground truth."""
+    import json
+
+    from mocap_ingest.simulate import FaultConfig, simulate_session
+
+    cfg = (FaultConfig(noise_mm=noise_mm, gap_rate=gap_rate, swap_rate=swap_rate, ghost_rate=ghost_rate)
+           if faults else FaultConfig.clean())
+    sim = simulate_session(out, sport, athletes, trials, seed, marker_set=marker_set, faults=cfg,
+                           body_model=body_model, static=static, overwrite=force)
+    if json_out:
+        typer.echo(json.dumps({"out": str(sim.out_dir), "sessions": [str(p) for p in sim.session_dirs],
+                               "frames": sim.num_frames, "seconds": round(sim.seconds, 2),
+                               "trials": [{"trial": t.trial, "move": t.move, "frames": t.num_frames,
+                                           "c3d": str(t.c3d), "truth": str(t.truth), "gap_rate": round(t.gap_rate, 4),
+                                           "swaps": len(t.swaps), "ghosts": t.ghost_count} for t in sim.trials]},
+                              indent=1))
+        return
+    for t in sim.trials:
+        typer.echo(f"{t.trial:<22} {t.move:<40} {t.num_frames:>5} frames  gaps {100 * t.gap_rate:4.1f}%  "
+                   f"swaps {len(t.swaps)}  ghosts {t.ghost_count}")
+    typer.echo(f"{len(sim.trials)} trials, {sim.num_frames} frames in {sim.seconds:.1f} s -> "
+               f"{len(sim.session_dirs)} session folders under {sim.out_dir}")
 
 
 def register(root: typer.Typer, name: str) -> None:
