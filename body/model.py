@@ -17,7 +17,7 @@ from torch import Tensor
 from body.arrays import SMPLArrays
 from body.lbs import lbs, rest_joints, blend_shapes
 
-__all__ = ["BodyModel", "BodyOutput", "SubsetBodyModel"]
+__all__ = ["BodyModel", "BodyOutput", "SubsetBodyModel", "vertex_normals"]
 
 
 @dataclass(frozen=True)
@@ -27,11 +27,24 @@ class BodyOutput:
     vertices:   (B, V, 3) posed vertices.
     joints:     (B, J, 3) posed joint positions (trans included).
     transforms: (B, J, 4, 4) world transform of each joint (rotation | position).
+    normals:    (B, V, 3) unit outward vertex normals, only from `subset(..., with_normals=True)`, else None.
     """
 
     vertices: Tensor
     joints: Tensor
     transforms: Tensor
+    normals: Tensor | None = None
+
+
+def vertex_normals(vertices: Tensor, faces: Tensor) -> Tensor:
+    """Unit outward normals (B, N, 3) of vertices (B, N, 3) over faces (F, 3) int64 (counter-clockwise seen
+    from outside): the area-weighted sum of the incident faces' normals. A vertex in no face gets (0, 0, 0)."""
+    v0, v1, v2 = vertices[:, faces[:, 0]], vertices[:, faces[:, 1]], vertices[:, faces[:, 2]]
+    face_n = torch.linalg.cross(v1 - v0, v2 - v0)                      # (B, F, 3), length = 2 * area
+    normals = torch.zeros_like(vertices)
+    for k in range(3):
+        normals = normals.index_add(1, faces[:, k], face_n)
+    return normals / normals.norm(dim=-1, keepdim=True).clamp_min(1e-12)
 
 
 class _Evaluator(torch.nn.Module):
@@ -105,26 +118,53 @@ class _Evaluator(torch.nn.Module):
 class SubsetBodyModel(_Evaluator):
     """The body model evaluated at M chosen vertices only. Build it with `BodyModel.subset(vertex_ids)`.
 
-    forward() returns vertices (B, M, 3) in the order of `vertex_ids`, and the same joints as the full model.
+    forward() returns vertices (B, M, 3) in the order of `vertex_ids` and the same joints as the full model;
+    with_normals=True also evaluates the faces around each chosen vertex (its one-ring, a few hundred
+    vertices for ~50 markers) and returns their normals, equal to the full mesh's vertex normals there.
     """
 
-    def __init__(self, model: "BodyModel", vertex_ids: Sequence[int] | np.ndarray | Tensor):
+    def __init__(self, model: "BodyModel", vertex_ids: Sequence[int] | np.ndarray | Tensor,
+                 with_normals: bool = False):
         super().__init__()
-        ids = torch.as_tensor(np.asarray(vertex_ids, dtype=np.int64)).to(model.device)
-        if ids.ndim != 1 or ids.numel() == 0:
-            raise ValueError(f"vertex_ids must be a non-empty 1-D list of vertex indices, got shape {tuple(ids.shape)}")
-        if int(ids.min()) < 0 or int(ids.max()) >= model.num_vertices:
+        ids_np = np.asarray(vertex_ids.cpu() if isinstance(vertex_ids, Tensor) else vertex_ids, dtype=np.int64)
+        if ids_np.ndim != 1 or ids_np.size == 0:
+            raise ValueError(f"vertex_ids must be a non-empty 1-D list of vertex indices, got shape {ids_np.shape}")
+        if ids_np.min() < 0 or ids_np.max() >= model.num_vertices:
             raise ValueError(f"vertex_ids must lie in 0..{model.num_vertices - 1}")
-        rows = {
-            "vertex_ids": ids,
-            "v_template": model.v_template[ids].clone(),
-            "shapedirs": model.shapedirs[ids].clone(),
-            "posedirs": None if model.posedirs is None else model.posedirs[ids].clone(),
-            "weights": model.weights[ids].clone(),
+        self.num_outputs = int(ids_np.size)
+        rows_np, local_faces, normal_index = ids_np, None, None
+        if with_normals:
+            faces = model.faces.cpu().numpy()
+            ring = faces[np.isin(faces, ids_np).any(axis=1)]               # faces touching a chosen vertex
+            extra = np.setdiff1d(np.unique(ring), ids_np)
+            rows_np = np.concatenate([ids_np, extra])
+            first = {}
+            for i, v in enumerate(rows_np.tolist()):
+                first.setdefault(v, i)                                     # duplicates share one row's normal
+            local_faces = torch.as_tensor(np.vectorize(first.__getitem__)(ring).reshape(-1, 3), dtype=torch.int64)
+            normal_index = torch.as_tensor([first[v] for v in ids_np.tolist()], dtype=torch.int64)
+        rows = torch.as_tensor(rows_np).to(model.device)
+        buffers = {
+            "vertex_ids": torch.as_tensor(ids_np).to(model.device),
+            "v_template": model.v_template[rows].clone(),
+            "shapedirs": model.shapedirs[rows].clone(),
+            "posedirs": None if model.posedirs is None else model.posedirs[rows].clone(),
+            "weights": model.weights[rows].clone(),
             "joint_template": model.joint_template.clone(),
             "joint_shapedirs": model.joint_shapedirs.clone(),
+            "local_faces": None if local_faces is None else local_faces.to(model.device),
+            "normal_index": None if normal_index is None else normal_index.to(model.device),
         }
-        self._init_buffers(rows, model.parents)
+        self._init_buffers(buffers, model.parents)
+
+    def forward(self, poses: Tensor, betas: Tensor | None = None, trans: Tensor | None = None) -> BodyOutput:
+        """As `BodyModel.forward`, at the chosen vertices: vertices (B, M, 3), normals (B, M, 3) or None."""
+        out = super().forward(poses, betas, trans)
+        if self.local_faces is None:
+            return out
+        normals = vertex_normals(out.vertices, self.local_faces)[:, self.normal_index]
+        return BodyOutput(vertices=out.vertices[:, : self.num_outputs], joints=out.joints,
+                          transforms=out.transforms, normals=normals)
 
 
 class BodyModel(_Evaluator):
@@ -188,9 +228,10 @@ class BodyModel(_Evaluator):
         return self.posedirs is not None
 
     # -- geometry ------------------------------------------------------------------------------------
-    def subset(self, vertex_ids: Sequence[int] | np.ndarray | Tensor) -> SubsetBodyModel:
-        """A model that evaluates only `vertex_ids` (M,); matches the full forward at those vertices."""
-        return SubsetBodyModel(self, vertex_ids)
+    def subset(self, vertex_ids: Sequence[int] | np.ndarray | Tensor, with_normals: bool = False) -> SubsetBodyModel:
+        """A model that evaluates only `vertex_ids` (M,); matches the full forward at those vertices.
+        with_normals: also return their vertex normals (for markers placed off the skin along the normal)."""
+        return SubsetBodyModel(self, vertex_ids, with_normals=with_normals)
 
     def shaped_vertices(self, betas: Tensor) -> Tensor:
         """Zero-pose vertices for betas (B, S') -> (B, V, 3), metres (the template plus shape offsets)."""
@@ -207,13 +248,7 @@ class BodyModel(_Evaluator):
 
     def vertex_normals(self, vertices: Tensor) -> Tensor:
         """Unit outward normals (B, V, 3) of posed vertices (B, V, 3): area-weighted sum of face normals."""
-        f = self.faces
-        v0, v1, v2 = vertices[:, f[:, 0]], vertices[:, f[:, 1]], vertices[:, f[:, 2]]
-        face_n = torch.linalg.cross(v1 - v0, v2 - v0)                  # (B, F, 3), length = 2 * area
-        normals = torch.zeros_like(vertices)
-        for k in range(3):
-            normals = normals.index_add(1, f[:, k], face_n)
-        return normals / normals.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        return vertex_normals(vertices, self.faces)
 
     def extra_repr(self) -> str:
         return (f"model_id={self.model_id!r}, vertices={self.num_vertices}, joints={self.num_joints}, "

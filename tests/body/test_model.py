@@ -129,3 +129,17 @@ def test_default_model_subset_matches_full_forward():
     full, part = m(poses, betas, trans), m.subset(ids)(poses, betas, trans)
     assert (full.vertices[:, ids] - part.vertices).abs().max() < 1e-6
     assert 1.6 < float(m.height()) < 1.9
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_subset_with_normals_matches_the_full_mesh_normals(arrays, dtype):
+    m = BodyModel(arrays, dtype=dtype)
+    ids = [5, 300, 300, 671, 0, 150]                          # a duplicate on purpose
+    sub = m.subset(ids, with_normals=True)
+    assert sub.v_template.shape[0] < m.num_vertices // 4       # only the one-rings are evaluated
+    poses, betas, trans = inputs(3, dtype)
+    full, part = m(poses, betas, trans), sub(poses, betas, trans)
+    assert part.vertices.shape == part.normals.shape == (3, 6, 3) and full.normals is None
+    assert (full.vertices[:, ids] - part.vertices).abs().max() < 1e-6
+    assert (m.vertex_normals(full.vertices)[:, ids] - part.normals).abs().max() < (1e-5 if dtype == torch.float32 else 1e-12)
+    assert m.subset(ids)(poses, betas, trans).normals is None
