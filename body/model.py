@@ -88,8 +88,9 @@ class _Evaluator(torch.nn.Module):
         if poses.ndim != 3 or poses.shape[1:] != (J, 3):
             raise ValueError(f"poses must have shape (B, {J}, 3) (axis-angle per joint), got {tuple(poses.shape)}")
         B = poses.shape[0]
-        if poses.dtype != self.dtype:
-            raise TypeError(f"poses are {poses.dtype} but the model is {self.dtype}; convert one (model.to(dtype))")
+        for name, x in (("poses", poses), ("betas", betas), ("trans", trans)):
+            if x is not None and x.dtype != self.dtype:
+                raise TypeError(f"{name} are {x.dtype} but the model is {self.dtype}; convert one (model.to(dtype))")
         if betas is None:
             betas = poses.new_zeros(B, self.num_betas)
         if betas.ndim != 2 or betas.shape[0] != B or betas.shape[1] > self.num_betas:
