@@ -15,7 +15,8 @@ _LAZY = {
     "vertex_normals": "body.model",
     "load_body_model": "body.loaders", "load_body_arrays": "body.loaders", "DEFAULT_MODEL_PATH": "body.loaders",
     "truncate_betas": "body.loaders",
-    "LBSOutput": "body.lbs", "lbs": "body.lbs", "rotvec_to_rotmat": "body.lbs", "blend_shapes": "body.lbs",
+    # The `lbs` function itself is `body.lbs.lbs`: the name `body.lbs` is the submodule.
+    "LBSOutput": "body.lbs", "rotvec_to_rotmat": "body.lbs", "blend_shapes": "body.lbs",
     "regress_joints": "body.lbs", "rest_joints": "body.lbs", "pose_features": "body.lbs",
     "pose_blend_shapes": "body.lbs", "forward_kinematics": "body.lbs", "world_transforms": "body.lbs",
     "skin_vertices": "body.lbs",
