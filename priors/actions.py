@@ -84,6 +84,12 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
         pub = reg.publish(tmp)
     finally:
         tmp.unlink(missing_ok=True)
+    if store is not None:  # the store remembers which fits each published prior came from
+        from mocap_ingest.store import Store
+
+        with Store.open(store, create=False) as st:
+            st.add_prior_provenance(f"{name}@{version}", [s.fit_id for s in seqs],
+                                    {"digest": art.content_digest, "representation": representation})
     return BuildOutcome(art, pub.path, pub.status, result.binning.to_dict(), warnings)
 
 

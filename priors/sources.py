@@ -3,7 +3,7 @@
 A build never waits for the fitter: anything that yields `PoseSequence`s can feed it. Loaders here:
 - `load_annotation(path)`: a per-trial label file (CSV or JSON intervals, or a whole-trial JSON label);
 - `sequences_from_npz_folder(folder)`: AMASS-style `.npz` fits with optional side files;
-- `sequences_from_store(store_dir, sport)`: fits in the lab store (needs the fitter's store API).
+- `sequences_from_store(store_dir, sport)`: the fitter's fits in the lab store.
 """
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
@@ -122,6 +121,7 @@ def load_annotation(path: str | Path) -> tuple[tuple[Interval, ...] | None, str 
     """Read a per-trial label file -> (intervals or None, whole-trial label or None).
 
     CSV: a header with start/start_frame, end/end_frame, label columns; one interval per row, frames inclusive.
+    Files with another suffix (store objects) are read as JSON when they start with '[' or '{', else as CSV.
     JSON: a list of {"start", "end", "label"} objects, {"intervals": [...]}, or {"label": "twist"} for the
     whole trial. Overlapping intervals are an error.
     """
@@ -131,7 +131,10 @@ def load_annotation(path: str | Path) -> tuple[tuple[Interval, ...] | None, str 
     except FileNotFoundError:
         raise MissingFileError("annotation file not found", path=path)
     intervals: list[Interval] = []
-    if path.suffix.lower() == ".json":
+    kind = path.suffix.lower()
+    if kind not in (".json", ".csv"):  # e.g. a content-addressed store object: decide by the content
+        kind = ".json" if text.lstrip()[:1] in ("[", "{") else ".csv"
+    if kind == ".json":
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
@@ -147,7 +150,7 @@ def load_annotation(path: str | Path) -> tuple[tuple[Interval, ...] | None, str 
             start = it.get("start", it.get("start_frame"))
             end = it.get("end", it.get("end_frame"))
             intervals.append(_interval(start, end, it.get("label"), path, i))
-    elif path.suffix.lower() == ".csv":
+    else:
         reader = csv.DictReader(io.StringIO(text))
         cols = {(c or "").strip().lower(): c for c in (reader.fieldnames or [])}
         need = {"start": ("start", "start_frame"), "end": ("end", "end_frame"), "label": ("label", "submotion")}
@@ -159,8 +162,6 @@ def load_annotation(path: str | Path) -> tuple[tuple[Interval, ...] | None, str 
             found[key] = col
         for i, row in enumerate(reader, start=2):
             intervals.append(_interval(row[found["start"]], row[found["end"]], row[found["label"]], path, i))
-    else:
-        raise AnnotationError("annotation files must be .csv or .json", path=path)
     intervals.sort(key=lambda iv: iv.start)
     for a, b in zip(intervals, intervals[1:]):
         if b.start <= a.end:
@@ -277,63 +278,61 @@ def sequences_from_npz_folder(folder: str | Path, *, body_model_digest: str = ""
 
 # ---------------------------------------------------------------------------------------------- lab store
 
-def sequences_from_store(store_dir: str | Path, sport: str, *, session_id: str | None = None,
-                         annotations_dir: str | Path | None = None) -> list[PoseSequence]:
-    """Fits in the lab store whose session's sport is `sport`, as PoseSequences.
+def sequences_from_store(store_dir: str | Path, sport: str, *, session_id: str | None = None) -> list[PoseSequence]:
+    """The fits in the lab store of trials whose session's sport is `sport`, as PoseSequences.
 
-    Uses the store API (`mocap_ingest.store.Store.open`, `store.fits()`, `store.fit_path()`) and the fit file
-    reader of `mocap_ingest.fit`. Annotation files, when given, are `<annotations_dir>/<trial_id>.labels.csv|json`.
+    One fit per trial: the newest (a trial fitted with several configs would otherwise count twice).
+    Labels: the trial's annotation file from its session manifest (CSV or JSON, as `load_annotation`), else
+    the fit's C3D events. Per-frame gate inputs: `frame_valid`, the mean residual over visible non-outlier
+    markers (mm) and the outlier share among visible markers.
     """
-    try:
-        from mocap_ingest.store import Store  # type: ignore[attr-defined]
-        from mocap_ingest.fit import read_fit  # type: ignore[attr-defined]
-    except ImportError as exc:
-        raise PriorError(
-            f"this installation's lab store cannot serve fits yet ({exc})", path=store_dir,
-            hint="build from a folder of AMASS-style .npz fits instead: sportscap priors build --fits DIR")
-    store = Store.open(store_dir)
+    from mocap_ingest.fit import read_fit
+    from mocap_ingest.store import Store
+
+    sport_key = sport.strip().lower()
     out = []
-    for rec in store.fits(session_id=session_id):
-        fit = read_fit(store.fit_path(rec.fit_id))
-        seq = _sequence_from_fit(rec, fit, store, sport, annotations_dir)
-        if seq is not None:
-            out.append(seq)
+    with Store.open(store_dir, create=False) as store:
+        latest: dict[str, object] = {}
+        for rec in store.fits(session_id=session_id):
+            if rec.trial_id not in latest or rec.created_at >= latest[rec.trial_id].created_at:
+                latest[rec.trial_id] = rec
+        other_sports = set()
+        for rec in latest.values():
+            trial = store.trial(rec.trial_id, rec.revision)
+            if (trial.sport or "").strip().lower() != sport_key:
+                other_sports.add(trial.sport or "none")
+                continue
+            out.append(_sequence_from_fit(rec, trial, read_fit(store.fit_path(rec.fit_id))))
     if not out:
-        raise PriorError(f"the store has no fits for sport '{sport}'", path=store_dir)
-    return out
+        found = f" (fits found for: {', '.join(sorted(other_sports))})" if other_sports else " (no fits at all)"
+        raise PriorError(f"the store has no fits of {sport} trials{found}", path=store_dir,
+                         hint="fit the trials first: sportscap fit SESSION")
+    return sorted(out, key=lambda q: (q.session_id, q.trial_id))
 
 
-def _sequence_from_fit(rec, fit, store, sport: str, annotations_dir) -> PoseSequence | None:
-    """Adapter from the fitter's record + fit to PoseSequence (the one place that knows the fit's fields)."""
-    trial = store.trial(rec.trial_id) if hasattr(store, "trial") else None
-    session_sport = getattr(trial, "sport", None) or rec.summary.get("sport") if isinstance(rec.summary, dict) else None
-    if session_sport is not None and str(session_sport).lower() != sport.lower():
-        return None
+def _sequence_from_fit(rec, trial, fit) -> PoseSequence:
+    """Adapter from the store's FitRecord + TrialRecord and the fitter's `Fit` to a PoseSequence."""
     intervals, label = None, None
-    if annotations_dir is not None:
-        for suffix in (".csv", ".json"):
-            cand = Path(annotations_dir) / f"{rec.trial_id}.labels{suffix}"
-            if cand.exists():
-                intervals, label = load_annotation(cand)
-                break
-    poses = np.asarray(fit.poses, dtype=np.float64)
+    if trial.annotation_path:
+        intervals, label = load_annotation(trial.annotation_path)
+    poses = np.asarray(fit.poses, dtype=np.float64)[:, :NUM_SMPL_JOINTS]
     T = poses.shape[0]
+    res = np.asarray(fit.marker_residual_mm, dtype=np.float64)
+    outl = np.asarray(fit.outlier, dtype=bool)
+    visible = np.isfinite(res)
+    good = visible & ~outl
+    n_good = good.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        residual = np.where(n_good > 0, np.where(good, res, 0.0).sum(axis=1) / np.maximum(n_good, 1), np.nan)
+        outlier_frac = np.where(visible.sum(axis=1) > 0, (outl & visible).sum(axis=1) / visible.sum(axis=1), np.nan)
     return PoseSequence(
-        poses=poses.reshape(T, NUM_SMPL_JOINTS, 3),
-        valid=np.asarray(getattr(fit, "valid", np.ones(T, bool)), dtype=bool),
-        residual_mm=np.asarray(getattr(fit, "residual_mm", np.full(T, np.nan)), dtype=np.float64),
-        outlier_frac=np.asarray(getattr(fit, "outlier_frac", np.full(T, np.nan)), dtype=np.float64),
-        rate_hz=float(fit.rate_hz), athlete=str(getattr(fit, "subject", None) or rec.summary.get("athlete", "")),
-        session_id=str(getattr(rec, "session_id", "")), trial_id=rec.trial_id, fit_id=rec.fit_id,
-        content_hash=str(getattr(rec, "content_hash", rec.fit_id)), events=tuple(getattr(fit, "events", ())),
-        betas=np.asarray(fit.betas, dtype=np.float64).reshape(-1), body_model_digest=rec.body_model_digest,
+        poses=poses, valid=np.asarray(fit.frame_valid, dtype=bool), residual_mm=residual, outlier_frac=outlier_frac,
+        rate_hz=float(fit.rate_hz), athlete=str(trial.athlete or fit.subject or trial.subject or trial.session_id),
+        session_id=rec.session_id, trial_id=rec.trial_id, fit_id=rec.fit_id, content_hash=rec.sha256,
+        events=tuple(fit.events), betas=np.asarray(fit.betas, dtype=np.float64).reshape(-1),
+        body_model_digest=rec.body_model_digest, body_model_id=fit.body_model_id,
         intervals=intervals, trial_label=label, fitter_config=dict(rec.config or {}),
     )
-
-
-def iter_frames(sequences: Iterable[PoseSequence]) -> int:
-    """Total number of frames over `sequences`."""
-    return int(sum(s.num_frames for s in sequences))
 
 
 __all__ = [
@@ -344,5 +343,4 @@ __all__ = [
     "read_npz_fit",
     "sequences_from_npz_folder",
     "sequences_from_store",
-    "iter_frames",
 ]
