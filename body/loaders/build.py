@@ -140,6 +140,9 @@ def build_arrays(raw: dict[str, Any], source: str, fmt: str, model_id: str) -> S
     if J not in LAYOUTS:
         raise BodyModelFormatError(f"has {J} joints; expected 24 (SMPL), 52 (SMPL-H) or 55 (SMPL-X)", path=source)
     layout, default_names = LAYOUTS[J]
+    if J == 24 and tuple(int(p) for p in parents) != SMPL_PARENTS:
+        raise BodyModelFormatError("has 24 joints but not SMPL's kinematic tree (kintree_table row 0 should be "
+                                   f"{list(SMPL_PARENTS)})", path=source)
     if J != 24 or names is None or len(names) != J:   # SMPL-H/X files carry no names; their order is fixed
         names = default_names
     meta["layout"] = layout

@@ -311,6 +311,7 @@ def _damaged_files(toy, tmp_path):
         "nan.npz": {**raw, "v_template": np.where(np.arange(toy.num_vertices)[:, None] == 5, np.nan, toy.v_template)},
         "weights.npz": {**raw, "weights": toy.weights[:, :23]},
         "joints.npz": {**raw, "kintree_table": kintree(list(toy.parents) + [0])},
+        "tree.npz": {**raw, "kintree_table": kintree([-1] + [0] * 23)},
         "strings.npz": {**raw, "v_template": np.array(["a", "b"])},
     }
     for name, arrs in variants.items():
