@@ -157,6 +157,7 @@ def parse_c3d(path: str | Path) -> dict[str, Any]:
     res = c["data"]["meta_points"].get("residuals")
     res = np.asarray(res, dtype=np.float64)[0] if res is not None and np.size(res) else np.zeros(pts.shape[1:])
     analogs = c["data"]["analogs"]
+    analog_rate = np.asarray(params.get("ANALOG", {}).get("RATE", [0.0]), dtype=np.float64).ravel()
     hp = c["header"]["points"]
     hev = c["header"].get("events", {}) or {}
     return {
@@ -169,9 +170,9 @@ def parse_c3d(path: str | Path) -> dict[str, Any]:
         "header_frames": header.num_frames,
         "header": header,
         "header_events": {"times": list(hev.get("events_time", ()) or ()), "labels": list(hev.get("events_label", ()) or ())},
+        # analog channels stay in the raw bytes (the store keeps them); the trial records what there is
         "analog": {"channels": int(analogs.shape[1]) if analogs.ndim == 3 else 0,
-                   "rate_hz": float(np.asarray(params.get("ANALOG", {}).get("RATE", [0.0]) or [0.0]).ravel()[0])
-                   if np.size(params.get("ANALOG", {}).get("RATE", [])) else 0.0,
+                   "rate_hz": float(analog_rate[0]) if analog_rate.size else 0.0,
                    "labels": list(params.get("ANALOG", {}).get("LABELS", []) or [])[:2000]},
         "has_rotations": "ROTATION" in params,
     }

@@ -92,7 +92,17 @@ def _layout_labels(marker_set: str | None) -> frozenset[str] | None:
 def _trial_details(trial: Trial, layout: frozenset[str] | None) -> dict[str, Any]:
     from mocap_ingest.c3d_read import known_labels
 
-    ref = layout if layout is not None else known_labels()
+    against = "session layout"
+    ref = layout
+    if ref is None:  # no session layout: the standard layout that fits best, else every known label
+        from body import markers
+
+        best = getattr(markers, "best_layout_for", None)
+        if callable(best) and trial.labels:
+            name, matched, _ = best(trial.labels)
+            ref, against = frozenset(matched), f"best layout {name}"
+        else:
+            ref, against = known_labels(), "known labels"
     K = trial.num_markers
     return {
         "subject": trial.subject,
@@ -100,7 +110,7 @@ def _trial_details(trial: Trial, layout: frozenset[str] | None) -> dict[str, Any
         "rate_hz": trial.rate_hz,
         "markers": K,
         "matched": sum(1 for x in trial.labels if x in ref),
-        "matched_against": "layout" if layout is not None else "known labels",
+        "matched_against": against,
         "unlabeled": int(trial.unlabeled.shape[1]),
         "model_outputs": len(trial.model_outputs),
         "missing": float(trial.missing.mean()) if trial.missing.size else 0.0,
