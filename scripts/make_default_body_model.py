@@ -33,6 +33,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+from core.atomic import atomic_write_bytes  # noqa: E402  (stdlib only: fine in the Anny venv)
+
 OUT_DEFAULT = REPO / "body" / "data" / "anny_smpl24.npz"
 log = logging.getLogger("make_default_body_model")
 
@@ -424,9 +427,7 @@ def main(argv: list[str] | None = None) -> int:
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".npz.tmp")
-    tmp.write_bytes(buf.getvalue())
-    os.replace(tmp, args.out)
+    atomic_write_bytes(args.out, buf.getvalue())
     log.info("wrote %s (%.2f MB); rest joints at beta=0:\n%s", args.out, len(buf.getvalue()) / 1e6,
              "\n".join(f"  {n:15s} {np.round(p, 3)}" for n, p in zip(SMPL_JOINT_NAMES, j0)))
     with zipfile.ZipFile(args.out) as z:

@@ -48,9 +48,9 @@ def test_shipped_layout_matches_the_default_model_and_the_rules(name, arrays, jo
     assert np.array_equal(derived.vertex_ids, lay.vertex_ids)
     pos = arrays.v_template[lay.vertex_ids]
     for label, p in zip(lay.labels, pos):
-        if label[0] == "L" and label not in ("LFHD", "LBHD") or label in ("LFHD", "LBHD"):
+        if label[0] == "L":
             assert p[0] > 0.02, label
-        if label[0] == "R" and label != "RBAK" or label == "RBAK":
+        if label[0] == "R":  # RBAK included: it sits on the right scapula
             assert p[0] < -0.02, label
         if label in NEAR:
             joint, dist = NEAR[label]
@@ -177,7 +177,7 @@ def test_rules_place_every_marker_on_the_toy_tube_body(kw):
         if kw:  # a mesh about SMPL's density: every marker on its own vertex
             assert len(set(lay.vertex_ids.tolist())) == len(lay)
         for label, p in zip(lay.labels, pos):
-            if label.startswith("L") and label != "LFHD" or label == "LFHD":
+            if label.startswith("L"):
                 assert p[0] > 0, label
             if label.startswith("R"):
                 assert p[0] < 0, label
