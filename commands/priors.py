@@ -165,5 +165,18 @@ def export_smes(spec: SpecArg, out: Annotated[Path, typer.Option("--out", help="
     _echo_json({"spec": spec, "space": space, "path": str(path)}) if as_json else typer.echo(str(path))
 
 
+@app.command("example-fits")
+def example_fits(out: Annotated[Path, typer.Option("--out", help="Folder to write the simulated fits into.")],
+                 athletes: Annotated[int, typer.Option("--athletes", help="Number of athletes.")] = 6,
+                 trials: Annotated[int, typer.Option("--trials", help="Trials per athlete.")] = 3,
+                 seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
+                 as_json: JsonOption = False) -> None:
+    """Write simulated AMASS-style fits with sub-motion annotations (to try `priors build --fits`)."""
+    from priors.synthetic import write_example_fits
+
+    paths = write_example_fits(out, n_athletes=athletes, trials_per_athlete=trials, seed=seed)
+    _echo_json({"out": str(out), "fits": len(paths)}) if as_json else typer.echo(f"{len(paths)} fits in {out}")
+
+
 def register(root: typer.Typer, name: str) -> None:
     root.add_typer(app, name=name, help=HELP)

@@ -44,6 +44,7 @@ __all__ = [
     "Registry",
     "read_artifact",
     "write_artifact",
+    "artifact_digest",
     "PriorError",
     "PriorNotFoundError",
     "PublishConflictError",

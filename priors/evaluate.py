@@ -85,7 +85,7 @@ def evaluate_spaces(binned, taxonomy, rep: Representation, train_pca: dict, spac
     ks = [k for k in sorted(set(K_GRID) | {sp.num_components for sp in spaces.values()}) if k <= rep.dim]
     per_bin, general = _held_out_features(binned, taxonomy, rep, refs, held, jm, config)
     units = {"rad": "deg", "m": "mm"}.get(rep.units, rep.units)
-    out: dict = {"units": units, "k": ks, "spaces": {}, "per_bin_vs_general": {}, "summary": {},
+    out: dict = {"units": units, "k": ks, "bins": list(taxonomy.submotions), "spaces": {}, "per_bin_vs_general": {}, "summary": {},
                  "mm_available": bool(rep.is_rotation and jm is not None) or rep.name == "joints3d"}
     gp = train_pca.get(GENERAL)
     if gp is not None and len(general):
@@ -115,23 +115,32 @@ def _interp(ks, errs, k):
     return float(errs[ks.index(k)]) if k in ks else float(np.interp(k, ks, errs))
 
 
+def _table(evaluation: dict, key: str, gen_key: str, units: str, max_rows: int) -> list[str]:
+    ks = evaluation["k"]
+    cmp = evaluation["per_bin_vs_general"]
+    bins = [m for m in evaluation.get("bins", cmp) if m in cmp]  # taxonomy order (JSON keys come back sorted)
+    gen = evaluation["spaces"].get(GENERAL, {}).get(gen_key)
+    lines = [f"held-out athletes: {', '.join(evaluation.get('held_out_athletes', []))}; mean per-joint error in "
+             f"{units} (per-bin space / general space, equal K)",
+             f"{'K':>4} " + " ".join(f"{m:>20}" for m in bins) + f" {'general (all bins)':>20}"]
+    for i, k in enumerate(ks[:max_rows]):
+        cells = [f"{cmp[m][key][i]:9.3f} /{cmp[m]['general' + key[3:]][i]:9.3f}" for m in bins]
+        lines.append(f"{k:>4} " + " ".join(f"{c:>20}" for c in cells) + (f" {gen[i]:20.3f}" if gen else ""))
+    return lines
+
+
 def format_evaluation(evaluation: dict, max_rows: int = 12) -> str:
-    """A plain-text table: K, then per bin 'bin / general' held-out error; then the summary lines."""
-    if "per_bin_vs_general" not in evaluation:
+    """Plain-text tables: K, then per bin 'bin / general' held-out error (and in mm through the body model
+    for rotation spaces); then one summary line per bin."""
+    if not evaluation.get("per_bin_vs_general"):
         return f"evaluation: {evaluation.get('skipped', 'none')}"
     units = evaluation["units"]
-    ks = evaluation["k"]
-    bins = list(evaluation["per_bin_vs_general"])
-    lines = [f"held-out athletes: {', '.join(evaluation.get('held_out_athletes', []))}; "
-             f"mean per-joint error in {units} (per-bin space / general space, equal K)"]
-    head = f"{'K':>4} " + " ".join(f"{m:>20}" for m in bins) + f" {'general (all bins)':>20}"
-    lines.append(head)
-    gen = evaluation["spaces"].get(GENERAL, {}).get("error")
-    for i, k in enumerate(ks[:max_rows] if len(ks) > max_rows else ks):
-        cells = [f"{evaluation['per_bin_vs_general'][m]['bin'][i]:9.3f} /{evaluation['per_bin_vs_general'][m]['general'][i]:9.3f}"
-                 for m in bins]
-        lines.append(f"{k:>4} " + " ".join(f"{c:>20}" for c in cells) + (f" {gen[i]:20.3f}" if gen else ""))
-    for m, s in evaluation["summary"].items():
+    lines = _table(evaluation, "bin", "error", units, max_rows)
+    first = next(iter(evaluation["per_bin_vs_general"].values()))
+    if first.get("bin_mm"):
+        lines += _table(evaluation, "bin_mm", "error_mm", "mm (joints through the body model)", max_rows)
+    for m in [m for m in evaluation.get("bins", evaluation["summary"]) if m in evaluation["summary"]]:
+        s = evaluation["summary"][m]
         lines.append(f"{m}: general space needs K={s['k_general']} for {s['general_error_at_k_general']:.3f} {units}; "
                      f"the {m} space reaches it with K={s['k_bin_for_same_error']} "
                      f"(its variance-threshold K={s['k_bin_selected']})")

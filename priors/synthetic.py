@@ -63,4 +63,30 @@ def make_synthetic_sequences(submotions: tuple[str, ...] = ("take-off", "somersa
     return out
 
 
-__all__ = ["make_synthetic_sequences"]
+def write_example_fits(folder, *, n_athletes: int = 6, trials_per_athlete: int = 3, frames_per_segment: int = 60,
+                       seed: int = 0):
+    """Write `make_synthetic_sequences` as AMASS-style fits: <folder>/<athlete>/<trial>.npz (poses (T, 72),
+    trans, betas, mocap_framerate) plus <trial>.labels.json annotations. Returns the written .npz paths."""
+    import io
+    import json
+    from pathlib import Path
+
+    from core.atomic import atomic_write_bytes, atomic_write_text
+
+    folder = Path(folder)
+    paths = []
+    for s in make_synthetic_sequences(n_athletes=n_athletes, trials_per_athlete=trials_per_athlete,
+                                      frames_per_segment=frames_per_segment, seed=seed):
+        buf = io.BytesIO()
+        np.savez(buf, poses=s.poses.reshape(s.num_frames, 72), trans=np.zeros((s.num_frames, 3)),
+                 betas=np.asarray(s.betas), mocap_framerate=np.float64(s.rate_hz), gender="neutral",
+                 surface_model_type="smpl")
+        path = folder / s.athlete / f"{s.trial_id}.npz"
+        atomic_write_bytes(path, buf.getvalue())
+        atomic_write_text(path.with_name(f"{s.trial_id}.labels.json"), json.dumps(
+            [{"start": iv.start, "end": iv.end, "label": iv.label} for iv in s.intervals], indent=1) + "\n")
+        paths.append(path)
+    return paths
+
+
+__all__ = ["make_synthetic_sequences", "write_example_fits"]
