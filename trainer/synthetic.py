@@ -83,10 +83,11 @@ def _view_rotations(rng: np.random.Generator, n: int, cfg: SynthConfig):
 
 
 def _posed_bodies(body_model, poses: np.ndarray, betas: np.ndarray, chunk: int = 256):
-    """Vectorized forward in chunks: vertices (N, V, 3) float32 and joints (N, 24, 3), pelvis at the origin."""
+    """Vectorized forward in chunks: vertices (N, V, 3) float32, their unit normals (N, V, 3) and joints
+    (N, 24, 3), pelvis at the origin (normals computed here, batched, so the renderer needs no VTK filter)."""
     import torch
 
-    verts, joints = [], []
+    verts, normals, joints = [], [], []
     with torch.no_grad():
         for s in range(0, len(poses), chunk):
             p = torch.as_tensor(poses[s:s + chunk], dtype=body_model.dtype).reshape(-1, 24, 3)
@@ -94,12 +95,19 @@ def _posed_bodies(body_model, poses: np.ndarray, betas: np.ndarray, chunk: int =
             out = body_model(p, b)
             pelvis = out.joints[:, :1]
             verts.append((out.vertices - pelvis).float().numpy())
+            normals.append(body_model.vertex_normals(out.vertices).float().numpy())
             joints.append((out.joints - pelvis).float().numpy())
-    return np.concatenate(verts), np.concatenate(joints)
+    return np.concatenate(verts), np.concatenate(normals), np.concatenate(joints)
 
 
 class _Scene:
-    """One reused pyvista plotter: RGB + depth of a mesh seen from (0, 0, D) down -Z."""
+    """One reused pyvista plotter: RGB + depth of a mesh seen down -Z by a pinhole camera.
+
+    The camera stays fixed at (0, 0, _EYE) (moving a pyvista camera costs a re-render); a body at distance
+    D is shifted by _EYE - D along z instead. Depth comes from the z-buffer (no second render).
+    """
+
+    _EYE, _NEAR, _FAR = 10.0, 0.5, 40.0
 
     def __init__(self, faces: np.ndarray, vertices: np.ndarray, res: int):
         from body.render import ensure_offscreen
@@ -107,30 +115,48 @@ class _Scene:
         ensure_offscreen()
         import pyvista as pv
 
-        self.pv = pv
         f = np.asarray(faces, np.int64)
         cells = np.hstack([np.full((len(f), 1), 3, np.int64), f]).ravel()
         self.mesh = pv.PolyData(vertices.astype(np.float32), cells)
-        self.plotter = pv.Plotter(off_screen=True, window_size=[res, res])
-        self.actor = self.plotter.add_mesh(self.mesh, color="tan", smooth_shading=True)
-        self.plotter.set_background("black")
-        self.plotter.camera.view_angle = _FOV_DEG
+        self.mesh.point_data["Normals"] = np.zeros_like(vertices, dtype=np.float32)
+        self.mesh.point_data.active_normals_name = "Normals"
+        self.plotter = p = pv.Plotter(off_screen=True, window_size=[res, res])
+        # our own point normals + Gouraud interpolation: smooth shading without pyvista's per-frame normals filter
+        self.actor = p.add_mesh(self.mesh, color="tan", smooth_shading=False)
+        self.actor.prop.interpolation = "gouraud"
+        p.set_background("black")
+        p.remove_all_lights()
+        self.light = pv.Light(position=(0.0, 2.0, self._EYE + 8.0), focal_point=(0.0, 0.0, 0.0), intensity=1.0)
+        p.add_light(self.light)
+        p.camera_position = [(0.0, 0.0, self._EYE), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0)]
+        p.camera.view_angle = _FOV_DEG
         self.res = res
 
-    def render(self, vertices, distance, colour, light_pos, intensity, ambient):
+    def render(self, vertices, normals, distance, colour, light_pos, intensity, ambient):
+        """vertices (V, 3) camera frame of a camera at distance `distance` -> RGB (res, res, 3) uint8 and
+        depth (res, res): distance along the view axis in metres, NaN on the background."""
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+        from vtkmodules.vtkCommonCore import vtkFloatArray
+
         p = self.plotter
-        self.mesh.points = vertices
+        shift = np.array([0.0, 0.0, self._EYE - distance], np.float32)
+        self.mesh.points = np.asarray(vertices, np.float32) + shift
+        self.mesh.point_data["Normals"][:] = normals
+        self.mesh.point_data["Normals"].Modified() if hasattr(self.mesh.point_data["Normals"], "Modified") else None
+        self.mesh.Modified()
         self.actor.prop.color = colour
         self.actor.prop.ambient = ambient
-        p.remove_all_lights()
-        p.add_light(self.pv.Light(position=tuple(light_pos), focal_point=(0, 0, 0), intensity=intensity))
-        p.camera_position = [(0.0, 0.0, distance), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0)]
-        p.camera.view_angle = _FOV_DEG
-        p.reset_camera_clipping_range()
+        self.light.position = tuple(np.asarray(light_pos) + shift)
+        self.light.intensity = float(intensity)
+        p.camera.clipping_range = (self._NEAR, self._FAR)
         p.render()
         rgb = np.asarray(p.screenshot(return_img=True))[..., :3]
-        depth = np.asarray(p.get_image_depth(fill_value=np.nan))  # -(distance along the view axis)
-        return rgb, depth
+        buf = vtkFloatArray()
+        p.ren_win.GetZbufferData(0, 0, self.res - 1, self.res - 1, buf)
+        z = vtk_to_numpy(buf).reshape(self.res, self.res)[::-1]            # rows bottom-up in OpenGL
+        n, f = self._NEAR, self._FAR
+        depth = 2.0 * n * f / (f + n - (2.0 * z - 1.0) * (f - n))  # = distance - z of the surface point
+        return rgb, np.where(z < 1.0, depth, np.nan)
 
     def close(self):
         self.plotter.close()
@@ -163,7 +189,7 @@ def make_synthetic(space, body_model, cfg: SynthConfig = SynthConfig(),
     distance = rng.uniform(*cfg.distance, n)
     offset = np.concatenate([rng.uniform(-0.3, 0.3, (n, 2)), np.zeros((n, 1))], 1)
 
-    verts, joints = _posed_bodies(body_model, poses, betas)
+    verts, normals, joints = _posed_bodies(body_model, poses, betas)
     verts += offset[:, None].astype(np.float32)
     joints += offset[:, None].astype(np.float32)
     j25 = np.einsum("bs,nsk->nbk", BODY25_FROM_SMPL, joints)
@@ -179,13 +205,13 @@ def make_synthetic(space, body_model, cfg: SynthConfig = SynthConfig(),
         for i in range(n):
             colour = rng.uniform(0.25, 0.95, 3)
             light = rng.normal(0.0, 1.0, 3) * np.array([4.0, 4.0, 1.0]) + np.array([0.0, 2.0, 8.0])
-            rgb, depth = scene.render(verts[i], distance[i], colour, light, rng.uniform(0.6, 1.2), rng.uniform(0.1, 0.4))
+            rgb, depth = scene.render(verts[i], normals[i], distance[i], colour, light, rng.uniform(0.6, 1.2), rng.uniform(0.1, 0.4))
             fg = np.isfinite(depth)
             bg = rng.uniform(0, 255, 3) + rng.normal(0, rng.uniform(0, 30), (res, res, 3))
             frame = np.where(fg[..., None], rgb, np.clip(bg, 0, 255)).astype(np.uint8)
             # visibility from the depth buffer at each joint's pixel
             px = np.clip(np.floor(uv25[i]).astype(int), 0, res - 1)
-            surface = -depth[px[:, 1], px[:, 0]]
+            surface = depth[px[:, 1], px[:, 0]]
             hidden = np.isfinite(surface) & (jdepth[i] - surface > cfg.occlusion_tol)
             vis[i] = np.where(BODY25_LABELED, np.where(hidden, 1, 2), 0)
             # square crop around the silhouette
