@@ -39,15 +39,11 @@ def main() -> None:
     t0 = time.perf_counter()
     seqs = make_synthetic_sequences(n_athletes=10, trials_per_athlete=trials, frames_per_segment=per_seg, seed=0)
     n = sum(s.num_frames for s in seqs)
+    import os
+
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} (shared with other jobs)")
     print(f"data: {n} frames x 72-D in {len(seqs)} trials, made in {time.perf_counter() - t0:.1f} s; "
           f"peak RSS {rss_mb():.0f} MB")
-
-    X = np.concatenate([s.poses.reshape(s.num_frames, 72) for s in seqs[: max(1, len(seqs) // 1)]])
-    t0 = time.perf_counter()
-    pca = StreamingPCA(variance=0.95).fit(X)
-    print(f"StreamingPCA.fit on {X.shape[0]} x {X.shape[1]} float64: {time.perf_counter() - t0:.2f} s "
-          f"(K={pca.n_components_}); peak RSS {rss_mb():.0f} MB")
-    del X
 
     t0 = time.perf_counter()
     res = build_prior(seqs, load_taxonomy("diving"), BuildConfig("bench", "1.0.0", representation="smpl_full"))
@@ -55,6 +51,13 @@ def main() -> None:
     ks = {m: s.num_components for m, s in res.artifact.spaces.items()}
     print(f"build_prior smpl_full (72-D, 4 bins + general, continuity fix, held-out evaluation): {build_s:.1f} s; "
           f"peak RSS {rss_mb():.0f} MB; K {ks}")
+
+    X = np.concatenate([s.poses.reshape(s.num_frames, 72) for s in seqs])  # +576 MB for this step only
+    t0 = time.perf_counter()
+    pca = StreamingPCA(variance=0.95).fit(X)
+    print(f"StreamingPCA.fit on {X.shape[0]} x {X.shape[1]} float64: {time.perf_counter() - t0:.2f} s "
+          f"(K={pca.n_components_}); peak RSS {rss_mb():.0f} MB")
+    del X
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.h5"
