@@ -172,7 +172,7 @@ def calibrate_subject(
             rig = build_rig(shape, betas, anchors, pts)
             x = rig.forward(R, tr)
             res = np.linalg.norm(np.where(vis[..., None], x - obs0, 0.0), axis=-1)
-            w = robust_weights(res, vis, cfg.robust_sigma_m)
+            w = robust_weights(res, vis, cfg.robust_sigma_m, rig.neighbors)
             wd = w * inv_s2
             H, g, _, r = assemble(rig, R, tr, obs0, vis, wd, sub, cfg, np.full(F, a), None)
             # Dense frame Jacobian (F, 3M, n) for the cross terms with the globals.

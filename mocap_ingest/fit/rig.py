@@ -90,6 +90,7 @@ class MarkerRig:
     bone_w: np.ndarray
     posedirs: np.ndarray | None
     groups: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]  # (marker ids, active joints, coef (m, A, K))
+    neighbors: np.ndarray | None = None  # (M, M) float 0/1: markers on the same or an adjacent segment (not self)
 
     @property
     def num_joints(self) -> int:
@@ -213,5 +214,11 @@ def build_rig(shape: BodyShape, betas: np.ndarray, anchors: np.ndarray, points: 
     posedirs = None
     if model.posedirs is not None:
         posedirs = np.asarray(model.posedirs)[anchors]
-    return MarkerRig(np.asarray(model.parents), shape.rest_joints(betas), np.asarray(points, dtype=np.float64),
-                     bones, bone_w, posedirs, tuple(groups))
+    # Segment neighbours: the dominant bone is the same, or one is the other's parent.
+    par = np.asarray(model.parents)
+    dom = bones[:, 0]
+    pd = np.where(par[dom] >= 0, par[dom], dom)
+    nb = (dom[:, None] == dom[None]) | (pd[:, None] == dom[None]) | (dom[:, None] == pd[None])
+    np.fill_diagonal(nb, False)
+    return MarkerRig(par, shape.rest_joints(betas), np.asarray(points, dtype=np.float64),
+                     bones, bone_w, posedirs, tuple(groups), nb.astype(np.float64))

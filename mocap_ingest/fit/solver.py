@@ -33,13 +33,23 @@ class Prediction:
     sig_trans: np.ndarray
 
 
-def robust_weights(res: np.ndarray, vis: np.ndarray, sigma: float) -> np.ndarray:
-    """Geman-McClure IRLS weights (B, M) from residual norms (B, M) m; the scale adapts to each frame's median."""
-    r = np.where(vis, res, np.nan)
-    with np.errstate(all="ignore"):
-        med = np.nanmedian(r, axis=1, keepdims=True)
-    s = np.maximum(sigma, 2.0 * np.nan_to_num(med, nan=sigma))
-    w = (s * s / (s * s + np.nan_to_num(r, nan=0.0) ** 2)) ** 2
+def robust_weights(res: np.ndarray, vis: np.ndarray, sigma: float, neighbors: np.ndarray | None = None) -> np.ndarray:
+    """Geman-McClure IRLS weights (B, M) from residual norms (B, M) m; the scale adapts to each frame's median.
+
+    A marker is only treated as an outlier when it is off on its own: if most of its visible segment
+    neighbours (`neighbors` (M, M)) are off too, the body is wrong there (a limb not yet converged), not
+    the label, and the marker keeps full weight so that it can pull the limb back.
+    """
+    r = np.where(vis, res, 0.0)
+    cnt = vis.sum(axis=1, keepdims=True)
+    med = np.where(cnt > 0, np.sort(np.where(vis, r, np.inf), axis=1)[np.arange(len(r)), np.maximum(cnt[:, 0] - 1, 0) // 2][:, None], sigma)
+    s = np.maximum(sigma, 2.0 * med)
+    w = (s * s / (s * s + r ** 2)) ** 2
+    if neighbors is not None:
+        bad = ((r > s) & vis).astype(np.float64)
+        nvis = vis.astype(np.float64) @ neighbors
+        frac = (bad @ neighbors) / np.maximum(nvis, 1.0)
+        w = np.where((frac >= 0.5) & (nvis >= 2), 1.0, w)
     return np.where(vis, w, 0.0)
 
 
@@ -154,7 +164,7 @@ def solve_frames(
     diag = np.arange(n)
     res = np.linalg.norm(np.where(vis[..., None], rig.forward(R, trans) - obs0, 0.0), axis=-1)
     for _ in range(iters):
-        w = robust_weights(res, vis, cfg.robust_sigma_m) if robust else vis.astype(np.float64)
+        w = robust_weights(res, vis, cfg.robust_sigma_m, rig.neighbors) if robust else vis.astype(np.float64)
         wd = w * inv_s2
         H, g, cost0, _ = assemble(rig, R, trans, obs0, vis, wd, sub, cfg, stiff, pred)
         H[:, diag, diag] *= 1.0 + lam[:, None]

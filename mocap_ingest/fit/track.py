@@ -2,10 +2,11 @@
 
 Order of work inside a chunk of frames (all frames with enough markers; the others stay NaN):
 1. key frames every `key_stride` usable frames are tracked one after another (constant-velocity
-   extrapolation as start and temporal term); a trial's first chunk starts cold at its best-covered key
-   (rigid alignment, four heading hypotheses) and tracks forward and backward from there; later chunks
-   continue from the previous chunk's last two frames (`Carry`), which is what makes a resumed fit equal
-   to an uninterrupted one;
+   extrapolation as start and temporal term) in segments of `segment_keys` keys that run side by side in
+   one batch; a segment starts cold (rigid alignment, four heading hypotheses, `cold_iters`), except the
+   first segment of a later chunk, which continues from the previous chunk's last two frames (`Carry`:
+   this is what makes a resumed fit equal to an uninterrupted one); a key whose robust residual says the
+   track was lost is re-initialized cold and the better solution kept;
 2. the frames between solved ones are filled in by bisection: every midpoint of every gap is solved in one
    batch, started from and pulled toward the geodesic interpolation of its two solved neighbours;
 3. `refine_iters` batched sweeps re-solve every frame with both neighbours as the temporal term.
@@ -90,8 +91,10 @@ def rigid_init(rig: MarkerRig, obs: np.ndarray, vis: np.ndarray) -> tuple[np.nda
 
 
 def _robust_cost(rig, R, trans, obs, vis) -> np.ndarray:
-    res = marker_residuals(rig, R, trans, obs, vis)
-    return np.nanmean(np.minimum(np.nan_to_num(res, nan=0.0), 0.05) ** 2 + np.where(vis, 0.0, np.nan), axis=1)
+    """(B,) mean of min(residual, 5 cm)^2 over visible markers (m^2): a track-loss score."""
+    res = np.nan_to_num(marker_residuals(rig, R, trans, obs, vis), nan=0.0)
+    n = np.maximum(vis.sum(axis=1), 1)
+    return (np.minimum(res, 0.05) ** 2 * vis).sum(axis=1) / n
 
 
 def _threads() -> int:
@@ -174,55 +177,71 @@ def track_frames(
         R_v[pos], t_v[pos] = R1, T1
         solved[pos] = True
 
-    # 1. key frames, sequentially
-    if carry is None:
-        start = int(np.argmax(vis[vidx[keys]].sum(axis=1)))
-        f = vidx[keys[start]]
-        Rr, tr = rigid_init(rig, obs[f], vis[f])
-        R0 = np.broadcast_to(np.eye(3), (4, J, 3, 3)).copy()
-        R0[:, 0] = Rr
-        ones = np.ones(4, dtype=np.int64)
-        Rc, Tc = _solve_batched(rig, R0, tr, obs[f][None].repeat(4, 0), vis[f][None].repeat(4, 0), prior, cfg,
-                                cfg.cold_iters, None, stiff_all[f] * ones)
-        best = int(np.argmin(_robust_cost(rig, Rc, Tc, obs[f][None].repeat(4, 0), vis[f][None].repeat(4, 0))))
-        R_v[keys[start]], t_v[keys[start]] = Rc[best], Tc[best]
-        solved[keys[start]] = True
-        fwd, bwd = list(keys[start + 1:]), list(keys[:start][::-1])
-        hist = {+1: [keys[start]], -1: [keys[start]]}
-    else:
-        fwd, bwd = list(keys), []
-        hist = {+1: None, -1: []}
-    prevs_carry = carry
-    for step in range(max(len(fwd), len(bwd))):
-        todo = []
-        if step < len(fwd):
-            todo.append((+1, fwd[step]))
-        if step < len(bwd):
-            todo.append((-1, bwd[step]))
-        Rp_l, tp_l, dt_l, pos_l = [], [], [], []
-        for d, pos in todo:
-            tm2 = times[vidx[pos]]
-            h = hist[d]
-            if h is None:  # first key after a carry
-                c = prevs_carry
+    # 1. key frames: several segments tracked side by side (one batch), each sequentially from its start
+    seg = max(2, cfg.segment_keys)
+    segs = [keys[i:i + seg] for i in range(0, len(keys), seg)]
+    obs_v, vis_v = obs[vidx], vis[vidx]
+    tim_v = times[vidx]
+
+    def cold(pos):
+        """Rigid init + four heading hypotheses, many iterations; best robust cost per frame."""
+        P = len(pos)
+        R0 = np.broadcast_to(np.eye(3), (4 * P, J, 3, 3)).copy()
+        T0 = np.zeros((4 * P, 3))
+        for i, p in enumerate(pos):
+            Rr, tr = rigid_init(rig, obs_v[p], vis_v[p])
+            R0[4 * i:4 * i + 4, 0], T0[4 * i:4 * i + 4] = Rr, tr
+        rep = np.repeat(np.asarray(pos), 4)
+        Rc, Tc = _solve_batched(rig, R0, T0, obs_v[rep], vis_v[rep], prior, cfg, cfg.cold_iters, None,
+                                stiff_all[vidx[rep]])
+        cost = _robust_cost(rig, Rc, Tc, obs_v[rep], vis_v[rep]).reshape(P, 4)
+        best = np.argmin(cost, axis=1) + 4 * np.arange(P)
+        return Rc[best], Tc[best], cost.min(axis=1)
+
+    hist: list[list[int]] = [[] for _ in segs]
+    cold_segs = [i for i in range(len(segs)) if i != 0 or carry is None]
+    if cold_segs:
+        pos = np.array([segs[i][0] for i in cold_segs])
+        Rc, Tc, _ = cold(pos)
+        R_v[pos], t_v[pos] = Rc, Tc
+        solved[pos] = True
+        for i in cold_segs:
+            hist[i].append(int(segs[i][0]))
+    for step in range(max(len(sg) for sg in segs)):
+        todo = [(i, int(sg[step])) for i, sg in enumerate(segs) if step < len(sg) and not solved[sg[step]]]
+        if not todo:
+            continue
+        Rp_l, tp_l, dt_l = [], [], []
+        for i, pos in todo:
+            tm2 = tim_v[pos]
+            h = hist[i]
+            if not h:  # segment 0 after a carry
+                c = carry
                 Rp, tp = _extrapolate(c.R[:1], c.trans[:1], c.time[:1], c.R[1:], c.trans[1:], c.time[1:],
                                       np.array([tm2]))
-                dt = tm2 - c.time[1]
+                Rp, tp, dt = Rp[0], tp[0], tm2 - c.time[1]
             elif len(h) == 1:
-                Rp, tp, dt = R_v[h[-1]][None], t_v[h[-1]][None], tm2 - times[vidx[h[-1]]]
+                Rp, tp, dt = R_v[h[-1]], t_v[h[-1]], tm2 - tim_v[h[-1]]
             else:
                 a, b = h[-2], h[-1]
-                Rp, tp = _extrapolate(R_v[a][None], t_v[a][None], np.array([times[vidx[a]]]), R_v[b][None],
-                                      t_v[b][None], np.array([times[vidx[b]]]), np.array([tm2]))
-                dt = tm2 - times[vidx[b]]
-            Rp_l.append(Rp[0]), tp_l.append(tp[0]), dt_l.append(dt), pos_l.append(pos)
+                Rp, tp = _extrapolate(R_v[a][None], t_v[a][None], tim_v[a:a + 1], R_v[b][None], t_v[b][None],
+                                      tim_v[b:b + 1], np.array([tm2]))
+                Rp, tp, dt = Rp[0], tp[0], tm2 - tim_v[b]
+            Rp_l.append(Rp), tp_l.append(tp), dt_l.append(dt)
+        pos = np.array([p for _, p in todo])
         Rp, tp = np.stack(Rp_l), np.stack(tp_l)
         sr, st = _sigmas(np.array(dt_l), cfg)
-        solve_at(np.array(pos_l), Rp, tp, Prediction(Rp, tp, sr, st), cfg.chain_iters)
-        for d, pos in todo:
-            if hist[d] is None:
-                hist[d] = []
-            hist[d].append(pos)
+        solve_at(pos, Rp, tp, Prediction(Rp, tp, sr, st), cfg.chain_iters)
+        # Lost track (fast turn, long gap, bad start)? Re-initialize those keys cold and keep the better.
+        cost = _robust_cost(rig, R_v[pos], t_v[pos], obs_v[pos], vis_v[pos])
+        lost = cost > (cfg.lost_mm / 1000.0) ** 2
+        if np.any(lost):
+            Rc, Tc, cc = cold(pos[lost])
+            better = cc < cost[lost]
+            lp = pos[lost][better]
+            R_v[lp], t_v[lp] = Rc[better], Tc[better]
+        for i, p in todo:
+            hist[i].append(p)
 
     # 2. bisection fill-in between solved frames
     while not solved.all():

@@ -1,0 +1,177 @@
+"""Benchmark of the MoSh-like fitter: accuracy on simulated sessions with ground truth, residuals on real C3D,
+speed (stage 2 frames/s, ratio to 120 Hz real time, stage 1 seconds) and the stage-1 marker drift table.
+
+    python bench/fit_accuracy.py            # everything (a few minutes on the 2-core lab machine)
+    python bench/fit_accuracy.py --quick    # shorter simulated trials, real files cut to 1,200 frames
+
+Prints one table (plus the drift table). Speed is wall clock of this process; the machine may be shared,
+so the CPU-time rate (process time; 2 threads may add up to 2x wall) is printed beside it.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+SHARED = REPO.parent / "shared" / "data" / "c3d"
+REAL = [SHARED / "cmu" / "135_02.c3d", SHARED / "hdm05" / "HDM_mm_01-02_03_120.c3d",
+        *sorted((SHARED / "kineticstoolkit").glob("kinematics_tennis_serve*.c3d"))]
+
+
+def _rows_fmt(rows, head):
+    w = [max(len(str(h)), *(len(str(r[i])) for r in rows)) for i, h in enumerate(head)]
+    line = "| " + " | ".join(str(h).ljust(w[i]) for i, h in enumerate(head)) + " |"
+    out = [line, "|" + "|".join("-" * (x + 2) for x in w) + "|"]
+    out += ["| " + " | ".join(str(r[i]).ljust(w[i]) for i in range(len(head))) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _fit_subject(model, trials, cfg, static=None):
+    from mocap_ingest.fit.pipeline import calibrate_trials, fit_trial, resolve_layout
+    from mocap_ingest.fit.prior import default_pose_prior
+    from mocap_ingest.fit.rig import BodyShape
+
+    shape = BodyShape.from_model(model, cfg.num_betas)
+    prior = default_pose_prior(model.num_joints)
+    spec = resolve_layout(None, trials[0].labels, cfg, model)
+    calib = calibrate_trials(shape, trials, spec, prior, cfg, static)
+    fits, wall, cpu, frames = [], 0.0, 0.0, 0
+    for t in trials:
+        w0, c0 = time.perf_counter(), time.process_time()
+        fits.append(fit_trial(shape, calib, t, spec, prior, cfg))
+        wall += time.perf_counter() - w0
+        cpu += time.process_time() - c0
+        frames += t.num_frames
+    return shape, calib, spec, fits, frames / wall, frames / cpu
+
+
+def _all_vertices(shape, fit, frames):
+    from mocap_ingest.fit.rig import build_rig
+    from mocap_ingest.fit.rotations import rotvec_to_rotmat
+
+    V = shape.model.num_vertices
+    ids = np.arange(V)
+    rig = build_rig(shape, fit.betas, ids, shape.rest_vertices(fit.betas))
+    return rig.forward(rotvec_to_rotmat(fit.poses[frames]), fit.trans[frames])
+
+
+def simulated(model, cfg, quick: bool, clean: bool, seed: int):
+    from mocap_ingest.c3d_read import read_trial
+    from mocap_ingest.fit.rig import build_rig, chain_transforms
+    from mocap_ingest.fit.rotations import rotvec_to_rotmat
+    from mocap_ingest.simulate import FaultConfig, simulate_session
+
+    faults = FaultConfig.clean() if clean else FaultConfig(noise_mm=2.0, gap_rate=0.10, swap_rate=0.01, ghost_rate=0.5)
+    out = Path(tempfile.mkdtemp(prefix="fitbench-"))
+    sim = simulate_session(out, "gymnastics", athletes=1, trials=1 if quick else 2, seed=seed, faults=faults,
+                           marker_set="plug-in-gait-39")
+    trials = [read_trial(t.c3d) for t in sim.trials]
+    static = [t.kind == "static" for t in sim.trials]
+    shape, calib, spec, fits, fps, cpu_fps = _fit_subject(model, trials, cfg, static)
+    jerr, verr, swaps_hit, swaps_n, res = [], [], 0, 0, []
+    for st, fit in zip(sim.trials, fits):
+        truth = st.load_truth()
+        v = fit.frame_valid
+        _, pj = chain_transforms(rotvec_to_rotmat(fit.poses[v]), model.parents, shape.rest_joints(fit.betas))
+        jerr.append(np.linalg.norm(pj + fit.trans[v][:, None] - truth.joints[v], axis=-1).ravel())
+        sub = np.flatnonzero(v)[::10]
+        vt = _all_vertices(shape, dataclasses.replace(fit, betas=np.asarray(truth.betas)[: len(fit.betas)],
+                                                      poses=truth.poses, trans=truth.trans), sub)
+        vf = _all_vertices(shape, fit, sub)
+        verr.append(np.linalg.norm(vf - vt, axis=-1).ravel())
+        col = {l: i for i, l in enumerate(fit.marker_labels)}
+        for sw in truth.swaps:
+            if sw.a in col and sw.b in col:
+                swaps_n += 1
+                swaps_hit += bool(fit.outlier[sw.start:sw.stop, [col[sw.a], col[sw.b]]].any())
+        res.append(fit.marker_residual_mm[np.isfinite(fit.marker_residual_mm)])
+    height_err = abs(float(np.ptp(shape.rest_vertices(calib.betas)[:, 1])) - float(sim.trials[0].load_truth().height_m))
+    frames = sum(f.num_frames for f in fits)
+    r = np.concatenate(res)
+    return {
+        "data": f"sim {'clean' if clean else '2mm/10%gaps/1%swaps/ghosts'} ({frames} fr)",
+        "joint_mm": float(np.mean(np.concatenate(jerr)) * 1000), "vertex_mm": float(np.mean(np.concatenate(verr)) * 1000),
+        "height_mm": height_err * 1000, "swaps": f"{swaps_hit}/{swaps_n}" if swaps_n else "-",
+        "median": float(np.median(r)), "p95": float(np.percentile(r, 95)), "lost": sum(int((~f.frame_valid).sum()) for f in fits),
+        "fps": fps, "cpu_fps": cpu_fps, "stage1": calib.seconds, "drift": None,
+    }
+
+
+def real(model, cfg, path: Path, quick: bool):
+    from mocap_ingest.c3d_read import read_trials
+
+    rows = []
+    for trial in read_trials(path):
+        if quick and trial.num_frames > 1200:
+            trial = dataclasses.replace(trial, markers=trial.markers[:1200], missing=trial.missing[:1200],
+                                        residuals=trial.residuals[:1200], unlabeled=trial.unlabeled[:1200])
+        shape, calib, spec, (fit,), fps, cpu_fps = _fit_subject(model, [trial], cfg)
+        r = fit.marker_residual_mm[np.isfinite(fit.marker_residual_mm)]
+        name = path.name + (f" [{trial.subject}]" if trial.subject else "")
+        rows.append({
+            "data": f"{name} ({trial.num_frames} fr, {spec.name})", "joint_mm": None, "vertex_mm": None,
+            "height_mm": None, "swaps": "-", "median": float(np.median(r)), "p95": float(np.percentile(r, 95)),
+            "lost": int(trial.num_frames - fit.frame_valid.sum()), "fps": fps, "cpu_fps": cpu_fps,
+            "stage1": calib.seconds, "drift": (spec.name, dict(zip(fit.marker_labels, fit.marker_drift_mm))),
+            "height_fit": fit.summary["height_m"],
+        })
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--skip-real", action="store_true")
+    ap.add_argument("--skip-sim", action="store_true")
+    args = ap.parse_args()
+    import logging
+
+    logging.basicConfig(level=logging.WARNING)
+    from body.loaders import load_body_arrays
+    from mocap_ingest.fit import FitConfig
+
+    model = load_body_arrays("default")
+    cfg = FitConfig()
+    rows = []
+    if not args.skip_sim:
+        rows.append(simulated(model, cfg, args.quick, clean=False, seed=args.seed))
+        rows.append(simulated(model, cfg, args.quick, clean=True, seed=args.seed + 1))
+    if not args.skip_real:
+        for p in REAL:
+            if p.is_file():
+                rows.extend(real(model, cfg, p, args.quick))
+            else:
+                print(f"(missing {p}, skipped)")
+    f = lambda v, d=1: "-" if v is None else (f"{v:.{d}f}" if isinstance(v, float) else str(v))  # noqa: E731
+    head = ["data", "joint mm", "vertex mm", "height err mm", "swaps flagged", "residual median mm",
+            "residual p95 mm", "frames lost", "stage 2 frames/s (x 120 Hz)", "cpu frames/s", "stage 1 s"]
+    table = [[r["data"], f(r["joint_mm"]), f(r["vertex_mm"]), f(r["height_mm"]), r["swaps"], f(r["median"]),
+              f(r["p95"]), r["lost"], f"{r['fps']:.0f} ({r['fps'] / 120:.1f}x)", f"{r['cpu_fps']:.0f}",
+              f(r["stage1"])] for r in rows]
+    print(_rows_fmt(table, head))
+    # drift table: how far stage 1 moved each marker from its layout vertex (mm), per real file
+    by_layout: dict[str, list[tuple[str, dict]]] = {}
+    for r in rows:
+        if r["drift"]:
+            by_layout.setdefault(r["drift"][0], []).append((r["data"].split(" (")[0], r["drift"][1]))
+    for lay, items in by_layout.items():
+        labels = list(items[0][1])
+        print(f"\nstage-1 marker drift from layout {lay} (mm); '!' = over 30 mm in every file")
+        t = []
+        for l in labels:
+            vals = [d.get(l, np.nan) for _, d in items]
+            flag = "!" if all(v > 30 for v in vals if np.isfinite(v)) else ""
+            t.append([l] + [f"{v:.0f}" for v in vals] + [flag])
+        print(_rows_fmt(t, ["marker"] + [n for n, _ in items] + [""]))
+
+
+if __name__ == "__main__":
+    main()
