@@ -166,9 +166,9 @@ def build_rig(model, betas: np.ndarray, labels: tuple[str, ...], vertex_ids: np.
     dom = weights.argmax(axis=1)
     names = list(arrays.joint_names)
     contact = np.nonzero(np.isin(dom, [names.index(n) for n in _CONTACT_JOINTS if n in names]))[0]
-    if len(contact) > 800:  # a dense sample of the hands and feet is enough to find the lowest point
-        contact = contact[:: int(np.ceil(len(contact) / 800))]
-    surface = np.arange(0, len(rest), max(1, len(rest) // 1500))
+    if len(contact) > 400:  # a sample of the hands and feet (~1 cm apart) finds the lowest point
+        contact = contact[:: int(np.ceil(len(contact) / 400))]
+    surface = np.arange(0, len(rest), max(1, len(rest) // 700))      # ~5 cm apart: enough to find folds
     subset_ids = np.unique(np.concatenate([vids, around.ravel(), contact, surface]))
     row = {int(v): i for i, v in enumerate(subset_ids)}
     bones, leaf_off, radii = _bone_capsules(rest, joints, weights, np.asarray(arrays.parents))
@@ -218,10 +218,8 @@ def pose_rig(rig: MarkerRig, poses: np.ndarray, betas: np.ndarray, trans: np.nda
     verts, joints, R = np.concatenate(out_v), np.concatenate(out_j), np.concatenate(out_R)
     f = rig.faces_local
     fn = np.cross(verts[:, f[:, 1]] - verts[:, f[:, 0]], verts[:, f[:, 2]] - verts[:, f[:, 0]])  # (T, F', 3)
-    normals = np.zeros((T, verts.shape[1], 3))
-    for k in range(3):
-        np.add.at(normals, (slice(None), f[:, k]), fn)      # area-weighted vertex normals (faces, not frames)
-    n = normals[:, rig.marker_rows]
+    incident = (f[None, :, :] == rig.marker_rows[:, None, None]).any(-1).astype(np.float64)    # (K, F')
+    n = np.einsum("kf,tfx->tkx", incident, fn)             # area-weighted vertex normals at the markers
     n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
     markers = verts[:, rig.marker_rows] + rig.offsets_m[None, :, None] * n
     a_end = joints[:, rig.bones[:, 0]]

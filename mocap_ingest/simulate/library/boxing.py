@@ -11,7 +11,7 @@ from mocap_ingest.simulate.motions import Key, Move, Segment
 
 GUARD = dict(hip_flex_l=22, hip_flex_r=-12, hip_abd=7, knee_l=28, knee_r=22, ankle_l=-8, ankle_r=10,
              spine_flex=10, spine_twist=0, spine_bend=0, neck_flex=8,
-             arm_elev=30, arm_fwd=65, arm_twist=-85, elbow=125, twist=-30, py=0.88)
+             arm_elev=55, arm_fwd=100, arm_twist=-40, elbow=125, twist=-30, py=0.88)  # fists before the chin
 
 
 def guard(duration: float = 0.8) -> Segment:
