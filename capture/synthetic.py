@@ -7,6 +7,7 @@ resolution and area-averaged down, then blurred and given Gaussian noise, like a
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +26,11 @@ def undistort_normalized(uv: np.ndarray, K: np.ndarray, dist: np.ndarray, iterat
         radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
         dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
         dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        x, y = (xd - dx) / radial, (yd - dy) / radial
+        xn, yn = (xd - dx) / radial, (yd - dy) / radial
+        change = max(np.abs(xn - x).max(initial=0.0), np.abs(yn - y).max(initial=0.0))
+        x, y = xn, yn
+        if change < 1e-11:  # ~1e-8 px: converged
+            break
     return np.stack([x, y], axis=-1)
 
 
@@ -38,6 +43,7 @@ class BoardView:
     tvec: np.ndarray         # (3,) metres
 
 
+@functools.lru_cache(maxsize=8)
 def board_image(spec: BoardSpec, px_per_m: float, margin_px: int) -> np.ndarray:
     """The printed board (uint8, white margin): pixel (u, v) shows board point ((u - margin)/px_per_m, ...)."""
     w = int(round(spec.cols * spec.square_m * px_per_m)) + 2 * margin_px
@@ -46,7 +52,7 @@ def board_image(spec: BoardSpec, px_per_m: float, margin_px: int) -> np.ndarray:
 
 
 def camera_rays(K: np.ndarray, dist: np.ndarray, image_size: tuple[int, int], supersample: int = 2) -> np.ndarray:
-    """(H*s, W*s, 3) ray directions (camera frame, z = 1) through the supersampled pixel centres.
+    """(H*s, W*s, 2) float32 ideal normalized coordinates (x/z, y/z) of the supersampled pixel centres.
 
     Solving the undistortion is the costly step of rendering: compute this once per camera and pass it
     to every `render_board_view` of that camera.
@@ -54,8 +60,22 @@ def camera_rays(K: np.ndarray, dist: np.ndarray, image_size: tuple[int, int], su
     W, H = image_size
     us = (np.arange(W * supersample) + 0.5) / supersample - 0.5
     vs = (np.arange(H * supersample) + 0.5) / supersample - 0.5
-    xy = undistort_normalized(np.stack(np.meshgrid(us, vs), axis=-1), K, dist)
-    return np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+    if not np.any(np.asarray(dist)):  # no distortion: separable
+        x = ((us - K[0, 2]) / K[0, 0]).astype(np.float32)
+        y = ((vs - K[1, 2]) / K[1, 1]).astype(np.float32)
+        return np.stack(np.broadcast_arrays(x[None, :], y[:, None]), axis=-1)
+    # The lens map is smooth: solve it on a grid every 2 output pixels and interpolate bicubically
+    # (error < 1e-4 px for ordinary lenses; 16x fewer points through the fixed-point solve).
+    from scipy.ndimage import map_coordinates
+
+    step = 2.0
+    gu = np.arange(-3 * step, W + 3 * step, step)
+    gv = np.arange(-3 * step, H + 3 * step, step)
+    grid = undistort_normalized(np.stack(np.meshgrid(gu, gv), axis=-1), K, dist)
+    cu = np.broadcast_to(((us - gu[0]) / step)[None, :], (vs.size, us.size))
+    cv = np.broadcast_to(((vs - gv[0]) / step)[:, None], (vs.size, us.size))
+    out = [map_coordinates(grid[..., k], [cv, cu], order=3, mode="nearest") for k in range(2)]
+    return np.stack(out, axis=-1).astype(np.float32)
 
 
 def render_board_view(spec: BoardSpec, K: np.ndarray, dist: np.ndarray, image_size: tuple[int, int],
@@ -73,16 +93,21 @@ def render_board_view(spec: BoardSpec, K: np.ndarray, dist: np.ndarray, image_si
     s = supersample
     R = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64))[0]
     t = np.asarray(tvec, dtype=np.float64).ravel()
-    d = camera_rays(K, dist, image_size, s) if rays is None else rays
-    n = R[:, 2]
-    denom = d @ n
-    lam = (n @ t) / np.where(np.abs(denom) > 1e-12, denom, 1e-12)
-    Pb = (lam[..., None] * d - t) @ R  # R^T (P_c - t), row-vector form: board-frame hit point
+    xy = camera_rays(K, dist, image_size, s) if rays is None else rays
+    x, y = xy[..., 0], xy[..., 1]
+    # Ray (x, y, 1) meets the board plane at lam (x, y, 1) with lam = (n . t) / (n . d), n = R[:, 2]; in
+    # board coordinates the hit is R^T (lam d - t), so only d . R[:, k] = x R0k + y R1k + R2k is needed.
+    Rf = R.astype(np.float32)
+    rt = R.T @ t
+    a0 = x * Rf[0, 0] + y * Rf[1, 0] + Rf[2, 0]
+    a1 = x * Rf[0, 1] + y * Rf[1, 1] + Rf[2, 1]
+    a2 = x * Rf[0, 2] + y * Rf[1, 2] + Rf[2, 2]
+    lam = np.float32(rt[2]) / np.where(np.abs(a2) > 1e-12, a2, np.float32(1e-12))
     margin = 40
     px_per_m = 2400.0
     img = board_image(spec, px_per_m, margin)
-    mapx = (Pb[..., 0] * px_per_m + margin - 0.5).astype(np.float32)
-    mapy = (Pb[..., 1] * px_per_m + margin - 0.5).astype(np.float32)
+    mapx = (lam * a0 - np.float32(rt[0])) * np.float32(px_per_m) + np.float32(margin - 0.5)
+    mapy = (lam * a1 - np.float32(rt[1])) * np.float32(px_per_m) + np.float32(margin - 0.5)
     mapx[lam <= 0] = -1e4
     tex = rng.normal(background, 12, size=(H * s // 8 + 1, W * s // 8 + 1)).clip(0, 255).astype(np.uint8)
     bg = cv2.resize(tex, (W * s, H * s), interpolation=cv2.INTER_CUBIC)

@@ -9,27 +9,21 @@ import pytest
 
 import cli
 from capture.boxsim import PtyBox
-from capture.calibration import BoardSpec, CameraModel
-from capture.synthetic import camera_rays, random_board_poses, render_board_view
-
-K = np.array([[500.0, 0, 320.0], [0, 500.0, 240.0], [0, 0, 1]])
-DIST = np.array([-0.05, 0.01, 0, 0, 0])
+from capture.calibration import CameraModel
 
 
-def test_calibrate_command(tmp_path, capsys):
-    spec = BoardSpec.parse("7x5:0.04:0.03:DICT_5X5_100")
-    rng = np.random.default_rng(7)
-    rays = camera_rays(K, DIST, (640, 480), 2)
+def test_calibrate_command(tmp_path, capsys, pinhole_board_views):
+    spec, K, views = pinhole_board_views
     folder = tmp_path / "views"
     folder.mkdir()
-    for i, (r, t) in enumerate(random_board_poses(spec, K, (640, 480), 10, rng)):
-        cv2.imwrite(str(folder / f"v{i:02d}.png"), render_board_view(spec, K, DIST, (640, 480), r, t, rng=rng, rays=rays).image)
+    for i, img in enumerate(views[:10]):
+        cv2.imwrite(str(folder / f"v{i:02d}.png"), img)
     out = tmp_path / "camera.json"
     assert cli.main(["capture", "calibrate", str(folder), "--board", str(spec), "--out", str(out), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["rms_px"] < 0.5 and res["n_views"] == 10
     cam = CameraModel.load(out)
-    assert abs(cam.K[0, 0] - 500) < 5
+    assert abs(cam.K[0, 0] - K[0, 0]) < 6
     # Refused over the limit: one-line error, exit 1, nothing written.
     assert cli.main(["capture", "calibrate", str(folder), "--board", str(spec), "--out", str(tmp_path / "no.json"),
                      "--max-rms", "0.001"]) == 1

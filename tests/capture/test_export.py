@@ -1,0 +1,221 @@
+"""The simulated capture day end to end: calibrate (ChArUco), pose the camera (board with a known mocap pose),
+record with the simulated box (100 ppm drift, dropped frames), render the video with pyvista from a known
+motion, align, export pairs; 2D joints checked against the TRUE camera within 2 px."""
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+import body
+from body.testing import make_toy_smpl_arrays
+from capture.align import align_session
+from capture.body25 import body25_map, derive_vertex_ids
+from capture.boxsim import PtyBox
+from capture.calibration import BoardSpec, CameraModel, calibrate_intrinsics, extrinsics_from_board
+from capture.camera import record
+from capture.export import FitArrays, export_session, interpolate_fit
+from capture.synthetic import render_board_view
+from capture.syncbox import SyncBox
+from capture.visibility import first_hits
+
+W, H = 640, 480
+K_TRUE = np.array([[600.0, 0, W / 2 - 0.5], [0, 600.0, H / 2 - 0.5], [0, 0, 1]])
+
+
+def look_at(C, target):
+    z = np.asarray(target, float) - C
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, -1.0, 0.0])
+    x /= np.linalg.norm(x)
+    R = np.stack([x, np.cross(z, x), z])
+    return R, -R @ C
+
+
+class BlankLiveCamera:
+    fps, size = 30.0, (W, H)
+
+    def __init__(self, n, drop):
+        self.n, self.drop, self.i, self.t0 = n, drop, 0, None
+
+    def read(self):
+        if self.t0 is None:
+            self.t0 = time.monotonic()
+        while self.i in self.drop:
+            self.i += 1
+        if self.i >= self.n:
+            return False, None
+        wait = self.t0 + self.i / self.fps - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        self.i += 1
+        return True, np.zeros((H, W, 3), np.uint8)
+
+    def release(self):
+        pass
+
+
+def make_motion(T=480, rate=120.0):
+    t = np.arange(T) / rate
+    poses = np.zeros((T, 24, 3))
+    poses[:, 0, 1] = 0.6 * np.sin(0.8 * t)            # turning about the vertical axis
+    poses[:, 16, 2] = -1.2 + 0.5 * np.sin(3 * t)      # left shoulder: arm down and swinging
+    poses[:, 17, 2] = 1.2 - 0.5 * np.sin(3 * t)
+    poses[:, 18, 1] = -0.8 * (1 + np.sin(2 * t))       # elbows
+    poses[:, 1, 0] = -0.5 * np.sin(2.5 * t)           # hips and knees
+    poses[:, 2, 0] = 0.5 * np.sin(2.5 * t)
+    poses[:, 4, 0] = 0.6 * (1 + np.sin(2.5 * t))
+    trans = np.stack([0.4 * np.sin(0.7 * t), np.zeros(T), 0.3 * np.cos(0.5 * t)], 1)
+    valid = np.ones(T, bool)
+    valid[60:66] = False                               # a gap in the fit (inside the recording)
+    return FitArrays(np.array([0.3, -0.2, 0.0, 0.1]), poses, trans, rate, valid, source="synthetic")
+
+
+@pytest.fixture(scope="module")
+def day(tmp_path_factory, pinhole_board_views):
+    root = tmp_path_factory.mktemp("day")
+    model = body.BodyModel(make_toy_smpl_arrays())
+    R_true, t_true = look_at(np.array([1.2, 1.4, 3.6]), [0.0, 0.9, 0.0])
+    true_cam = CameraModel(K_TRUE, np.zeros(5), (W, H), R=R_true, t=t_true)
+    # 1. Intrinsics from hand-held ChArUco views (rendered through the same camera).
+    spec, K, views = pinhole_board_views
+    assert np.array_equal(K, K_TRUE)
+    rng = np.random.default_rng(12)
+    cam = calibrate_intrinsics([(str(i), v) for i, v in enumerate(views)], spec).camera
+    # 2. Extrinsics: a large board standing in the volume, its pose known from mocap markers on it.
+    big = BoardSpec.parse("5x4:0.3:0.22:DICT_4X4_50")
+    T_bw = np.eye(4)
+    T_bw[:3, :3] = cv2.Rodrigues(np.array([0.0, 0.3, 0.0]))[0] @ np.diag([1.0, -1.0, -1.0])
+    T_bw[:3, 3] = [-0.75, 1.6, -0.4]                     # top-left corner; board hangs down (y) and faces +z
+    R_bc = R_true @ T_bw[:3, :3]
+    t_bc = R_true @ T_bw[:3, 3] + t_true
+    bview = render_board_view(big, K_TRUE, np.zeros(5), (W, H), cv2.Rodrigues(R_bc)[0].ravel(), t_bc, rng=rng)
+    from dataclasses import replace
+
+    posed = extrinsics_from_board(replace(cam, board=big), bview.image, T_bw)
+    posed = replace(posed, board=spec)
+    # 3. Record: simulated box + a 30 fps camera that drops two frames.
+    fit = make_motion()
+    session = root / "session"
+    with PtyBox(rate_hz=120, drift_ppm=100.0, offset_s=77.0) as sim:
+        with SyncBox(sim.port, log_path=session / "sync.jsonl") as box:
+            box.arm(rate_hz=120)
+            box.start()
+            box.wait_until(lambda b: b.latest_pulse is not None and b.latest_pulse.n > 12, 3)
+            rec = record(BlankLiveCamera(40, drop={15, 16}), session, box=box)
+            box.ping()
+            box.stop()
+        start = sim.start_device_s
+        truth_frames = lambda host: (np.array([sim.device_time(h) for h in host]) - start) * 120.0
+    # 4. What the camera saw: the body at each frame's true mocap time, rendered by the TRUE camera.
+    al = align_session(session)
+    truth = truth_frames(al.host_s)
+    poses, trans, ok = interpolate_fit(fit, truth)
+    with torch.no_grad():
+        out = model(torch.as_tensor(poses, dtype=torch.float32),
+                    torch.as_tensor(np.tile(fit.betas, (len(poses), 1)), dtype=torch.float32),
+                    torch.as_tensor(trans, dtype=torch.float32))
+    verts, joints = out.vertices.double().numpy(), out.joints.double().numpy()
+    from capture.synthetic_video import render_body_frames, write_video
+
+    write_video(session / "video.avi", render_body_frames(true_cam, model.arrays.faces, verts), 30.0)
+    labels = (np.arange(len(fit.poses)) >= 100).astype(np.int64)
+    res = export_session(session, posed, fit, model, root / "dataset", submotion=labels, submotions=("run", "jump"))
+    return dict(root=root, model=model, true_cam=true_cam, cam=posed, fit=fit, session=session, rec=rec, al=al,
+                truth=truth, ok=ok, verts=verts, joints=joints, res=res)
+
+
+def test_calibration_and_pose_of_the_day(day):
+    cam, true_cam = day["cam"], day["true_cam"]
+    print(f"calibration RMS {cam.rms_px:.3f} px, pose residual {cam.extrinsics['residual_mm']:.2f} mm "
+          f"/ {cam.extrinsics['rms_px']:.3f} px")
+    assert cam.rms_px < 0.5
+    assert cam.extrinsics["rms_px"] < 0.5 and cam.extrinsics["residual_mm"] < 2.0
+    C_est, C_true = -cam.R.T @ cam.t, -true_cam.R.T @ true_cam.t
+    assert np.linalg.norm(C_est - C_true) < 0.03
+
+
+def test_alignment_and_faults_of_the_day(day):
+    al, truth, rec = day["al"], day["truth"], day["rec"]
+    err = np.abs(al.mocap_frame - truth)
+    print(f"alignment error max {err.max():.4f} mocap frames; drift {al.clock.drift_ppm:.1f} ppm")
+    assert err.max() < 1.0
+    assert (15, 2) in rec.dropped.gaps
+
+
+def test_pairs_match_the_true_camera(day):
+    import h5py
+
+    res, true_cam, model = day["res"], day["true_cam"], day["model"]
+    with h5py.File(res.path, "r") as f:
+        j2d_frame = f["joints2d_frame"][()]
+        vframe = f["video_frame"][()]
+        vis = f["visibility"][()]
+        j2d, bbox, sub = f["joints2d"][()], f["bbox"][()], f["submotion"][()]
+        images = f["images"][()]
+    al = day["al"]
+    row = {int(v): i for i, v in enumerate(al.video_frame)}
+    rows = np.array([row[int(v)] for v in vframe])
+    a = model.arrays
+    bmap = body25_map(a.v_template, a.weights)
+    kp_true = bmap.keypoints(day["joints"][rows], day["verts"][rows])
+    uv_true = true_cam.project(kp_true) + 0.5
+    err = np.linalg.norm(j2d_frame - uv_true, axis=-1)
+    print(f"2D keypoints vs the true camera: max {err.max():.3f} px, median {np.median(err):.3f} px over {len(vframe)} pairs")
+    assert err.max() < 2.0
+    # Frames on the fit gap are left out, the rest are in.
+    assert res.n_pairs == int(day["ok"].sum()) and res.n_without_fit >= 1
+    # Crops: keypoints inside, the body visible in the crop (not background).
+    size = images.shape[1]
+    assert (j2d >= 0).all() and (j2d <= size).all()
+    assert images.reshape(len(images), -1).std(axis=1).min() > 5
+    # Crop coordinates are the frame coordinates through the box.
+    assert np.allclose((j2d_frame - bbox[:, None, :2]) * size / bbox[:, None, 2:3], j2d, atol=1e-3)
+    assert set(np.unique(sub)) <= {0, 1}
+    assert 0.3 < (vis == 2).mean() < 1.0 and (vis == 1).any()
+
+
+def test_rendered_video_matches_the_camera_model(day):
+    """The renderer's camera is the OpenCV model: flat silhouette centroid vs the rasterized projection."""
+    from capture.synthetic_video import render_body_frames
+
+    verts = day["verts"][:1]
+    img = next(render_body_frames(day["true_cam"], day["model"].arrays.faces, verts, color="white",
+                                  background="black", lighting=False))
+    mask = img[..., 0] > 127
+    ref = np.zeros(mask.shape, np.uint8)
+    uv = day["true_cam"].project(verts[0])
+    for p in np.round(uv[np.asarray(day["model"].arrays.faces)] * 16).astype(np.int32):
+        cv2.fillConvexPoly(ref, p, 1, shift=4)
+    d = np.array(np.nonzero(mask)).mean(1) - np.array(np.nonzero(ref)).mean(1)
+    print(f"silhouette centroid vs projection: {np.round(d, 3)} px (row, col)")
+    assert np.linalg.norm(d) < 0.5
+
+
+def test_trainer_reads_the_export(day):
+    from trainer.dataset import read_pairs
+
+    data = read_pairs(day["res"].path.parent)
+    assert len(data) == day["res"].n_pairs and data.submotions == ("run", "jump")
+    assert data.poses.shape == (len(data), 72) and data.joints3d.shape == (len(data), 24, 3)
+
+
+def test_visibility_ray_casting_oracle():
+    tri = np.array([[[-1.0, -1, 2], [1, -1, 2], [0, 1, 2]]])  # a triangle at z = 2 facing the camera
+    s, face = first_hits(np.array([[0.0, 0, 4], [0, 0, 1], [5, 5, 4]]), tri)
+    assert np.isclose(s[0], 0.5) and face[0] == 0   # behind the triangle: hit half-way
+    assert np.isclose(s[1], 2.0)                    # in front of it: the hit is past the point (s > 1)
+    assert face[2] == -1 and np.isinf(s[2])
+
+
+def test_body25_vertices_on_the_default_model():
+    m = body.load_body_model("default")
+    a = m.arrays
+    ids = derive_vertex_ids(a.v_template, a.weights)
+    v = a.v_template
+    nose, leye, reye, lheel, lbig = (v[ids[k]] for k in (0, 16, 15, 21, 19))
+    assert leye[0] > nose[0] > reye[0] and leye[1] > nose[1]   # eyes above the nose, left is +x
+    assert lbig[2] - lheel[2] > 0.15                           # toe in front of the heel
