@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from commands._common import JsonOption, group
+from commands._common import BodyModelOption, JsonOption, StoreOption, group
 
 HELP = "Sync box, cameras, calibration, paired export."
 app = group(HELP)
@@ -183,6 +183,49 @@ def align(
     typer.echo(f"pulses {s['n_pulses']} at {s['pulse_rate_hz']:.4f} Hz (box clock), drift {s['drift_ppm']:.1f} ppm, "
                f"faults {s['faults'] or 'none'}")
     typer.echo(f"wrote {path}")
+
+
+@app.command("export-pairs")
+def export_pairs(
+    session: Annotated[Path, typer.Argument(help="Recorded session folder (video, frames.csv, sync.jsonl).")],
+    out: Annotated[Path, typer.Option("--out", help="Dataset folder to write (pairs.h5).")],
+    fit: Annotated[Optional[str], typer.Option("--fit", help="Fit id in the store.")] = None,
+    trial: Annotated[Optional[str], typer.Option("--trial", help="Trial id: its latest fit.")] = None,
+    camera: Annotated[Optional[Path], typer.Option("--camera", help="Posed camera file (default SESSION/camera.json).")] = None,
+    labels: Annotated[Optional[Path], typer.Option("--labels", help="CSV start,end,label (s) of the sub-motions.")] = None,
+    crop: Annotated[int, typer.Option("--crop", help="Crop side, pixels.")] = 256,
+    every: Annotated[int, typer.Option("--every", help="Use every Nth video frame.")] = 1,
+    first_pulse: Annotated[int, typer.Option("--first-pulse", help="Pulse that exposes mocap frame 0.")] = 1,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing dataset.")] = False,
+    store: StoreOption = None,
+    body_model: BodyModelOption = "default",
+) -> None:
+    """Export image/3D-pose pairs for the trainer.
+
+    Every video frame with a fit: crop, SMPL parameters, BODY_25 2D/3D joints, visibility, sub-motion.
+    """
+    from body import load_body_model
+    from capture.export import FitArrays, export_session, read_submotion_csv
+    from core.errors import NotFoundError, UserInputError
+    from mocap_ingest.fit.fit_io import read_fit
+    from mocap_ingest.store import Store
+
+    if (fit is None) == (trial is None):
+        raise UserInputError("give exactly one of --fit FIT_ID or --trial TRIAL_ID")
+    with Store.open(store, create=False) as st:
+        if fit is None:
+            fits = [f for f in st.fits() if f.trial_id == trial]
+            if not fits:
+                raise NotFoundError(f"trial {trial!r} has no fit in the store", hint="run `sportscap fit` first")
+            fit = fits[-1].fit_id
+        f = read_fit(st.fit_path(fit))
+    arrays = FitArrays(f.betas, f.poses, f.trans, f.rate_hz, f.frame_valid, source=fit)
+    sub, names = read_submotion_csv(labels, f.num_frames, f.rate_hz) if labels else (None, ())
+    res = export_session(session, camera or Path(session) / "camera.json", arrays, load_body_model(body_model), out,
+                         first_pulse=first_pulse, submotion=sub, submotions=names, crop_size=crop, every=every,
+                         overwrite=overwrite)
+    typer.echo(f"wrote {res.n_pairs} pairs to {res.path} ({res.n_outside_capture} frames outside the capture, "
+               f"{res.n_without_fit} without a fit; {100 * res.visible_fraction:.0f}% of keypoints visible)")
 
 
 def register(root: typer.Typer, name: str) -> None:

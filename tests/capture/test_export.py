@@ -3,6 +3,7 @@ record with the simulated box (100 ppm drift, dropped frames), render the video 
 motion, align, export pairs; 2D joints checked against the TRUE camera within 2 px."""
 from __future__ import annotations
 
+import json
 import time
 
 import cv2
@@ -219,3 +220,43 @@ def test_body25_vertices_on_the_default_model():
     nose, leye, reye, lheel, lbig = (v[ids[k]] for k in (0, 16, 15, 21, 19))
     assert leye[0] > nose[0] > reye[0] and leye[1] > nose[1]   # eyes above the nose, left is +x
     assert lbig[2] - lheel[2] > 0.15                           # toe in front of the heel
+
+
+def test_export_pairs_command_reads_the_fit_from_the_store(day, tmp_path, capsys):
+    """`sportscap capture export-pairs`: fit from the lab store, camera from the session, labels from a CSV."""
+    import h5py
+
+    import cli
+    from body.testing import write_smplx_npz
+    from mocap_ingest.c3d_write import write_c3d
+    from mocap_ingest.fit import Fit, write_fit
+    from mocap_ingest.store import Store
+
+    fit, model = day["fit"], day["model"]
+    session = day["session"]
+    day["cam"].save(session / "camera.json")
+    body_file = write_smplx_npz(model.arrays, tmp_path / "toy.npz")
+    T, labels = len(fit.poses), ["LASI", "RASI", "LKNE", "RKNE"]
+    (tmp_path / "lab").mkdir()
+    c3d = write_c3d(tmp_path / "lab" / "trial.c3d", np.random.default_rng(0).normal(0, 0.3, (T, 4, 3)) + [0, 1, 0],
+                    labels, 120.0)
+    with Store.open(tmp_path / "store") as st:
+        rec = st.ingest_file(c3d).trials[0]
+        f = Fit(trial_id=rec.trial_id, subject=None, rate_hz=120.0, betas=fit.betas, poses=fit.poses, trans=fit.trans,
+                frame_valid=fit.valid, marker_labels=tuple(labels), marker_residual_mm=np.full((T, 4), 3.0),
+                outlier=np.zeros((T, 4), bool), marker_anchors=np.arange(4), marker_points=np.zeros((4, 3)),
+                marker_drift_mm=np.zeros(4), layout_vertex_ids=np.arange(4), layout_name="test",
+                body_model_id="toy", body_model_digest="d" * 64)
+        st.add_fit(rec.trial_id, write_fit(tmp_path / "f.h5", f), {"k": 1}, {}, "d" * 64)
+    (tmp_path / "labels.csv").write_text("start,end,label\n0,0.8333,run\n0.8333,4,jump\n")
+    out = tmp_path / "ds"
+    args = ["capture", "export-pairs", str(session), "--store", str(tmp_path / "store"), "--trial", rec.trial_id,
+            "--out", str(out), "--body-model", str(body_file), "--labels", str(tmp_path / "labels.csv")]
+    assert cli.main(args) == 0, capsys.readouterr().err
+    assert "pairs to" in capsys.readouterr().out
+    with h5py.File(out / "pairs.h5", "r") as a, h5py.File(day["res"].path, "r") as b:
+        assert np.allclose(a["joints2d_frame"][()], b["joints2d_frame"][()], atol=1e-3)
+        assert np.array_equal(a["submotion"][()], b["submotion"][()])
+        assert json.loads(a.attrs["submotions"]) == ["run", "jump"]
+    assert cli.main(args) == 1 and "already exists" in capsys.readouterr().err
+    assert cli.main(args[:6] + ["--out", str(tmp_path / "x")]) == 2  # neither --fit nor --trial
