@@ -30,12 +30,12 @@ class FitConfig:
     limit_weight: float = 10.0
     # stage 2: motion
     key_stride: int = 8                 # frames between the sequentially tracked key frames
-    segment_keys: int = 24              # keys per independently started segment (segments run side by side)
+    segment_keys: int = 48              # keys per independently started segment (segments run side by side)
     lost_mm: float = 20.0               # a key whose robust RMS residual exceeds this is re-initialized cold
     chain_iters: int = 5                # iterations per key frame (warm start, constant velocity)
     level_iters: int = 2                # iterations per in-between frame (warm start, interpolation)
-    cold_iters: int = 40                # iterations for the first frame of a trial (rigid init)
-    refine_iters: int = 1               # final batched sweeps with both neighbours fixed
+    cold_iters: int = 25                # iterations for the first frame of a trial (rigid init)
+    refine_iters: int = 0               # final batched sweeps with both neighbours fixed
     temporal_rot_rad_s: float = 4.0     # typical joint speed: temporal term costs 1 at this speed x gap
     temporal_trans_m_s: float = 2.0
     min_markers: int = 3                # fewer usable markers: the frame is left NaN and flagged

@@ -24,7 +24,28 @@ def rotvec_to_rotmat(rotvec: np.ndarray) -> np.ndarray:
 
 
 def rotmat_to_rotvec(R: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices -> (..., 3) axis-angle with angle in [0, pi] (via a unit quaternion)."""
+    """(..., 3, 3) rotation matrices -> (..., 3) axis-angle with angle in [0, pi].
+
+    Fast path from the trace and the skew part; angles within 0.1 rad of pi (where the skew part vanishes)
+    go through the quaternion (Shepperd) path.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+    c = np.clip((tr - 1.0) * 0.5, -1.0, 1.0)
+    ang = np.arccos(c)
+    v = 0.5 * np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    sn = np.sin(ang)
+    small = ang < 1e-4
+    scale = np.where(small, 1.0 + ang * ang / 6.0, ang / np.where(small, 1.0, sn))
+    out = v * scale[..., None]
+    near_pi = ang > np.pi - 0.1
+    if np.any(near_pi):
+        out[near_pi] = _rotmat_to_rotvec_quat(R[near_pi])
+    return out
+
+
+def _rotmat_to_rotvec_quat(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) -> (..., 3) via a unit quaternion (stable at every angle)."""
     R = np.asarray(R, dtype=np.float64)
     shape = R.shape[:-2]
     R = R.reshape(-1, 3, 3)

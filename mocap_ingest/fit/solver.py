@@ -79,14 +79,13 @@ def _prior_terms(theta, prior: PosePrior, cfg: FitConfig, stiff):
     return cost, g, H
 
 
-def _cost(rig, R, trans, obs, vis, w, prior, cfg, stiff, pred):
-    """Cost (B,) at (R, trans) with fixed data weights w (B, M), and the residual norms (B, M) m."""
-    x = rig.forward(R, trans)
+def _cost_at(x, R, trans, obs, vis, w, prior_sub, cfg, stiff, pred):
+    """Cost (B,) at (R, trans) whose markers are x (B, M, 3), with fixed data weights w (B, M); residual norms."""
     r = np.where(vis[..., None], x - obs, 0.0)
     rr = np.einsum("bmc,bmc->bm", r, r)
     cost = np.einsum("bm,bm->b", w, rr) / cfg.data_sigma_m ** 2
     theta = rotmat_to_rotvec(R)
-    cost = cost + _prior_terms(theta[:, 1:], _sub(prior), cfg, stiff)[0]
+    cost = cost + _prior_terms(theta[:, 1:], prior_sub, cfg, stiff)[0]
     if pred is not None:
         e = rotmat_to_rotvec(np.swapaxes(pred.R, -1, -2) @ R)
         cost = cost + np.einsum("bji,bji->b", e, e) / pred.sig_rot ** 2
@@ -99,22 +98,24 @@ def _sub(prior: PosePrior) -> PosePrior:
     return PosePrior(prior.mean[1:], prior.precision[1:], prior.lo[1:], prior.hi[1:], prior.name)
 
 
-def assemble(rig, R, trans, obs0, vis, wd, prior_sub, cfg, stiff, pred):
-    """Normal equations of B frames: H (B, n, n), g (B, n), cost (B,); wd (B, M) data weights incl. 1/sigma^2."""
+def assemble(rig, R, trans, obs0, vis, wd, prior_sub, cfg, stiff, pred, fwd=None):
+    """Normal equations of B frames: H (B, n, n), g (B, n), cost (B,); wd (B, M) data weights incl. 1/sigma^2.
+
+    fwd: the (x, bones) of `rig.forward(R, trans, with_bones=True)` when the caller has them already."""
     B, J = R.shape[:2]
     n = 3 * J + 3
     diag = np.arange(n)
-    x, bones = rig.forward(R, trans, with_bones=True)
+    x, bones = rig.forward(R, trans, with_bones=True) if fwd is None else fwd
     r = np.where(vis[..., None], x - obs0, 0.0)                     # (B, M, 3)
     H = np.zeros((B, n * n))
     g = np.zeros((B, n))
     for mids, ids, jac in rig.jacobian_blocks(bones):
         m = len(mids)
         Jm = jac.reshape(B, 3 * m, -1)
-        Jw = Jm * np.repeat(wd[:, mids], 3, axis=1)[:, :, None]
+        Jw = (jac * wd[:, mids, None, None]).reshape(B, 3 * m, -1)
         flat = (ids[:, None] * n + ids[None, :]).ravel()
         H[:, flat] += np.matmul(np.swapaxes(Jw, 1, 2), Jm).reshape(B, -1)
-        g[:, ids] += np.einsum("brd,br->bd", Jw, r[:, mids].reshape(B, 3 * m))
+        g[:, ids] += np.matmul(np.swapaxes(Jw, 1, 2), r[:, mids].reshape(B, 3 * m, 1))[..., 0]
     H = H.reshape(B, n, n)
     theta = rotmat_to_rotvec(R)
     c_p, g_p, H_p = _prior_terms(theta[:, 1:], prior_sub, cfg, stiff)
@@ -162,20 +163,32 @@ def solve_frames(
     lam = np.full(B, 1e-3)
     inv_s2 = 1.0 / cfg.data_sigma_m ** 2
     diag = np.arange(n)
-    res = np.linalg.norm(np.where(vis[..., None], rig.forward(R, trans) - obs0, 0.0), axis=-1)
-    for _ in range(iters):
+    fwd = rig.forward(R, trans, with_bones=True)
+    res = np.linalg.norm(np.where(vis[..., None], fwd[0] - obs0, 0.0), axis=-1)
+    for it in range(iters):
         w = robust_weights(res, vis, cfg.robust_sigma_m, rig.neighbors) if robust else vis.astype(np.float64)
         wd = w * inv_s2
-        H, g, cost0, _ = assemble(rig, R, trans, obs0, vis, wd, sub, cfg, stiff, pred)
+        H, g, cost0, _ = assemble(rig, R, trans, obs0, vis, wd, sub, cfg, stiff, pred, fwd)
         H[:, diag, diag] *= 1.0 + lam[:, None]
         H[:, diag, diag] += 1e-9
         step = -np.linalg.solve(H, g[..., None])[..., 0]
         R_new = R @ rotvec_to_rotmat(step[:, : 3 * J].reshape(B, J, 3))
         t_new = trans + step[:, 3 * J:]
-        cost1, res1 = _cost(rig, R_new, t_new, obs0, vis, w, prior, cfg, stiff, pred)
+        # The forward pass at the new state prices the step and, where accepted, linearizes the next iteration.
+        fwd_new = rig.forward(R_new, t_new, with_bones=it + 1 < iters)
+        x_new = fwd_new[0] if isinstance(fwd_new, tuple) else fwd_new
+        cost1, res1 = _cost_at(x_new, R_new, t_new, obs0, vis, w, sub, cfg, stiff, pred)
         ok = cost1 <= cost0
         res = np.where(ok[:, None], res1, res)
         R = np.where(ok[:, None, None, None], R_new, R)
         trans = np.where(ok[:, None], t_new, trans)
         lam = np.where(ok, np.maximum(lam / 3.0, 1e-7), np.minimum(lam * 5.0, 1e4))
+        if it + 1 < iters:
+            if ok.all():
+                fwd = fwd_new
+            elif ok.any():
+                (x0, (Rw0, pw0, y0)), (x1, (Rw1, pw1, y1)) = fwd, fwd_new
+                o3 = ok[:, None, None]
+                fwd = (np.where(o3, x1, x0), (np.where(ok[:, None, None, None], Rw1, Rw0), np.where(o3, pw1, pw0),
+                                              np.where(ok[:, None, None, None], y1, y0)))
     return R, trans

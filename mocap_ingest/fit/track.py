@@ -259,7 +259,7 @@ def track_frames(
         sr, st = _sigmas(np.minimum(tm - ta, tb - tm), cfg)
         # wide gaps (few frames, rough interpolation) get the key-frame iterations, the last levels fewer
         gapw = np.median(b - a)
-        iters = cfg.chain_iters if gapw > 4 else (cfg.level_iters if gapw > 2 else max(1, cfg.level_iters - 1))
+        iters = cfg.level_iters + 1 if gapw > 4 else (cfg.level_iters if gapw > 2 else max(1, cfg.level_iters - 1))
         solve_at(mid, Ri, ti, Prediction(Ri, ti, sr, st), iters)
 
     # 3. refinement sweeps with both neighbours fixed (Jacobi)
