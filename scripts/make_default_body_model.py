@@ -396,9 +396,12 @@ def main(argv: list[str] | None = None) -> int:
                             "gender U(0, 1)",
             "height_m": {"mean": float(heights.mean()), "sd": float(heights.std()),
                          "min": float(heights.min()), "max": float(heights.max())},
+            "phenotypes": {k: {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
+                           for k, v in phen.items()},
         },
         "num_betas": S,
         "variance_kept_cumulative": [float(x) for x in kept[:S]],
+        "variance_ratio_per_beta": [float(x) for x in (eig / eig.sum())[:S]],
         "betas_scale": "shapedirs[..., k] = sqrt(eigenvalue_k) * component_k: beta ~ N(0, 1) over the samples",
         "height_beta0_m": height0,
         "vertices_dropped": {"eyes_and_tongue": int(V_all - keep.size)},
