@@ -95,3 +95,9 @@ def long_events_file(path: Path) -> Path:
     ev = [Event("take-off", "General", 10 * 20 - 7, 10.0), Event("somersault", "", int(61.5 * 20) - 7, 61.5),
           Event("entry", "Left", int(round(119.95 * 20)) - 7, 119.95)]
     return write_c3d(path, m, LABELS, rate, subject="Athlete01", events=ev, first_frame=7)
+
+
+def snapshot(root: Path) -> dict:
+    """Every file under a store (except the lock) with its size: 'unchanged' means equal snapshots."""
+    return {p.relative_to(root).as_posix(): p.stat().st_size for p in root.rglob("*")
+            if p.is_file() and p.name != ".lock"}

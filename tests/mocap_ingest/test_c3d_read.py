@@ -20,19 +20,18 @@ REFUSED = {  # file -> the reason it must give
 }
 
 
-@pytest.fixture(scope="module")
-def shared(request):
-    from conftest import C3D_DIR, require_shared
+_PARSED: dict = {}  # the shared files are read once per test session, not once per test
 
-    root = require_shared(C3D_DIR)
-    entries = json.loads((root / "manifest.json").read_text())
-    out = {}
-    for e in entries:
-        try:
-            out[e["file"]] = (e, read_trials(root / e["file"]), None)
-        except C3DFormatError as exc:
-            out[e["file"]] = (e, None, str(exc))
-    return out
+
+@pytest.fixture
+def shared(c3d_dir):
+    if not _PARSED:
+        for e in json.loads((c3d_dir / "manifest.json").read_text()):
+            try:
+                _PARSED[e["file"]] = (e, read_trials(c3d_dir / e["file"]), None)
+            except C3DFormatError as exc:
+                _PARSED[e["file"]] = (e, None, str(exc))
+    return _PARSED
 
 
 def test_every_shared_file_ingests_or_is_refused_with_its_reason(shared):

@@ -7,10 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from c3d_cases import LABELS, set_point_rate, set_zero_frames, write_simple
+from c3d_cases import LABELS, set_point_rate, set_zero_frames, snapshot, write_simple
 from cli import main
 from mocap_ingest.c3d_write import write_c3d
-from test_store import snapshot
 
 
 @pytest.fixture

@@ -13,21 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from c3d_cases import LABELS, standing_body, write_simple
+from c3d_cases import snapshot, write_simple
 from core.errors import NotFoundError
 from mocap_ingest.c3d_read import read_trial
-from mocap_ingest.c3d_write import write_c3d
 from mocap_ingest.errors import C3DFormatError, StoreVersionError
 from mocap_ingest.manifest import ManifestTrial, SessionManifest
 from mocap_ingest.store import Store, config_hash, read_trial_h5, write_trial_h5
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def snapshot(root: Path) -> dict:
-    """Every file under the store (except the lock) with its size: 'unchanged' means equal snapshots."""
-    return {p.relative_to(root).as_posix(): p.stat().st_size for p in root.rglob("*")
-            if p.is_file() and p.name != ".lock"}
 
 
 def test_ingest_is_content_addressed_and_idempotent(tmp_path):
