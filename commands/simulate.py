@@ -56,5 +56,22 @@ def session(
                f"{len(sim.session_dirs)} session folders under {sim.out_dir}")
 
 
+@app.command("preview")
+def preview(
+    truth: Annotated[Path, typer.Argument(help="A simulated trial's .truth.npz.")],
+    out: Annotated[Path, typer.Argument(help="PNG to write.")],
+    per_submotion: Annotated[int, typer.Option("--per-submotion", min=1, max=12, help="Frames per sub-motion.")] = 3,
+    body_model: BodyModelOption = "default",
+) -> None:
+    """Render the true body and markers at a few frames of every sub-motion into one PNG (off screen)."""
+    from body.loaders import load_body_model
+    from mocap_ingest.simulate import load_truth
+    from mocap_ingest.simulate.preview import render_contact_sheet
+
+    path = render_contact_sheet(load_truth(truth), load_body_model(body_model), out, per_submotion=per_submotion,
+                                views=("side", "front"))
+    typer.echo(f"wrote {path}")
+
+
 def register(root: typer.Typer, name: str) -> None:
     root.add_typer(app, name=name, help=HELP)

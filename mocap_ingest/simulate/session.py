@@ -120,10 +120,18 @@ class SimulatedSession:
 
 def load_truth(path: str | Path) -> TrialTruth:
     """Read a `.truth.npz` written by the simulator; refuses other formats and newer versions."""
+    import zipfile
+
+    from core.errors import MissingFileError
     from mocap_ingest.errors import StoreVersionError
 
-    with np.load(path, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
+    if not Path(path).is_file():
+        raise MissingFileError("no such ground-truth file", path=path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise UserInputError(f"not a readable ground-truth .npz ({' '.join(str(exc).split())})", path=path) from None
     fmt = str(arrays.get("format", np.array(""))) if "format" in arrays else ""
     if fmt != TRUTH_FORMAT:
         raise UserInputError(f"not a simulation ground-truth file (format {fmt!r})", path=path)

@@ -145,3 +145,16 @@ def test_cli_session_is_accepted_by_ingest(tmp_path, capsys):
     assert main(["simulate", "session", str(tmp_path / "x"), "--sport", "curling"]) == 2
     err = capsys.readouterr().err
     assert "already exists" in err and "unknown sport 'curling'" in err and "Traceback" not in err
+
+
+def test_load_truth_refuses_what_is_not_ground_truth(tmp_path):
+    from core.errors import MissingFileError, UserInputError
+
+    with pytest.raises(MissingFileError):
+        load_truth(tmp_path / "none.truth.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(UserInputError, match="not a readable"):
+        load_truth(tmp_path / "junk.npz")
+    np.savez(tmp_path / "other.npz", a=np.zeros(3))
+    with pytest.raises(UserInputError, match="not a simulation ground-truth"):
+        load_truth(tmp_path / "other.npz")
