@@ -73,6 +73,8 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
                          binning=BinningConfig(GateConfig(max_residual_mm, max_outlier_frac), stride, mirror,
                                                default_label))
     result = build_prior(seqs, tax, config, arrays)
+    if arrays is not None and not any(s.body_model_digest for s in seqs):
+        warnings += (f"the fits record no body model; recorded {arrays.model_id} (--body-model) as theirs",)
     warnings += tuple(f"space '{m}' not built: {why}" for m, why in result.skipped.items())
     if out is not None:
         art = write_artifact(result.artifact, out)

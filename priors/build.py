@@ -118,6 +118,7 @@ def _build(sequences, taxonomy, config, body_model, created_utc) -> BuildResult:
         raise PriorError(f"the fits were made with body model {digests[0][:12]}, not the given "
                          f"{body_model.model_id} ({jm.digest[:12]})", hint="pass the body model the fitter used")
     bm_digest = digests[0] if digests else (jm.digest if jm else "")
+    assumed_model = not digests and jm is not None  # e.g. AMASS .npz fits record no body model digest
     bm_id = next((s.body_model_id for s in sequences if s.body_model_id), "") or (body_model.model_id if body_model else "")
     if not rep.is_rotation and jm is None:
         raise PriorError(f"representation {rep.name} needs the body model", hint="pass --body-model")
@@ -194,7 +195,9 @@ def _build(sequences, taxonomy, config, body_model, created_utc) -> BuildResult:
         taxonomy_name=taxonomy.name, taxonomy_version=taxonomy.version, sources=sources,
         fitter_config=fitter_config, build_config=build_config, evaluation=evaluation,
         notes="Spaces are fit on all athletes; the evaluation on the training athletes, tested on the held-out "
-              "ones. Rotations are made continuous against each space's reference before PCA.",
+              "ones. Rotations are made continuous against each space's reference before PCA."
+              + (f" The fits record no body model; {bm_id} ({bm_digest[:12]}), the model given to the build, is "
+                 "recorded as theirs." if assumed_model else ""),
         origin="build", code_version=__version__, created_utc=created_utc or _now(),
         parent_version=config.parent_version)
     return BuildResult(art, breport, skipped)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from body.arrays import SMPL_JOINT_NAMES, SMPL_PARENTS, SMPLArrays
+from body.arrays import SMPL_JOINT_NAMES, SMPLArrays
 from core.errors import UserInputError
 from priors.errors import PriorError
 from priors.rotations import geodesic_angle, make_continuous

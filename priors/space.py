@@ -114,7 +114,7 @@ class EmbeddingSpace:
         return self.space(m).weights
 
     # ---------------------------------------------------------------- encode / decode
-    def _flat(self, x, D: int, lib):
+    def _flat(self, x, D: int):
         shape = tuple(x.shape)
         rep = REPRESENTATIONS.get(self.representation)
         if shape[-1] == D:
@@ -146,12 +146,12 @@ class EmbeddingSpace:
         """
         sp = self.space(m)
         if _is_torch(theta):
-            x, _ = self._flat(theta, sp.dim, "torch")
+            x, _ = self._flat(theta, sp.dim)
             mean, comp, ref = self._tensors(m, x)
             if ref is not None:
                 x = make_continuous_torch(x.reshape(*x.shape[:-1], -1, 3), ref).reshape(x.shape)
             return (x - mean) @ comp.T
-        x, _ = self._flat(np.asarray(theta, dtype=np.float64), sp.dim, "numpy")
+        x, _ = self._flat(np.asarray(theta, dtype=np.float64), sp.dim)
         if sp.reference is not None:
             x = make_continuous(x.reshape(*x.shape[:-1], -1, 3), sp.reference).reshape(x.shape)
         return (x - sp.mean) @ sp.components.T

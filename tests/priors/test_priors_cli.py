@@ -76,3 +76,29 @@ def test_smes_commands_and_errors(capsys, tmp_path, smes_dir):
     assert code == 1 and "versions: 1.0.0" in err
     code, _, err = run(capsys, "priors", "pull", "boxing@one", "--to", str(tmp_path), "--registry", reg)
     assert code == 2 and "not semantic" in err
+
+
+def test_verify_refuses_a_tampered_file_in_one_line(capsys, tmp_path, built):
+    import h5py
+
+    from priors.artifact import write_artifact
+
+    path = tmp_path / "x.h5"
+    write_artifact(built.artifact, path)
+    assert run(capsys, "priors", "verify", str(path), "--json")[0] == 0
+    with h5py.File(path, "r+") as f:
+        f.attrs["taxonomy_version"] = "9.9.9"
+    code, out, err = run(capsys, "priors", "verify", str(path))
+    assert code == 1 and out == "" and "digest mismatch" in err and len(err.strip().splitlines()) == 1
+
+
+def test_diff_of_a_prior_with_itself_has_zero_angles(built):
+    from priors.diff import diff_spaces, principal_angles_deg
+    from priors.space import EmbeddingSpace
+
+    sp = EmbeddingSpace(built.artifact)
+    d = diff_spaces(sp, sp)
+    assert d["same_content"] and all(s["max_angle_deg"] < 1e-5 for s in d["spaces"].values())
+    a = np.eye(4)[:2]
+    b = np.array([[1.0, 0, 0, 0], [0, np.cos(0.3), np.sin(0.3), 0]])
+    np.testing.assert_allclose(sorted(principal_angles_deg(a, b)), [0.0, np.degrees(0.3)], atol=1e-6)

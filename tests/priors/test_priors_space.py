@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 import torch
 
-from priors.artifact import write_artifact
 from priors.errors import IncompatibleBodyModelError, PriorError
 from priors.space import EmbeddingSpace
 
