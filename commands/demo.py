@@ -1,7 +1,6 @@
 """`sportscap demo`: run the main job end to end on built-in data."""
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 from typing import Annotated
 
@@ -12,17 +11,31 @@ HELP = "Run the whole pipeline on built-in simulated data."
 
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for everything the demo writes.")] = Path("demo-out"),
+    athletes: Annotated[int, typer.Option(min=1, help="Simulated athletes.")] = 3,
+    dives: Annotated[int, typer.Option(min=1, help="Dives per athlete (plus one static trial each).")] = 3,
+    seed: Annotated[int, typer.Option(help="Seed of the simulation.")] = 0,
 ) -> None:
-    """Run the whole pipeline on built-in simulated data and print where everything is."""
-    from core.version import STAGES, __version__
+    """Simulate a diving session, ingest it, fit it, build and publish diving@0.1.0, write the reports."""
+    from body.loaders.summary import summarize_body_model
+    from core.version import __version__
+    from pipeline import run_demo
 
     typer.echo(f"sportscap {__version__}")
-    typer.echo("stages present:")
-    for stage in ("body",) + STAGES:
-        module = importlib.import_module(stage)
-        summary = (module.__doc__ or "").strip().splitlines()[0] if module.__doc__ else ""
-        api = getattr(module, "__all__", [])
-        typer.echo(f"  {stage:<13} {len(api):>3} public names  {summary}")
+    s = summarize_body_model("default")
+    typer.echo(f"body model: {s.model_id} ({s.vertices} vertices, {s.joints} joints, {s.betas} betas, "
+               f"{s.height_m:.3f} m at beta=0; {s.licence.splitlines()[0][:80]})")
+    res = run_demo(out, athletes=athletes, dives=dives, seed=seed, say=typer.echo)
+    h, t = res.headline, res.timings_s
+    typer.echo("")
+    typer.echo(f"store      {res.store}")
+    typer.echo(f"registry   {res.registry}  ({res.prior}, digest {h['prior_digest'][:16]}, {h['prior_status']})")
+    for p in res.trial_reports:
+        typer.echo(f"report     {p}")
+    typer.echo(f"report     {res.prior_report}")
+    typer.echo(f"fitted {h['trials']} trials, {h['frames_fitted']} frames; marker residual median "
+               f"{h['residual_median_mm']:.1f} mm (mean over trials), worst trial p95 {h['residual_p95_mm']:.1f} mm")
+    typer.echo("components: " + ", ".join(f"{m} {k}" for m, k in h["components"].items()))
+    typer.echo("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in t.items()))
 
 
 def register(root: typer.Typer, name: str) -> None:
