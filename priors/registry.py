@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -90,6 +91,7 @@ class Registry:
             status = "published"
             try:
                 atomic_write_bytes(h5, data, overwrite=False)
+                os.chmod(h5, 0o444)  # published bytes are immutable; read-only guards against accidents
             except FileExistsError:
                 status = "unchanged"
                 if file_sha256(h5) != sha:

@@ -25,6 +25,7 @@ def test_publish_is_immutable_and_idempotent(files, tmp_path):
     reg = Registry(tmp_path / "reg")
     first = reg.publish(files[0])
     assert first.status == "published" and file_sha256(first.path) == file_sha256(files[0])
+    assert not first.path.stat().st_mode & 0o222  # read-only
     assert reg.publish(files[0]).status == "unchanged"
     with pytest.raises(PublishConflictError, match="already published with other content"):
         reg.publish(files[1])
@@ -38,6 +39,7 @@ def test_pull_checks_the_digest(files, tmp_path):
     out = reg.pull("diving@latest", tmp_path / "pulled")
     assert file_sha256(out) == pub.record.sha256
     assert priors.load("diving@1.0.0", registry=tmp_path / "reg").digest == pub.record.content_digest
+    pub.path.chmod(0o644)
     with h5py.File(pub.path, "r+") as f:  # someone edits the published file in place
         f["spaces/entry/mean"][0] += 0.5
     with pytest.raises(ArtifactIntegrityError):
