@@ -40,8 +40,7 @@ def residual_heatmap(
     plt = _plt()
     T, M = residual_mm.shape
     fig, ax = plt.subplots(figsize=(11, max(3.0, 0.16 * M + 1.2)))
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("#cccccc")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="#cccccc")
     data = np.ma.masked_invalid(residual_mm.T)
     im = ax.imshow(data, aspect="auto", interpolation="nearest", cmap=cmap, vmin=0, vmax=vmax_mm,
                    extent=(0, T / rate_hz, M - 0.5, -0.5))
