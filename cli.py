@@ -52,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     command = typer.main.get_command(app)
     args = sys.argv[1:] if argv is None else list(argv)
     try:
-        command.main(args=args, prog_name="sportscap", standalone_mode=False)
+        # Without standalone mode click returns (not raises) the code of typer.Exit(code) raised in a command.
+        rc = command.main(args=args, prog_name="sportscap", standalone_mode=False)
     except typer.Exit as exc:  # --help, --version, typer.Exit(code)
         return int(exc.exit_code or 0)
     except getattr(_click_exc, "NoArgsIsHelpError", ()) as exc:  # a bare group: show its help
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except BrokenPipeError:  # `sportscap ... | head`
         return 0
-    return 0
+    return rc if isinstance(rc, int) and not isinstance(rc, bool) else 0
 
 
 if __name__ == "__main__":

@@ -1,12 +1,46 @@
-"""`sportscap report`: Render trial and prior reports (images, video, HTML) a technician can read at a glance."""
+"""`sportscap report`: render trial and prior reports (images, video, HTML) a technician reads at a glance."""
 from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
 
 import typer
 
-from commands._common import group
+from commands._common import BodyModelOption, RegistryOption, StoreOption, group
 
 HELP = "Render trial and prior reports (images, HTML)."
 app = group(HELP)
+
+OutOption = Annotated[Optional[Path], typer.Option("--out", help="Folder for the report (default: ./reports/<name>).")]
+
+
+@app.command("trial")
+def trial(
+    fit_or_trial: Annotated[str, typer.Argument(help="A fit id (fit-...) or a trial id (its newest fit).")],
+    store: StoreOption = None,
+    out: OutOption = None,
+    body_model: BodyModelOption = "default",
+    video_frames: Annotated[int, typer.Option(min=0, help="Frames in the turntable MP4 (0: none).")] = 90,
+) -> None:
+    """Contact sheet of the fitted mesh and markers, residual heatmap, turntable MP4, shape summary."""
+    from reports.actions import report_trial
+
+    rep = report_trial(fit_or_trial, store=store, out=out, body_model=body_model, video_frames=video_frames)
+    typer.echo(f"wrote {rep.html} ({len(rep.images)} images{', 1 video' if rep.video else ''})")
+
+
+@app.command("prior")
+def prior(
+    spec: Annotated[str, typer.Argument(help="NAME@VERSION, NAME@latest, an artifact .h5 or an SMES .json.")],
+    registry: RegistryOption = None,
+    out: OutOption = None,
+    body_model: BodyModelOption = "default",
+) -> None:
+    """Principal components at mean +-1 sd, explained variance vs general, held-out error vs K, frame counts."""
+    from reports.actions import report_prior
+
+    rep = report_prior(spec, registry=registry, out=out, body_model=body_model)
+    typer.echo(f"wrote {rep.html} ({len(rep.images)} images)")
 
 
 def register(root: typer.Typer, name: str) -> None:

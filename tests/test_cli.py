@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import pytest
+import typer
 
 import cli
 from core.errors import SportscapError, UserInputError
@@ -53,8 +54,12 @@ def failing_command():
     def bad_value() -> None:
         raise UserInputError("--variance must lie in (0, 1], got 1.5")
 
+    @cli.app.command("exit-3")
+    def exit_3() -> None:
+        raise typer.Exit(3)
+
     yield
-    del cli.app.registered_commands[-2:]
+    del cli.app.registered_commands[-3:]
 
 
 def test_sportscap_error_becomes_one_line_and_exit_1(failing_command, capsys):
@@ -66,6 +71,10 @@ def test_sportscap_error_becomes_one_line_and_exit_1(failing_command, capsys):
 def test_user_input_error_exits_2(failing_command, capsys):
     assert cli.main(["bad-value"]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_typer_exit_code_is_kept(failing_command):
+    assert cli.main(["exit-3"]) == 3
 
 
 def test_bare_group_prints_its_help(capsys):

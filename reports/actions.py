@@ -1,0 +1,50 @@
+"""One function per `sportscap report` command: resolve what to report on, then render it."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from core.errors import NotFoundError
+from reports.prior_report import PriorReport, write_prior_report
+from reports.trial_report import TrialReport, write_trial_report
+
+
+def _safe(name: str) -> str:
+    return name.replace("/", "__").replace("@", "-")
+
+
+def report_trial(fit_or_trial: str, *, store: Path | None = None, out: Path | None = None,
+                 body_model: str = "default", video_frames: int = 90) -> TrialReport:
+    """Report on a fit (by fit id, or the newest fit of a trial id) from the lab store."""
+    from body.loaders import load_body_arrays
+    from mocap_ingest.fit import read_fit
+    from mocap_ingest.store import Store
+
+    with Store.open(store, create=False) as st:
+        fits = st.fits()
+        rec = next((r for r in fits if r.fit_id == fit_or_trial), None)
+        if rec is None:
+            of_trial = [r for r in fits if r.trial_id == fit_or_trial]
+            if not of_trial:
+                raise NotFoundError(f"no fit or fitted trial {fit_or_trial!r} in the store", path=st.root,
+                                    hint="'sportscap fit TRIAL --store ...' makes one")
+            rec = max(of_trial, key=lambda r: (r.revision, r.created_at))
+        fit = read_fit(st.fit_path(rec.fit_id))
+        trial = st.load_trial(rec.trial_id, rec.revision)
+    model = load_body_arrays(body_model)
+    folder = out or Path("reports") / _safe(rec.trial_id)
+    return write_trial_report(fit, trial, model, folder, video_frames=video_frames)
+
+
+def report_prior(spec: str, *, registry: Path | None = None, out: Path | None = None,
+                 body_model: str = "default") -> PriorReport:
+    """Report on a prior from the registry (name@version) or a file."""
+    import priors
+
+    space = priors.load(spec, registry=registry)
+    bm = None
+    if space.representation in ("smpl_body", "smpl_full"):
+        from body.loaders import load_body_model
+
+        bm = load_body_model(body_model)
+    folder = out or Path("reports") / _safe(f"{space.name}@{space.version}")
+    return write_prior_report(space, folder, bm)
