@@ -13,7 +13,7 @@ from typer.core import TyperGroup
 
 from commands._common import BodyModelOption, JsonOption, StoreOption
 
-HELP = "Fit SMPL shape and per-frame pose to stored trials (sportscap fit TRIAL_OR_SESSION, fit show ID, fit export ID)."
+HELP = "Fit SMPL shape and per-frame pose to stored trials."
 
 
 class _DefaultRunGroup(TyperGroup):
@@ -25,7 +25,7 @@ class _DefaultRunGroup(TyperGroup):
         return super().parse_args(ctx, args)
 
 
-app = typer.Typer(cls=_DefaultRunGroup, help=HELP, no_args_is_help=True, add_completion=False, rich_markup_mode=None)
+app = typer.Typer(cls=_DefaultRunGroup, help=HELP + " Forms: sportscap fit TRIAL_OR_SESSION, fit show ID, fit export ID.", no_args_is_help=True, add_completion=False, rich_markup_mode=None)
 
 
 @app.command("run")
@@ -101,4 +101,5 @@ def export(
 
 
 def register(root: typer.Typer, name: str) -> None:
-    root.add_typer(app, name=name, help=HELP)
+    root.add_typer(app, name=name, help=HELP + " Forms: sportscap fit TRIAL_OR_SESSION, fit show ID, fit export ID.",
+                   short_help=HELP)
