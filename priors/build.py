@@ -162,8 +162,7 @@ def _build(sequences, taxonomy, config, body_model, created_utc) -> BuildResult:
         if mo.n < max(config.min_frames, 2):
             skipped[key] = f"{mo.n} frames (< {max(config.min_frames, 2)})"
             continue
-        pca = StreamingPCA(n_components=min(config.n_components, rep.dim) if config.n_components else None,
-                           variance=config.variance).fit_moments(mo)
+        pca = StreamingPCA(n_components=config.n_components, variance=config.variance).fit_moments(mo)
         spaces[key] = Subspace(
             name=key, mean=pca.mean_, components=pca.components_, eigenvalues=pca.explained_variance_,
             weights=pca.weights_, eigenvalue_kind="variance", total_variance=pca.total_variance_,

@@ -281,7 +281,8 @@ def sequences_from_npz_folder(folder: str | Path, *, body_model_digest: str = ""
 def sequences_from_store(store_dir: str | Path, sport: str, *, session_id: str | None = None) -> list[PoseSequence]:
     """The fits in the lab store of trials whose session's sport is `sport`, as PoseSequences.
 
-    One fit per trial: the newest (a trial fitted with several configs would otherwise count twice).
+    One fit per trial: the newest (a trial fitted with several configs would otherwise count twice); static
+    (calibration) trials are left out.
     Labels: the trial's annotation file from its session manifest (CSV or JSON, as `load_annotation`), else
     the fit's C3D events. Per-frame gate inputs: `frame_valid`, the mean residual over visible non-outlier
     markers (mm) and the outlier share among visible markers.
@@ -299,6 +300,8 @@ def sequences_from_store(store_dir: str | Path, sport: str, *, session_id: str |
         other_sports = set()
         for rec in latest.values():
             trial = store.trial(rec.trial_id, rec.revision)
+            if trial.kind == "static":  # calibration poses, not sport motion
+                continue
             if (trial.sport or "").strip().lower() != sport_key:
                 other_sports.add(trial.sport or "none")
                 continue
