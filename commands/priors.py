@@ -42,7 +42,10 @@ def build(
     out: Annotated[Optional[Path], typer.Option("--out", help="Write the artifact here instead of publishing it.")] = None,
     as_json: JsonOption = False,
 ) -> None:
-    """Build per-sub-motion and general PCA spaces from fits, evaluate them on held-out athletes, publish."""
+    """Build sub-motion PCA spaces and publish them.
+
+    Per-sub-motion and general spaces from fits, evaluated on held-out athletes.
+    """
     from priors.actions import build as do_build
     from priors.evaluate import format_evaluation
 
@@ -97,7 +100,10 @@ def show(spec: SpecArg, registry: RegistryOption = None, as_json: JsonOption = F
 def pull(spec: Annotated[str, typer.Argument(help="NAME@VERSION or NAME@latest.")],
          to: Annotated[Path, typer.Option("--to", help="Folder to copy the artifact into.")],
          registry: RegistryOption = None, as_json: JsonOption = False) -> None:
-    """Copy a published prior (digest-checked) into a folder."""
+    """Copy a published prior into a folder.
+
+    The bytes and the content digest are checked first.
+    """
     from priors.registry import Registry
 
     path = Registry(registry).pull(spec, to)
@@ -107,7 +113,10 @@ def pull(spec: Annotated[str, typer.Argument(help="NAME@VERSION or NAME@latest."
 @app.command("verify")
 def verify(file: Annotated[Path, typer.Argument(help="Artifact .h5 file.")], registry: RegistryOption = None,
            as_json: JsonOption = False) -> None:
-    """Recompute an artifact's content digest (exit 1 when it does not match)."""
+    """Check an artifact's content digest.
+
+    Exits 1 when the recomputed digest does not match the stored one.
+    """
     from priors.actions import verify as do_verify
 
     d = do_verify(file, registry)
@@ -120,7 +129,10 @@ def verify(file: Annotated[Path, typer.Argument(help="Artifact .h5 file.")], reg
 
 @app.command("diff")
 def diff(a: SpecArg, b: SpecArg, registry: RegistryOption = None, as_json: JsonOption = False) -> None:
-    """Compare two priors: principal angles between subspaces per space, variance changes."""
+    """Compare two priors space by space.
+
+    Principal angles between subspaces, variance and frame-count changes.
+    """
     from priors.actions import diff as do_diff
     from priors.diff import format_diff
 
@@ -132,7 +144,10 @@ def diff(a: SpecArg, b: SpecArg, registry: RegistryOption = None, as_json: JsonO
 def deprecate(spec: Annotated[str, typer.Argument(help="NAME@VERSION.")],
               reason: Annotated[str, typer.Option("--reason", help="Why it should no longer be used.")],
               registry: RegistryOption = None, as_json: JsonOption = False) -> None:
-    """Mark a published version deprecated (never deleted; @latest skips it)."""
+    """Mark a published version deprecated.
+
+    Nothing is deleted; NAME@latest skips deprecated versions.
+    """
     from priors.registry import Registry
 
     rec = Registry(registry).deprecate(spec, reason)
@@ -144,7 +159,10 @@ def import_smes(file: Annotated[Path, typer.Argument(help="SMES v1.0 JSON (mean,
                 name: Annotated[str, typer.Option("--name", help="Prior name.")],
                 version: Annotated[str, typer.Option("--version", help="Semantic version.")],
                 registry: RegistryOption = None, as_json: JsonOption = False) -> None:
-    """Import a SportsCap SMES JSON into the registry (states what it assumes)."""
+    """Import a SportsCap SMES v1.0 JSON file.
+
+    Publishes it to the registry and prints what the import assumes.
+    """
     from priors.actions import import_smes as do_import
 
     rec, path, status, assumptions = do_import(file, name=name, version=version, registry=registry)
@@ -171,7 +189,10 @@ def example_fits(out: Annotated[Path, typer.Option("--out", help="Folder to writ
                  trials: Annotated[int, typer.Option("--trials", help="Trials per athlete.")] = 3,
                  seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
                  as_json: JsonOption = False) -> None:
-    """Write simulated AMASS-style fits with sub-motion annotations (to try `priors build --fits`)."""
+    """Write simulated fits to try the build.
+
+    AMASS-style .npz fits with sub-motion annotations, for `priors build --fits`.
+    """
     from priors.synthetic import write_example_fits
 
     paths = write_example_fits(out, n_athletes=athletes, trials_per_athlete=trials, seed=seed)

@@ -69,3 +69,14 @@ def test_schema_1_sample_is_read():
     w = space.prior_weights("general")
     assert np.all(np.diff(w) >= 0) and np.isclose(w.mean(), 1.0)
     assert np.isnan(space.space("general").total_variance)
+
+
+def test_schema_1_digest_is_checked_too(tmp_path):
+    import shutil
+
+    copy = tmp_path / "v1.h5"
+    shutil.copy(SAMPLES / "toy_diving_v1.h5", copy)
+    with h5py.File(copy, "r+") as f:
+        f["somersault/variances"][0] *= 2
+    with pytest.raises(ArtifactIntegrityError):
+        priors.load(copy)

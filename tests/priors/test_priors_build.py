@@ -64,6 +64,14 @@ def test_joint_representations(diving, toy_body, rep, units):
     assert art.dim == (72 if rep == "joints3d" else 48) and art.evaluation["units"] == units
     if rep == "joints2d":
         assert art.spaces[GENERAL].n_frames == 4 * sum(res.binning.frames_per_bin.values())  # 4 views
+        from priors.representations import JointModel, project_views
+
+        xy = project_views(JointModel(toy_body).joints(seqs[0].poses[:5])).reshape(-1, 24, 2)
+        np.testing.assert_allclose(xy.mean(axis=1), 0.0, atol=1e-12)  # centred
+        np.testing.assert_allclose(np.sqrt((xy ** 2).sum(-1).mean(-1)), 1.0)  # unit RMS radius
+    else:
+        j = art.spaces[GENERAL].mean.reshape(24, 3)
+        assert np.allclose(j[0], 0.0) and 0.3 < np.linalg.norm(j[15]) < 1.0  # pelvis-relative head, metres
 
 
 def test_events_mirror_and_body_model_mismatch(diving, toy_body):

@@ -26,6 +26,7 @@ def test_round_trip_is_byte_identical(smes_dir, tmp_path, name):
 
 def test_diving_decodes_to_valid_poses(smes_dir):
     space = priors.load(smes_dir / "diving_smpl_pose_pca.json")
+    assert space.digest.startswith("sha256:") and priors.load(smes_dir / "diving_smpl_pose_pca.json").digest == space.digest
     assert space.representation == "smpl_body" and space.dim == 69 and space.submotions == ()
     K = space.num_components("general")
     rng = np.random.default_rng(0)
