@@ -211,10 +211,17 @@ def read_npz_fit(path: str | Path, root: str | Path | None = None, body_model_di
     """
     path = Path(path)
     raw = path.read_bytes()
+    if not raw.startswith(b"PK"):
+        raise PriorError("not a .npz file (no zip header)", path=path)
+    data = {}
     try:
         with np.load(io.BytesIO(raw), allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (ValueError, OSError) as exc:
+            for k in z.files:
+                try:
+                    data[k] = z[k]
+                except ValueError:  # a pickled object array (some AMASS files store `gender` so): never unpickled
+                    log.debug("%s: skipping pickled key %s", path, k)
+    except (ValueError, OSError, EOFError) as exc:
         raise PriorError(f"not a readable .npz fit: {exc}", path=path)
     if "poses" not in data:
         raise PriorError("fit file has no 'poses' array", path=path, hint="AMASS-style fits store poses (T, 72)")

@@ -98,3 +98,18 @@ def test_npz_folder_with_side_files(tmp_path, diving):
     res = build_prior(loaded, diving, BuildConfig("n", "1.0.0", min_frames=5))
     assert res.binning.dropped["residual"] == 10
     assert res.artifact.sources[0]["trial_id"] == "A00/A00_t0"
+
+
+def test_npz_reader_edge_cases(tmp_path):
+    from priors.sources import read_npz_fit
+
+    np.savez(tmp_path / "A_t.npz", poses=np.zeros((5, 156)), betas=np.zeros(16), mocap_framerate=np.array(60.0),
+             gender=np.array(["female"], dtype=object), trans=np.zeros((5, 3)))
+    s = read_npz_fit(tmp_path / "A_t.npz")  # SMPL-H poses, a pickled key that is skipped, athlete from the name
+    assert (s.athlete, s.rate_hz, s.poses.shape) == ("A", 60.0, (5, 24, 3))
+    (tmp_path / "bad.npz").write_bytes(b"garbage")
+    with pytest.raises(PriorError, match="no zip header"):
+        read_npz_fit(tmp_path / "bad.npz")
+    np.savez(tmp_path / "short.npz", poses=np.zeros((5, 10)))
+    with pytest.raises(PriorError, match=r"expected \(T, 72\)"):
+        read_npz_fit(tmp_path / "short.npz")
