@@ -41,8 +41,9 @@ def stored(tmp_path, fast_config):
     from mocap_ingest.store import Store
 
     with Store.open(store) as s:
-        trial_id = s.trials()[0].trial_id
-    return {"store": str(store), "npz": str(npz), "layout": str(layout), "trial": trial_id, "tmp": tmp_path}
+        rec = s.trials()[0]
+    return {"store": str(store), "npz": str(npz), "layout": str(layout), "trial": rec.trial_id,
+            "session": rec.session_id, "tmp": tmp_path}
 
 
 def test_fit_run_show_export(stored, capsys):
@@ -53,6 +54,8 @@ def test_fit_run_show_export(stored, capsys):
     fit_id = out.split("-> ")[1].split()[0]
     assert cli.main(["fit", "run", stored["trial"], *args]) == 0  # explicit form, same config: nothing recomputed
     assert "unchanged" in capsys.readouterr().out
+    assert cli.main(["fit", stored["session"], *args]) == 0  # a session id fits (here: finds) all its trials
+    assert f"{stored['trial']}: unchanged -> {fit_id}" in capsys.readouterr().out
     assert cli.main(["fit", "show", fit_id, "--store", stored["store"]]) == 0
     shown = capsys.readouterr().out
     assert "residual_median_mm" in shown and "height_m" in shown and "flagged_markers" in shown
