@@ -163,6 +163,25 @@ class CameraModel:
         return cls.from_dict(d, path)
 
 
+def undistort_normalized(uv: np.ndarray, K: np.ndarray, dist: np.ndarray, iterations: int = 30) -> np.ndarray:
+    """(..., 2) distorted pixels -> (..., 2) ideal normalized coordinates (x/z, y/z), OpenCV model (k1 k2 p1 p2 k3)."""
+    k1, k2, p1, p2, k3 = (list(np.ravel(dist)) + [0.0] * 5)[:5]
+    xd = (uv[..., 0] - K[0, 2]) / K[0, 0]
+    yd = (uv[..., 1] - K[1, 2]) / K[1, 1]
+    x, y = xd.copy(), yd.copy()
+    for _ in range(iterations):  # x = (xd - tangential(x)) / radial(x): converges for lens-like distortion
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        xn, yn = (xd - dx) / radial, (yd - dy) / radial
+        change = max(np.abs(xn - x).max(initial=0.0), np.abs(yn - y).max(initial=0.0))
+        x, y = xn, yn
+        if change < 1e-11:  # ~1e-8 px: converged
+            break
+    return np.stack([x, y], axis=-1)
+
+
 def iter_images(source: str | Path, *, step: int = 1, gray: bool = True) -> Iterator[tuple[str, np.ndarray]]:
     """(name, image) from a folder of images, one image file, or every `step`-th frame of a video."""
     import cv2
@@ -278,24 +297,46 @@ def solve_extrinsics(camera: CameraModel, image_points: np.ndarray, world_points
     uv, X = uv[ok], X[ok]
     if len(X) < 4:
         raise CalibrationError(f"need >= 4 points seen by camera and mocap for the pose, got {len(X)}")
-    method = cv2.SOLVEPNP_SQPNP if len(X) >= 3 else cv2.SOLVEPNP_ITERATIVE
-    found, rvec, tvec = cv2.solvePnP(X, uv, camera.K, camera.dist, flags=method)
-    if not found:
-        raise CalibrationError("PnP found no camera pose for these points")
-    rvec, tvec = cv2.solvePnPRefineLM(X, uv, camera.K, camera.dist, rvec, tvec)
+    # A planar target far away has two poses of nearly equal residual (the classic flip ambiguity), and
+    # each solver may land in either: try several, refine each, keep the best, report how distinct the
+    # runner-up is (ambiguity_ratio = best RMS / second-best RMS of a pose > 1 cm away; near 1 = ambiguous).
+    methods = [cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_ITERATIVE]
+    centred = X - X.mean(axis=0)
+    if len(X) >= 4 and np.linalg.svd(centred, compute_uv=False)[-1] < 1e-6 * max(1.0, np.abs(centred).max()):
+        methods.append(cv2.SOLVEPNP_IPPE)
+    cands = []
+    for m in methods:
+        try:
+            n, rvecs, tvecs, _ = cv2.solvePnPGeneric(X, uv, camera.K, camera.dist, flags=m)
+        except cv2.error:
+            continue
+        for rv, tv in zip(rvecs[:n], tvecs[:n]):
+            rv, tv = cv2.solvePnPRefineLM(X, uv, camera.K, camera.dist, rv.copy(), tv.copy())
+            err = cv2.projectPoints(X, rv, tv, camera.K, camera.dist)[0].reshape(-1, 2) - uv
+            if np.all((X @ cv2.Rodrigues(rv)[0].T + tv.ravel())[:, 2] > 0):
+                cands.append((float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))), rv, tv))
+    if not cands:
+        raise CalibrationError("PnP found no camera pose with all points in front of the camera")
+    cands.sort(key=lambda c: c[0])
+    _, rvec, tvec = cands[0]
+    centre = -cv2.Rodrigues(rvec)[0].T @ tvec.ravel()
+    others = [c for c in cands[1:] if np.linalg.norm(-cv2.Rodrigues(c[1])[0].T @ c[2].ravel() - centre) > 0.01]
+    ambiguity = cands[0][0] / others[0][0] if others and others[0][0] > 0 else 0.0
     R = cv2.Rodrigues(rvec)[0]
     t = tvec.ravel()
     proj = cv2.projectPoints(X, rvec, tvec, camera.K, camera.dist)[0].reshape(-1, 2)
     err_px = np.linalg.norm(proj - uv, axis=1)
-    rays = cv2.undistortPoints(uv.reshape(-1, 1, 2), camera.K, camera.dist).reshape(-1, 2)
+    rays = undistort_normalized(uv, camera.K, camera.dist)
     d = np.concatenate([rays, np.ones((len(rays), 1))], axis=1)
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     Xc = X @ R.T + t
     err_mm = np.linalg.norm(Xc - np.sum(Xc * d, axis=1, keepdims=True) * d, axis=1) * 1000.0
-    if np.any(Xc[:, 2] <= 0):
-        raise CalibrationError("PnP put some points behind the camera: check the point correspondences")
     extr = {"rms_px": float(np.sqrt(np.mean(err_px ** 2))), "max_px": float(err_px.max()),
-            "residual_mm": float(np.sqrt(np.mean(err_mm ** 2))), "max_mm": float(err_mm.max()), "n_points": int(len(X))}
+            "residual_mm": float(np.sqrt(np.mean(err_mm ** 2))), "max_mm": float(err_mm.max()), "n_points": int(len(X)),
+            "ambiguity_ratio": float(ambiguity)}
+    if ambiguity > 0.8:
+        log.warning("camera pose is ambiguous (another pose fits with %.0f%% of the residual): add points off "
+                    "the plane (a wand, or the board at several places)", 100 * ambiguity)
     return replace(camera, R=R, t=t, extrinsics=extr)
 
 
@@ -308,17 +349,29 @@ def board_world_points(spec: BoardSpec, board_to_world: np.ndarray) -> np.ndarra
     return P @ T[:3, :3].T + T[:3, 3]
 
 
-def extrinsics_from_board(camera: CameraModel, image: np.ndarray, board_to_world: np.ndarray) -> CameraModel:
-    """Pose the camera from one view of its calibration board whose pose in the mocap world is known
-    (e.g. from markers on the board): board_to_world (4, 4), metres."""
-    if camera.board is None:
-        raise CalibrationError("camera file names no board; pass the --board used")
-    corners, ids = detect_charuco(image, camera.board)
-    if ids.size < 4:
-        raise CalibrationError(f"board found with {ids.size} corners in the extrinsics view, need >= 4")
-    world = board_world_points(camera.board, board_to_world)[ids]
-    return solve_extrinsics(camera, corners, world)
+def extrinsics_from_board(camera: CameraModel, image: np.ndarray | list, board_to_world: np.ndarray | list,
+                          spec: BoardSpec | None = None) -> CameraModel:
+    """Pose the camera from views of a ChArUco board whose pose in the mocap world is known (e.g. from
+    markers on it): one image and its board_to_world (4, 4, metres), or lists of both. Several
+    placements of the board spread the points in depth, which a single far-away plane does not."""
+    spec = spec or camera.board
+    if spec is None:
+        raise CalibrationError("no board given and the camera file names none; pass the --board used")
+    images = image if isinstance(image, (list, tuple)) else [image]
+    poses = board_to_world if isinstance(board_to_world, (list, tuple)) else [board_to_world]
+    if len(images) != len(poses):
+        raise CalibrationError(f"{len(images)} board views but {len(poses)} board poses")
+    uv, world = [], []
+    for img, T in zip(images, poses):
+        corners, ids = detect_charuco(img, spec)
+        uv.append(corners)
+        world.append(board_world_points(spec, T)[ids])
+    n = sum(len(u) for u in uv)
+    if n < 6:
+        raise CalibrationError(f"board found with {n} corners in the extrinsics view(s), need >= 6")
+    return solve_extrinsics(camera, np.concatenate(uv), np.concatenate(world))
 
 
 __all__ = ["BoardSpec", "CAMERA_FORMAT", "CAMERA_VERSION", "CalibrationResult", "CameraModel", "board_world_points",
-           "calibrate_intrinsics", "detect_charuco", "extrinsics_from_board", "iter_images", "solve_extrinsics"]
+           "calibrate_intrinsics", "detect_charuco", "extrinsics_from_board", "iter_images", "solve_extrinsics",
+           "undistort_normalized"]

@@ -11,7 +11,7 @@ how much faster the box's crystal runs than the host clock. Two kinds of samples
 The slope is fitted (Huber IRLS, scale from the MAD) through the upper envelope of the pulses: the least
 delayed sample of each stretch of time, so scheduling hiccups of a loaded host (one-sided, ms-sized) do
 not tilt the line. The offset comes from the fastest pings when there are pings, else from the pulse
-envelope (then `offset_from` says "pulse").
+envelope (then `offset_from` says "pulse"): also when even the fastest ping took over 2 ms.
 """
 from __future__ import annotations
 
@@ -92,14 +92,14 @@ def _upper_envelope(x: np.ndarray, y: np.ndarray, n_bins: int) -> np.ndarray:
 
 
 def fit_clock(host_s: np.ndarray, device_s: np.ndarray, kind: np.ndarray | None = None, *,
-              rtt_s: np.ndarray | None = None) -> ClockFit:
+              rtt_s: np.ndarray | None = None, max_ping_rtt_s: float = 0.002) -> ClockFit:
     """Robust clock fit.
 
     host_s:   (N,) float64, host monotonic seconds (ping midpoint or pulse receive time)
     device_s: (N,) float64, device seconds
     kind:     (N,) str, "ping" or "pulse" per sample (default: all "pulse")
     rtt_s:    (N,) float64, round-trip time of each ping (NaN for pulses); pings with the shortest round
-              trips (lowest quartile) set the offset.
+              trips (lowest quartile) set the offset, if the fastest took <= `max_ping_rtt_s`.
 
     The slope comes from the upper envelope of the pulses when there are >= 20 of them (latency-free),
     else from a Huber fit of the pings; the offset from the fastest pings, else from the pulse envelope.
@@ -125,9 +125,12 @@ def fit_clock(host_s: np.ndarray, device_s: np.ndarray, kind: np.ndarray | None 
     resid = y[picks] - (c0 + c1 * x[picks])
     inl = w >= 0.5
     src = "pulse"
-    if ping.sum() >= 1:
+    pr = rtt[ping]
+    fastest = float(np.nanmin(pr)) if np.isfinite(pr).any() else (0.0 if ping.any() else np.inf)
+    # A ping bounds the offset by half its round trip; the pulse envelope is late by the minimum link
+    # latency (~0.1 ms on a pty, up to ~1 ms on USB). Pings win only when one of them was fast.
+    if ping.sum() >= 1 and (fastest <= max_ping_rtt_s or pulse.sum() < 20):
         src = "ping"
-        pr = rtt[ping]
         fast = ping & (np.nan_to_num(rtt, nan=np.inf) <= np.nanquantile(pr, 0.25)) if np.isfinite(pr).any() else ping
         c0 = float(np.median(y[fast] - c1 * x[fast]))
     return ClockFit(

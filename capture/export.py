@@ -235,6 +235,7 @@ def export_pairs(video: str | Path, alignment: FrameAlignment, camera: CameraMod
         split[np.random.default_rng(0).permutation(N)[: int(round(held_out * N))]] = 1
     meta = {
         "exporter": "capture.export", "exporter_version": EXPORTER_VERSION, "video": str(video),
+        "session": str(video.parent),
         "camera": camera.to_dict(), "body_model_id": str(body_model.model_id), "body_model_digest": str(body_model.digest),
         "body25_vertex_ids": bmap.vertex_ids.tolist(), "body25_vertices_derived": bmap.derived,
         "alignment": alignment.summary(), "fit_source": fit.source, "fit_rate_hz": fit.rate_hz,
@@ -247,7 +248,7 @@ def export_pairs(video: str | Path, alignment: FrameAlignment, camera: CameraMod
         f.attrs["encoding_version"] = ENCODING_VERSION
         f.attrs["joint_format"] = "BODY_25"
         f.attrs["submotions"] = json.dumps(list(submotions))
-        f.attrs["source"] = source or str(video.parent)
+        f.attrs["source"] = source or "capture"
         f.attrs["meta"] = json.dumps(meta, sort_keys=True)
         f.attrs["body25_names"] = json.dumps(list(BODY25_NAMES))
         f.create_dataset("images", data=images, chunks=(min(N, 64), crop_size, crop_size, 3), compression="lzf")

@@ -60,13 +60,15 @@ def record_session(camera: str, session: str | Path, *, box_port: str | None = N
             box = SyncBox(box_port, log_path=session / "sync.jsonl")
             box.open()
             box.arm(rate_hz=rate_hz)
+            for _ in range(5):  # round trips anchor the clock offset (the pulses fix the drift)
+                box.ping()
             box.start()
             box.wait_until(lambda b: b.latest_pulse is not None, 2.0)
         res = record(source, session, frames=frames, duration_s=duration_s, codec=codec, box=box, pace=pace)
         summary = {"session": str(session), "video": str(res.video), "stamps": str(res.stamps), "frames": res.n_frames,
                    "fps": res.fps, "size": list(res.size), "codec": res.codec, "dropped": res.dropped.to_dict()}
         if box is not None:
-            for _ in range(3):  # a few round trips at the end anchor the clock offset
+            for _ in range(5):
                 box.ping()
             box.stop()
             fit = box.clock_fit()

@@ -12,26 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from capture.calibration import BoardSpec
-
-
-def undistort_normalized(uv: np.ndarray, K: np.ndarray, dist: np.ndarray, iterations: int = 30) -> np.ndarray:
-    """(..., 2) distorted pixels -> (..., 2) ideal normalized coordinates (x/z, y/z), OpenCV model (k1 k2 p1 p2 k3)."""
-    k1, k2, p1, p2, k3 = (list(np.ravel(dist)) + [0.0] * 5)[:5]
-    xd = (uv[..., 0] - K[0, 2]) / K[0, 0]
-    yd = (uv[..., 1] - K[1, 2]) / K[1, 1]
-    x, y = xd.copy(), yd.copy()
-    for _ in range(iterations):  # x = (xd - tangential(x)) / radial(x): converges for lens-like distortion
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        xn, yn = (xd - dx) / radial, (yd - dy) / radial
-        change = max(np.abs(xn - x).max(initial=0.0), np.abs(yn - y).max(initial=0.0))
-        x, y = xn, yn
-        if change < 1e-11:  # ~1e-8 px: converged
-            break
-    return np.stack([x, y], axis=-1)
+from capture.calibration import BoardSpec, undistort_normalized
 
 
 @dataclass(frozen=True)

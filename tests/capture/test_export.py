@@ -86,18 +86,19 @@ def day(tmp_path_factory, pinhole_board_views):
     assert np.array_equal(K, K_TRUE)
     rng = np.random.default_rng(12)
     cam = calibrate_intrinsics([(str(i), v) for i, v in enumerate(views)], spec).camera
-    # 2. Extrinsics: a large board standing in the volume, its pose known from mocap markers on it.
+    # 2. Extrinsics: a large board put at three places in the volume, its pose known from mocap markers on
+    #    it each time (one far-away plane alone leaves the camera's distance poorly fixed).
     big = BoardSpec.parse("5x4:0.3:0.22:DICT_4X4_50")
-    T_bw = np.eye(4)
-    T_bw[:3, :3] = cv2.Rodrigues(np.array([0.0, 0.3, 0.0]))[0] @ np.diag([1.0, -1.0, -1.0])
-    T_bw[:3, 3] = [-0.75, 1.6, -0.4]                     # top-left corner; board hangs down (y) and faces +z
-    R_bc = R_true @ T_bw[:3, :3]
-    t_bc = R_true @ T_bw[:3, 3] + t_true
-    bview = render_board_view(big, K_TRUE, np.zeros(5), (W, H), cv2.Rodrigues(R_bc)[0].ravel(), t_bc, rng=rng)
-    from dataclasses import replace
-
-    posed = extrinsics_from_board(replace(cam, board=big), bview.image, T_bw)
-    posed = replace(posed, board=spec)
+    bviews, placements = [], []
+    for yaw, pos in ((0.3, [-0.75, 1.6, -0.4]), (-0.4, [-1.2, 1.7, 1.0]), (0.9, [0.3, 1.5, -1.4])):
+        T_bw = np.eye(4)
+        T_bw[:3, :3] = cv2.Rodrigues(np.array([0.0, yaw, 0.0]))[0] @ np.diag([1.0, -1.0, -1.0])
+        T_bw[:3, 3] = pos                                  # top-left corner; the board hangs down and faces +z
+        R_bc, t_bc = R_true @ T_bw[:3, :3], R_true @ T_bw[:3, 3] + t_true
+        bviews.append(render_board_view(big, K_TRUE, np.zeros(5), (W, H), cv2.Rodrigues(R_bc)[0].ravel(), t_bc,
+                                        rng=rng).image)
+        placements.append(T_bw)
+    posed = extrinsics_from_board(cam, bviews, placements, spec=big)
     # 3. Record: simulated box + a 30 fps camera that drops two frames.
     fit = make_motion()
     session = root / "session"
@@ -107,7 +108,8 @@ def day(tmp_path_factory, pinhole_board_views):
             box.start()
             box.wait_until(lambda b: b.latest_pulse is not None and b.latest_pulse.n > 12, 3)
             rec = record(BlankLiveCamera(40, drop={15, 16}), session, box=box)
-            box.ping()
+            for _ in range(5):
+                box.ping()
             box.stop()
         start = sim.start_device_s
         truth_frames = lambda host: (np.array([sim.device_time(h) for h in host]) - start) * 120.0
@@ -136,7 +138,7 @@ def test_calibration_and_pose_of_the_day(day):
     assert cam.rms_px < 0.5
     assert cam.extrinsics["rms_px"] < 0.5 and cam.extrinsics["residual_mm"] < 2.0
     C_est, C_true = -cam.R.T @ cam.t, -true_cam.R.T @ true_cam.t
-    assert np.linalg.norm(C_est - C_true) < 0.03
+    assert np.linalg.norm(C_est - C_true) < 0.02
 
 
 def test_alignment_and_faults_of_the_day(day):
@@ -259,4 +261,6 @@ def test_export_pairs_command_reads_the_fit_from_the_store(day, tmp_path, capsys
         assert np.array_equal(a["submotion"][()], b["submotion"][()])
         assert json.loads(a.attrs["submotions"]) == ["run", "jump"]
     assert cli.main(args) == 1 and "already exists" in capsys.readouterr().err
-    assert cli.main(args[:6] + ["--out", str(tmp_path / "x")]) == 2  # neither --fit nor --trial
+    no_fit = [a for a in args if a not in ("--trial", rec.trial_id)]
+    assert cli.main(no_fit[:-6] + ["--out", str(tmp_path / "x")] + no_fit[-4:]) == 2  # neither --fit nor --trial
+    assert "exactly one of --fit" in capsys.readouterr().err
