@@ -1,7 +1,7 @@
 """Stage 1: subject calibration. Shape (betas) and latent marker placement from frames of all the subject's trials.
 
-Unknowns: betas (S), each marker's slide on the skin (2 tangent coordinates at its anchor vertex; its
-height above the skin stays the layout's distance) and pose + trans of F selected frames. The frames are
+Unknowns: betas (S), each marker's slide on the skin (2 tangent coordinates at its anchor vertex) and its
+height above the skin (pulled to the layout's distance with `skin_sigma_m`: wands and wrist bars sit higher) and pose + trans of F selected frames. The frames are
 chosen after a quick track with the template body: the static trial's first (when there is one), then
 farthest-point sampling in pose space among well-covered frames of every trial (complete coverage is not
 required: missing markers are masked). Solve: Gauss-Newton with the frame blocks eliminated (Schur
@@ -44,7 +44,7 @@ class SubjectCalibration:
 
     betas (S,); labels (M,); anchors (M,) vertex each marker is skinned like; points (M, 3) m rest-pose marker
     positions (shaped body); layout_vertex_ids (M,); skin_m (M,); drift_m (M,) how far the marker slid from its
-    layout vertex (m); frames: (trial index, frame) pairs used; seconds: wall time of the calibration.
+    layout vertex (m) (skin_m is the fitted height above the skin); frames: (trial index, frame) pairs used; seconds: wall time of the calibration.
     """
 
     betas: np.ndarray
@@ -117,12 +117,12 @@ def calibrate_subject(
     skin = np.asarray(skin_m, dtype=np.float64)
     betas = np.zeros(S)
     anchors = lay.copy()
-    tang = np.zeros((M, 2))
+    tang = np.zeros((M, 3))  # tangent slide (2) and change of the skin distance (1), metres
 
     def geometry(betas, anchors, tang, normals):
         basis = _tangent_basis(normals[anchors])
-        surf = shape.rest_vertices(betas, anchors) + np.einsum("mct,mt->mc", basis, tang)
-        return surf + skin[:, None] * normals[anchors], surf, basis
+        surf = shape.rest_vertices(betas, anchors) + np.einsum("mct,mt->mc", basis, tang[:, :2])
+        return surf + (skin + tang[:, 2])[:, None] * normals[anchors], surf, basis
 
     # Quick track of every trial with the template body (subsampled to <= ~300 frames each).
     normals = shape.vertex_normals(betas)
@@ -147,10 +147,12 @@ def calibrate_subject(
     obs0 = np.where(vis[..., None], obs, 0.0)
     F, J = R.shape[:2]
     n = 3 * J + 3
-    G = S + 2 * M
+    G = S + 3 * M
     inv_s2 = 1.0 / cfg.data_sigma_m ** 2
     sub = _sub(prior)
     diag = np.arange(n)
+
+    tang_now = [tang]
 
     def total(rig, R, tr, w, betas, surf, lay_pts, a):
         x = rig.forward(R, tr)
@@ -161,7 +163,7 @@ def calibrate_subject(
         c += a * cfg.pose_prior_weight * np.einsum("fji,jik,fjk->", d, sub.precision, d)
         c += a * cfg.betas_weight * betas @ betas
         c += a * np.sum((surf - lay_pts) ** 2) / cfg.drift_sigma_m ** 2
-        return c
+        return c + np.sum(tang_now[0][:, 2] ** 2) / cfg.skin_sigma_m ** 2
 
     for a in cfg.anneal:
         normals = shape.vertex_normals(betas)
@@ -192,13 +194,13 @@ def calibrate_subject(
                     rg = dataclasses.replace(rig, rest_joints=shape.rest_joints(betas + sign * e), points=p2)
                     xs.append(rg.forward(R, tr))
                 Jg[..., s] = (xs[0] - xs[1]) / (2 * eps_b)
-            for c in range(2):
-                e = np.zeros((M, 2))
+            for c in range(3):
+                e = np.zeros((M, 3))
                 e[:, c] = eps_t
                 xp = dataclasses.replace(rig, points=geometry(betas, anchors, tang + e, normals)[0]).forward(R, tr)
                 xm = dataclasses.replace(rig, points=geometry(betas, anchors, tang - e, normals)[0]).forward(R, tr)
                 dx = (xp - xm) / (2 * eps_t)                       # (F, M, 3): marker m w.r.t. its own t_c
-                Jg[:, np.arange(M), :, S + 2 * np.arange(M) + c] = np.swapaxes(dx, 0, 1)
+                Jg[:, np.arange(M), :, S + 3 * np.arange(M) + c] = np.swapaxes(dx, 0, 1)
             Ju = Ju.reshape(F, 3 * M, n)
             Jg = Jg.reshape(F, 3 * M, G)
             wr = np.repeat(wd, 3, axis=1)
@@ -211,12 +213,18 @@ def calibrate_subject(
             drift = surf - lay_pts                                 # (M, 3)
             ds = a / cfg.drift_sigma_m ** 2
             for c in range(2):
-                col = S + 2 * np.arange(M) + c
+                col = S + 3 * np.arange(M) + c
                 gg[col] += ds * np.einsum("mk,mk->m", basis[:, :, c], drift)
             bb = np.einsum("mkc,mkd->mcd", basis, basis)
             for c in range(2):
                 for d2 in range(2):
-                    Hgg[S + 2 * np.arange(M) + c, S + 2 * np.arange(M) + d2] += ds * bb[:, c, d2]
+                    Hgg[S + 3 * np.arange(M) + c, S + 3 * np.arange(M) + d2] += ds * bb[:, c, d2]
+            # skin distance: pulled to the layout's value (markers on wands / wrist bars sit higher)
+            ks = 1.0 / cfg.skin_sigma_m ** 2
+            col = S + 3 * np.arange(M) + 2
+            gg[col] += ks * tang[:, 2]
+            Hgg[col, col] += ks
+            tang_now[0] = tang
             cost0 = total(rig, R, tr, w, betas, surf, lay_pts, a)
             for _attempt in range(4):
                 Hf = H.copy()
@@ -230,11 +238,13 @@ def calibrate_subject(
                 bg = gg - np.einsum("fik,fi->k", Hug, Hinv_ug[..., G])
                 dg = -np.linalg.solve(A, bg)
                 du = -(Hinv_ug[..., G] + np.einsum("fik,k->fi", Hinv_ug[..., :G], dg))
-                b2, t2 = betas + dg[:S], tang + dg[S:].reshape(M, 2)
+                b2, t2 = betas + dg[:S], tang + dg[S:].reshape(M, 3)
+                t2[:, 2] = np.maximum(t2[:, 2], -skin)
                 R2 = R @ rotvec_to_rotmat(du[:, : 3 * J].reshape(F, J, 3))
                 tr2 = tr + du[:, 3 * J:]
                 p2, s2, _ = geometry(b2, anchors, t2, normals)
                 rig2 = dataclasses.replace(rig, rest_joints=shape.rest_joints(b2), points=p2)
+                tang_now[0] = t2
                 cost1 = total(rig2, R2, tr2, w, b2, s2, shape.rest_vertices(b2, lay), a)
                 if cost1 <= cost0:
                     betas, tang, R, tr = b2, t2, R2, tr2
@@ -247,7 +257,7 @@ def calibrate_subject(
         new = np.argmin(((verts[None] - surf[:, None]) ** 2).sum(axis=2), axis=1)
         normals = shape.vertex_normals(betas)
         basis = _tangent_basis(normals[new])
-        tang = np.einsum("mct,mc->mt", basis, surf - verts[new])
+        tang = np.concatenate([np.einsum("mct,mc->mt", basis, surf - verts[new]), tang[:, 2:]], axis=1)
         anchors = new
 
     normals = shape.vertex_normals(betas)
@@ -256,6 +266,6 @@ def calibrate_subject(
     res = np.linalg.norm(rig.forward(R, tr) - obs0, axis=-1)[vis]
     drift = np.linalg.norm(surf - shape.rest_vertices(betas, lay), axis=1)
     return SubjectCalibration(
-        betas=betas, labels=tuple(labels), anchors=anchors, points=pts, layout_vertex_ids=lay, skin_m=skin,
+        betas=betas, labels=tuple(labels), anchors=anchors, points=pts, layout_vertex_ids=lay, skin_m=skin + tang[:, 2],
         drift_m=drift, frames=frames, residual_mm=float(np.median(res) * 1000), seconds=time.perf_counter() - t_start,
     )

@@ -21,6 +21,7 @@ class FitConfig:
     calib_iters: int = 6                # Gauss-Newton iterations per anneal step
     skin_distance_m: float = 0.0095     # marker centre above the skin when the layout gives none
     drift_sigma_m: float = 0.02         # marker slide on the surface costs 1 at this distance from its layout vertex
+    skin_sigma_m: float = 0.01          # fitted height above the skin costs 1 at this change from the layout's
     betas_weight: float = 1.0           # weight of |betas|^2 (unit-variance shape space)
     # both stages
     data_sigma_m: float = 0.01          # a marker residual of this size costs 1
