@@ -348,7 +348,8 @@ def _main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, lambda *_: stop.set())
 
     def report(kind: str, *values: object) -> None:
-        print(json.dumps([kind, *values]), flush=True)
+        sys.stdout.write(json.dumps([kind, *values]) + "\n")  # the parent reads these lines
+        sys.stdout.flush()
 
     _PtyServer(params, argv[1], report).serve(stop.is_set)
     return 0

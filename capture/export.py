@@ -273,33 +273,16 @@ def export_pairs(video: str | Path, alignment: FrameAlignment, camera: CameraMod
                         float((vis[lab] == 2).mean()) if lab.any() else 0.0, bmap.derived)
 
 
-def read_submotion_csv(path: str | Path, num_frames: int, rate_hz: float) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Sub-motion intervals from a CSV with header `start,end,label` (seconds, end exclusive) or
-    `start_frame,end_frame,label` (fit frames) -> (labels (T,) int64, -1 outside every interval; names)."""
-    import csv
-
-    path = Path(path)
-    if not path.is_file():
-        raise MissingFileError("sub-motion label file not found", path=path)
-    with open(path, newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
+def submotion_labels(num_frames: int, intervals) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Per-fit-frame labels from intervals [(start, end, label)] in fit frames, end INCLUSIVE (the
+    project's annotation convention, `priors.sources.load_annotation`) -> (labels (T,) int64, -1 outside
+    every interval; names in order of first appearance)."""
     labels = np.full(num_frames, -1, dtype=np.int64)
     names: list[str] = []
-    for i, r in enumerate(rows, start=2):
-        try:
-            if "start_frame" in r:
-                a, b = int(r["start_frame"]), int(r["end_frame"])
-            else:
-                a, b = int(round(float(r["start"]) * rate_hz)), int(round(float(r["end"]) * rate_hz))
-            name = r["label"].strip()
-        except (KeyError, ValueError, TypeError, AttributeError):
-            raise UserInputError(f"row {i}: needs start,end,label (seconds) or start_frame,end_frame,label",
-                                 path=path) from None
-        if not name or b <= a:
-            raise UserInputError(f"row {i}: empty label or end <= start", path=path)
-        if name not in names:
-            names.append(name)
-        labels[max(0, a):max(0, min(b, num_frames))] = names.index(name)
+    for start, end, label in intervals:
+        if label not in names:
+            names.append(label)
+        labels[max(0, int(start)):max(0, min(int(end) + 1, num_frames))] = names.index(label)
     return labels, tuple(names)
 
 
@@ -316,4 +299,4 @@ def export_session(session: str | Path, camera: CameraModel | str | Path, fit: F
     return export_pairs(videos[0], al, cam, fit, body_model, out, **kwargs)
 
 
-__all__ = ["ExportResult", "FitArrays", "export_pairs", "export_session", "interpolate_fit", "read_submotion_csv"]
+__all__ = ["ExportResult", "FitArrays", "export_pairs", "export_session", "interpolate_fit", "submotion_labels"]

@@ -192,7 +192,7 @@ def export_pairs(
     fit: Annotated[Optional[str], typer.Option("--fit", help="Fit id in the store.")] = None,
     trial: Annotated[Optional[str], typer.Option("--trial", help="Trial id: its latest fit.")] = None,
     camera: Annotated[Optional[Path], typer.Option("--camera", help="Posed camera file (default SESSION/camera.json).")] = None,
-    labels: Annotated[Optional[Path], typer.Option("--labels", help="CSV start,end,label (s) of the sub-motions.")] = None,
+    labels: Annotated[Optional[Path], typer.Option("--labels", help="Sub-motion file (CSV/JSON start,end,label in frames, end inclusive; default: the trial's annotation in the store).")] = None,
     crop: Annotated[int, typer.Option("--crop", help="Crop side, pixels.")] = 256,
     every: Annotated[int, typer.Option("--every", help="Use every Nth video frame.")] = 1,
     first_pulse: Annotated[int, typer.Option("--first-pulse", help="Pulse that exposes mocap frame 0.")] = 1,
@@ -205,10 +205,11 @@ def export_pairs(
     Every video frame with a fit: crop, SMPL parameters, BODY_25 2D/3D joints, visibility, sub-motion.
     """
     from body import load_body_model
-    from capture.export import FitArrays, export_session, read_submotion_csv
+    from capture.export import FitArrays, export_session, submotion_labels
     from core.errors import NotFoundError, UserInputError
     from mocap_ingest.fit.fit_io import read_fit
     from mocap_ingest.store import Store
+    from priors.sources import load_annotation
 
     if (fit is None) == (trial is None):
         raise UserInputError("give exactly one of --fit FIT_ID or --trial TRIAL_ID")
@@ -219,8 +220,13 @@ def export_pairs(
                 raise NotFoundError(f"trial {trial!r} has no fit in the store", hint="run `sportscap fit` first")
             fit = fits[-1].fit_id
         f = read_fit(st.fit_path(fit))
+        labels = labels or (Path(p) if (p := st.trial(f.trial_id).annotation_path) else None)
     arrays = FitArrays(f.betas, f.poses, f.trans, f.rate_hz, f.frame_valid, source=fit)
-    sub, names = read_submotion_csv(labels, f.num_frames, f.rate_hz) if labels else (None, ())
+    sub, names = None, ()
+    if labels is not None:
+        intervals, whole = load_annotation(labels)
+        spans = [(i.start, i.end, i.label) for i in intervals] if intervals else [(0, f.num_frames - 1, whole)]
+        sub, names = submotion_labels(f.num_frames, spans)
     res = export_session(session, camera or Path(session) / "camera.json", arrays, load_body_model(body_model), out,
                          first_pulse=first_pulse, submotion=sub, submotions=names, crop_size=crop, every=every,
                          overwrite=overwrite)

@@ -250,7 +250,7 @@ def test_export_pairs_command_reads_the_fit_from_the_store(day, tmp_path, capsys
                 marker_drift_mm=np.zeros(4), layout_vertex_ids=np.arange(4), layout_name="test",
                 body_model_id="toy", body_model_digest="d" * 64)
         st.add_fit(rec.trial_id, write_fit(tmp_path / "f.h5", f), {"k": 1}, {}, "d" * 64)
-    (tmp_path / "labels.csv").write_text("start,end,label\n0,0.8333,run\n0.8333,4,jump\n")
+    (tmp_path / "labels.csv").write_text("start,end,label\n0,99,run\n100,479,jump\n")  # frames, end inclusive
     out = tmp_path / "ds"
     args = ["capture", "export-pairs", str(session), "--store", str(tmp_path / "store"), "--trial", rec.trial_id,
             "--out", str(out), "--body-model", str(body_file), "--labels", str(tmp_path / "labels.csv")]
