@@ -67,6 +67,8 @@ def synth(
     size: Annotated[int, typer.Option("--size", help="Crop size in pixels (the paper uses 256).")] = 64,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     held_out: Annotated[float, typer.Option("--held-out", help="Share of frames marked held out.")] = 0.1,
+    yaw: Annotated[float, typer.Option("--yaw", help="Camera yaw range +-degrees around the body (180: all round).")] = 180.0,
+    pitch: Annotated[float, typer.Option("--pitch", help="Camera pitch range +-degrees.")] = 30.0,
     body_model: BodyModelOption = "default",
     registry: RegistryOption = None,
 ) -> None:
@@ -77,7 +79,8 @@ def synth(
 
     space = priors.load(prior, registry=registry)
     model = load_body_model(body_model)
-    data = make_synthetic(space, model, SynthConfig(n=n, size=size, seed=seed, held_out=held_out))
+    data = make_synthetic(space, model, SynthConfig(n=n, size=size, seed=seed, held_out=held_out, yaw_range=yaw,
+                                                           pitch_range=pitch))
     path = write_pairs(out, data)
     typer.echo(f"wrote {len(data)} pairs ({size}x{size}, sub-motions: {', '.join(data.submotions)}) to {path}")
 

@@ -48,6 +48,9 @@ class SynthConfig:
             raise UserInputError(f"--n must be at least 1, got {self.n}")
         if not 16 <= self.size <= 1024:
             raise UserInputError(f"--size must lie in 16..1024 pixels, got {self.size}")
+        if not (0.0 <= self.yaw_range <= 180.0 and 0.0 <= self.pitch_range <= 90.0):
+            raise UserInputError(f"--yaw must lie in [0, 180] and --pitch in [0, 90] degrees, got {self.yaw_range}, "
+                                 f"{self.pitch_range}")
         if not 0.0 <= self.held_out < 1.0:
             raise UserInputError(f"held-out fraction must lie in [0, 1), got {self.held_out}")
         return self
@@ -79,7 +82,7 @@ def _view_rotations(rng: np.random.Generator, n: int, cfg: SynthConfig):
 
     yaw = rng.uniform(-cfg.yaw_range, cfg.yaw_range, n)
     pitch = rng.uniform(-cfg.pitch_range, cfg.pitch_range, n)
-    return Rotation.from_euler("xy", np.stack([pitch, yaw], 1), degrees=True)  # pitch after yaw (extrinsic)
+    return Rotation.from_euler("yx", np.stack([yaw, pitch], 1), degrees=True)  # extrinsic: turn, then camera tilt
 
 
 def _posed_bodies(body_model, poses: np.ndarray, betas: np.ndarray, chunk: int = 256):

@@ -192,10 +192,17 @@ def predict(model, t: dict, device, batch_size: int = 64, submotion=None) -> dic
 
 
 def _evaluate(model, t: dict, tables: PriorTables, device) -> dict:
-    p = predict(model, t, device)
-    return evaluate(p["joints2d"], t["joints2d"].numpy(), t["visibility"].numpy(), t["submotion"].numpy(),
-                    tables.classes, p["cls"], p["joints3d"] if "joints3d" in t else None,
-                    t["joints3d"].numpy() if "joints3d" in t else None)
+    """Metrics decoding each frame in its labelled sub-motion's space (as trained; frames without a label use
+    the classifier's), and under "auto" the same with every frame decoded in the predicted sub-motion."""
+    gt3d = t["joints3d"].numpy() if "joints3d" in t else None
+    args = (t["joints2d"].numpy(), t["visibility"].numpy(), t["submotion"].numpy(), tables.classes)
+    p = predict(model, t, device, submotion=t["submotion"])
+    out = evaluate(p["joints2d"], *args, p["cls"], p["joints3d"] if gt3d is not None else None, gt3d)
+    if bool((t["submotion"] >= 0).any()) and len(tables.classes) > 1:
+        q = predict(model, t, device)
+        auto = evaluate(q["joints2d"], *args, q["cls"], q["joints3d"] if gt3d is not None else None, gt3d)
+        out["auto"] = {k: v for k, v in auto.items() if k in ("pck@0.3", "pck@0.5", "mpjpe_mm", "pa_mpjpe_mm")}
+    return out
 
 
 def _subset(t: dict, idx: np.ndarray) -> dict:
@@ -272,15 +279,25 @@ def train(cfg: TrainConfig, *, space=None, body_model=None) -> TrainResult:
     t_train, t_val = _subset(t_all, train_idx), _subset(t_all, val_idx)
     alpha_bar = torch.as_tensor(_alpha_mean(tables, t_train), device=device)
     mean2d = t_train["joints2d"].numpy().mean(0)
-    baseline = evaluate(np.broadcast_to(mean2d, t_val["joints2d"].shape), t_val["joints2d"].numpy(),
-                        t_val["visibility"].numpy(), t_val["submotion"].numpy(), tables.classes) if len(val_idx) else {}
+    baseline = {}
+    if len(val_idx):  # every joint at its training-set mean (2D in the crop; 3D pelvis-centred)
+        mean3d = (t_train["joints3d"] - t_train["joints3d"][:, :1]).numpy().mean(0) if "joints3d" in t_train else None
+        baseline = evaluate(np.broadcast_to(mean2d, t_val["joints2d"].shape), t_val["joints2d"].numpy(),
+                            t_val["visibility"].numpy(), t_val["submotion"].numpy(), tables.classes, None,
+                            None if mean3d is None else np.broadcast_to(mean3d, t_val["joints3d"].shape),
+                            None if mean3d is None else t_val["joints3d"].numpy())
 
     torch.manual_seed(cfg.seed)
     model = build_model(tables, body_model, cfg).to(device)
     model.amp = device.type == "cuda"
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     step, history, best = 0, [], -1.0
+    if ck is None and len(val_idx):
+        # second baseline: the untrained network = each class's mean 3D pose facing the camera, s = 1, t = 0
+        init = _evaluate(model, t_val, tables, device)
+        baseline["untrained"] = {k: init[k] for k in ("pck@0.3", "pck@0.5", "mpjpe_mm", "pa_mpjpe_mm") if k in init}
     if ck is not None:
+        baseline = ck["baseline"]
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         step, history, best = int(ck["step"]), list(ck["history"]), float(ck["best"])

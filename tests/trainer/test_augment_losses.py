@@ -69,3 +69,17 @@ def test_losses_vanish_at_the_target_and_ignore_unlabeled_joints():
     t = torch.randn(3, 69)
     assert float(smpl_loss(t, t, torch.zeros(3, 4), torch.zeros(3, 10), torch.ones(3, dtype=torch.bool))) < 1e-3
     assert float(smpl_loss(t, t + 1, torch.zeros(3, 4), torch.zeros(3, 4), torch.zeros(3, dtype=torch.bool))) == 0.0
+
+
+def test_procrustes_removes_a_similarity_exactly():
+    from scipy.spatial.transform import Rotation
+
+    from trainer.metrics import procrustes_align
+
+    rng = np.random.default_rng(0)
+    gt = rng.normal(size=(5, 24, 3))
+    R = Rotation.random(5, random_state=1).as_matrix()
+    pred = 0.7 * np.einsum("nij,nkj->nki", R, gt) + rng.normal(size=(5, 1, 3))
+    np.testing.assert_allclose(procrustes_align(pred, gt), gt, atol=1e-9)
+    noisy = gt + rng.normal(scale=0.1, size=gt.shape)
+    assert np.abs(procrustes_align(noisy, gt) - gt).mean() < np.abs(noisy - gt).mean()
