@@ -229,15 +229,20 @@ def _csv(submotions: Sequence[tuple[str, int, int]]) -> str:
 
 
 def simulate_trial(folder: Path, name: str, model, rig: MarkerRig, athlete: Athlete, move: Move, *,
-                   rate_hz: float, faults: F.FaultConfig, rng: np.random.Generator, still: bool,
+                   rate_hz: float, faults: F.FaultConfig, seed_seq: np.random.SeedSequence, still: bool,
                    layout_name: str, layout_vertex_ids: np.ndarray, rest_markers: np.ndarray, sport: str,
                    seed: int) -> SimulatedTrial:
-    """Realize one move for one athlete and write its C3D, annotation CSV and ground truth into `folder`."""
+    """Realize one move for one athlete and write its C3D, annotation CSV and ground truth into `folder`.
+
+    The motion and the faults draw from separate streams of `seed_seq`, so changing the fault settings
+    leaves the motion (and the ground-truth poses) unchanged."""
     from mocap_ingest.c3d_write import write_c3d
     from mocap_ingest.trial import Event
 
-    r = _realize(model, rig, athlete, move, rate_hz, rng, still)
+    motion_seq, fault_seq = seed_seq.spawn(2)
+    r = _realize(model, rig, athlete, move, rate_hz, np.random.default_rng(motion_seq), still)
     water = None if still else _WATER_Y.get(sport)
+    rng = np.random.default_rng(fault_seq)
     obs, missing, occluded, swaps, ghosts = _apply_faults(rig, r, faults, water, rng, rest_markers)
     T = r.clip.num_frames
     submotions = tuple((lab, a, b - 1) for lab, a, b in r.clip.phases if b > a)
@@ -334,20 +339,23 @@ def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int =
     from mocap_ingest.manifest import ManifestTrial, SessionManifest, write_manifest
 
     for athlete, ss in zip(people, s_each):
-        rng = np.random.default_rng(ss)
+        # Independent streams: marker placement, the trial programme, then one per trial (by position).
+        s_place, s_plan, *s_trials = ss.spawn(2 + int(static) + trials)
         rig = build_rig(model, athlete.betas, tuple(layout.labels), np.asarray(layout.vertex_ids),
-                        np.asarray(layout.offsets_m, dtype=np.float64), rng, slide_m=placement_jitter_m)
+                        np.asarray(layout.offsets_m, dtype=np.float64), np.random.default_rng(s_place),
+                        slide_m=placement_jitter_m)
+        rng = np.random.default_rng(s_plan)
         rest = pose_rig(rig, np.zeros((1, model.num_joints, 3)), athlete.betas, np.zeros((1, 3))).markers[0]
         folder = out / f"{sport}-{athlete.athlete_id}"
         folder.mkdir(parents=True, exist_ok=True)
         plan = ([("Static01", static_move(), True)] if static else [])
         plan += [(f"{_TRIAL_WORD[sport]}{i + 1:02d}", trial_move(sport, i, rng), False) for i in range(trials)]
         mtrials = []
-        for short, move, still in plan:
+        for (short, move, still), s_trial in zip(plan, s_trials):
             name = f"{athlete.athlete_id}_{short}"
             st = simulate_trial(folder, name, model, rig, athlete, move, rate_hz=rate_hz,
                                 faults=faults if not still else dataclasses.replace(faults, swap_rate=0.0),
-                                rng=rng, still=still, layout_name=layout_name,
+                                seed_seq=s_trial, still=still, layout_name=layout_name,
                                 layout_vertex_ids=np.asarray(layout.vertex_ids), rest_markers=rest, sport=sport,
                                 seed=seed)
             all_trials.append(st)

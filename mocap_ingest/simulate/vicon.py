@@ -6,7 +6,8 @@ two cameras see it, where a camera sees it if the marker faces it (the local sur
 the line of sight misses every body capsule (the body approximated by one capsule per bone, fitted to the
 shaped mesh); markers pressed into a folded joint (within 1 cm of another bone's capsule) and markers below
 the water surface (diving) are never seen. Everything is evaluated only at the vertices the markers,
-their normals and the floor contact need (`BodyModel.subset`), batched over frames.
+their normals (`BodyModel.subset(..., with_normals=True)`) and the floor contact and folds need, batched
+over frames.
 """
 from __future__ import annotations
 
@@ -24,12 +25,13 @@ _LEAVES = {15: "head", 10: "left_foot", 11: "right_foot", 22: "left_hand", 23: "
 
 @dataclass(frozen=True, eq=False)
 class MarkerRig:
-    """One athlete's markers and the body pieces needed to pose them. K markers, U subset vertices.
+    """One athlete's markers and the body pieces needed to pose them. K markers, U extra vertices.
 
     labels, vertex_ids (K,), offsets_m (K,): the markers as actually placed on this athlete (vertex ids may
-    differ from the layout's by the placement jitter).
-    subset_ids (U,): vertices evaluated per frame; marker_rows (K,) their rows in it; faces_local (F', 3):
-    the faces around the marker vertices in subset rows; contact_rows: rows of hand and foot vertices.
+    differ from the layout's by the placement jitter); `subset` evaluates them with their normals.
+    extra_ids (U,): other vertices evaluated per frame (by `extra`): contact_rows index the hand and foot
+    vertices among them, surface_rows (S,) a sparse sample of the whole skin; far (K, S) bool: which of
+    those are more than 12 cm from each marker at rest (skin that can fold onto it).
     bones (B, 2) joint index pairs (child -1 for a leaf end, whose end point is `leaf_offsets`), radii (B,).
     home_joint (K,): the joint each marker is mostly skinned to.
     """
@@ -37,9 +39,7 @@ class MarkerRig:
     labels: tuple[str, ...]
     vertex_ids: np.ndarray
     offsets_m: np.ndarray
-    subset_ids: np.ndarray
-    marker_rows: np.ndarray
-    faces_local: np.ndarray
+    extra_ids: np.ndarray
     contact_rows: np.ndarray
     surface_rows: np.ndarray
     far: np.ndarray
@@ -48,6 +48,7 @@ class MarkerRig:
     radii: np.ndarray
     home_joint: np.ndarray
     subset: torch.nn.Module
+    extra: torch.nn.Module
 
 
 def _bone_capsules(verts: np.ndarray, joints: np.ndarray, weights: np.ndarray, parents: np.ndarray):
@@ -160,27 +161,23 @@ def build_rig(model, betas: np.ndarray, labels: tuple[str, ...], vertex_ids: np.
             near = np.nonzero(np.linalg.norm(rest - rest[v], axis=1) < slide_m)[0]
             vids[k] = int(rng.choice(near))
         offs = offs + rng.normal(0.0, 0.0005, size=offs.shape)
-    faces = np.asarray(arrays.faces)
-    around = faces[np.isin(faces, vids).any(axis=1)]
     weights = np.asarray(arrays.weights)
     dom = weights.argmax(axis=1)
     names = list(arrays.joint_names)
     contact = np.nonzero(np.isin(dom, [names.index(n) for n in _CONTACT_JOINTS if n in names]))[0]
-    if len(contact) > 400:  # a sample of the hands and feet (~1 cm apart) finds the lowest point
-        contact = contact[:: int(np.ceil(len(contact) / 400))]
+    if len(contact) > 800:  # a sample of the hands and feet (~1 cm apart) finds the lowest point
+        contact = contact[:: int(np.ceil(len(contact) / 800))]
     surface = np.arange(0, len(rest), max(1, len(rest) // 700))      # ~5 cm apart: enough to find folds
-    subset_ids = np.unique(np.concatenate([vids, around.ravel(), contact, surface]))
-    row = {int(v): i for i, v in enumerate(subset_ids)}
+    extra_ids = np.unique(np.concatenate([contact, surface]))
+    row = {int(v): i for i, v in enumerate(extra_ids)}
     bones, leaf_off, radii = _bone_capsules(rest, joints, weights, np.asarray(arrays.parents))
     return MarkerRig(
-        labels=tuple(labels), vertex_ids=vids, offsets_m=offs, subset_ids=subset_ids,
-        marker_rows=np.array([row[int(v)] for v in vids]),
-        faces_local=np.vectorize(row.__getitem__)(around) if len(around) else np.zeros((0, 3), np.int64),
+        labels=tuple(labels), vertex_ids=vids, offsets_m=offs, extra_ids=extra_ids,
         contact_rows=np.array([row[int(v)] for v in contact], dtype=np.int64),
         surface_rows=np.array([row[int(v)] for v in surface], dtype=np.int64),
         far=np.linalg.norm(rest[vids][:, None] - rest[surface][None], axis=-1) > 0.12,
         bones=bones, leaf_offsets=leaf_off, radii=radii, home_joint=dom[vids],
-        subset=model.subset(subset_ids))
+        subset=model.subset(vids, with_normals=True), extra=model.subset(extra_ids))
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,30 +200,28 @@ class PosedRig:
 def pose_rig(rig: MarkerRig, poses: np.ndarray, betas: np.ndarray, trans: np.ndarray,
              chunk: int = 2048) -> PosedRig:
     """Evaluate the rig for poses (T, J, 3) rotvec, betas (S,), trans (T, 3) metres (frames batched)."""
-    sub = rig.subset
     T = poses.shape[0]
-    out_v, out_j, out_R = [], [], []
+    out_m, out_n, out_x, out_j, out_R = [], [], [], [], []
     with torch.no_grad():
         for a in range(0, T, chunk):
-            p = torch.as_tensor(poses[a:a + chunk], dtype=sub.dtype)
-            b = torch.as_tensor(np.broadcast_to(betas, (p.shape[0], betas.shape[0])).copy(), dtype=sub.dtype)
-            tr = torch.as_tensor(trans[a:a + chunk], dtype=sub.dtype)
-            o = sub(p, b, tr)
-            out_v.append(o.vertices.double().numpy())
+            dt = rig.subset.dtype
+            p = torch.as_tensor(poses[a:a + chunk], dtype=dt)
+            b = torch.as_tensor(np.broadcast_to(betas, (p.shape[0], betas.shape[0])).copy(), dtype=dt)
+            tr = torch.as_tensor(trans[a:a + chunk], dtype=dt)
+            o = rig.subset(p, b, tr)
+            out_m.append(o.vertices.double().numpy())
+            out_n.append(o.normals.double().numpy())
+            out_x.append(rig.extra(p, b, tr).vertices.double().numpy())
             out_j.append(o.joints.double().numpy())
             out_R.append(o.transforms[..., :3, :3].double().numpy())
-    verts, joints, R = np.concatenate(out_v), np.concatenate(out_j), np.concatenate(out_R)
-    f = rig.faces_local
-    fn = np.cross(verts[:, f[:, 1]] - verts[:, f[:, 0]], verts[:, f[:, 2]] - verts[:, f[:, 0]])  # (T, F', 3)
-    incident = (f[None, :, :] == rig.marker_rows[:, None, None]).any(-1).astype(np.float64)    # (K, F')
-    n = np.einsum("kf,tfx->tkx", incident, fn)             # area-weighted vertex normals at the markers
-    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
-    markers = verts[:, rig.marker_rows] + rig.offsets_m[None, :, None] * n
+    skin, n, extra = np.concatenate(out_m), np.concatenate(out_n), np.concatenate(out_x)
+    joints, R = np.concatenate(out_j), np.concatenate(out_R)
+    markers = skin + rig.offsets_m[None, :, None] * n
     a_end = joints[:, rig.bones[:, 0]]
     leaf = np.einsum("tbij,bj->tbi", R[:, rig.bones[:, 0]], rig.leaf_offsets)
     b_end = np.where((rig.bones[:, 1] >= 0)[None, :, None], joints[:, np.maximum(rig.bones[:, 1], 0)], a_end + leaf)
-    low = verts[:, rig.contact_rows, 1].min(axis=1) if len(rig.contact_rows) else joints[:, :, 1].min(axis=1)
-    return PosedRig(markers, n, joints, low, np.stack([a_end, b_end], axis=2), verts[:, rig.surface_rows])
+    low = extra[:, rig.contact_rows, 1].min(axis=1) if len(rig.contact_rows) else joints[:, :, 1].min(axis=1)
+    return PosedRig(markers, n, joints, low, np.stack([a_end, b_end], axis=2), extra[:, rig.surface_rows])
 
 
 def camera_ring(centre: np.ndarray, radius: float, y_low: float, y_high: float, count: int = 12) -> np.ndarray:

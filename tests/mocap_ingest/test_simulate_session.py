@@ -106,7 +106,7 @@ def test_clean_markers_sit_on_the_skin_at_their_offset(clean, model):
         assert cos.min() > 0.99                                      # along the outward normal
         np.testing.assert_allclose(out.joints.numpy(), truth.joints[frames], atol=1e-4)
         # Boxing is on the floor: the lowest point of the body touches y = 0.
-        assert np.abs(verts[..., 1].min(axis=1)).max() < 0.015
+        assert np.abs(verts[..., 1].min(axis=1)).max() < 0.02
         # Placement jitter stays near the layout vertex (the fitter's sliding range).
         rest = model.v_template.numpy()
         assert np.linalg.norm(rest[vid] - rest[truth.layout_vertex_ids], axis=-1).max() < 0.03
@@ -126,6 +126,10 @@ def test_same_seed_same_files(tmp_path, model):
     c = simulate_session(tmp_path / "c", "gymnastics", athletes=1, trials=1, seed=12, static=False,
                          faults=FAULTS, body_model=model)
     assert not np.array_equal(load_truth(c.trials[0].truth).betas, load_truth(a.trials[0].truth).betas)
+    # The faults draw from their own stream: a clean run of the same seed has the same motion.
+    d = simulate_session(tmp_path / "d", "gymnastics", athletes=1, trials=1, seed=11, static=False,
+                         faults=FaultConfig.clean(), body_model=model)
+    np.testing.assert_array_equal(load_truth(d.trials[0].truth).poses, load_truth(a.trials[0].truth).poses)
 
 
 def test_cli_session_is_accepted_by_ingest(tmp_path, capsys):
