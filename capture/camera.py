@@ -185,6 +185,7 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
                         time.sleep(wait)
                 ok, img = source.read()
                 t = clock()
+                p = box.latest_pulse if box is not None else None  # at the grab, not after the write
                 if not ok or img is None:
                     break
                 if img.ndim == 2:
@@ -198,7 +199,6 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
                 elif img.shape[1::-1] != size:
                     raise CameraError(f"frame {n} is {img.shape[1]}x{img.shape[0]}, expected {size[0]}x{size[1]}")
                 writer.write(np.ascontiguousarray(img))
-                p = box.latest_pulse if box is not None else None
                 out.writerow([n, repr(t), p.n if p else -1, repr(p.host_s) if p else "nan",
                               repr(p.device_s) if p else "nan"])
                 fh.flush()
