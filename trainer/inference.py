@@ -24,7 +24,7 @@ from trainer.checkpoint import check_identity, load_checkpoint
 from trainer.errors import MissingFileError, TrainerError, UserInputError
 from trainer.losses import LossWeights
 from trainer.prior import PriorTables
-from trainer.skeleton import BODY25_EDGES, BODY25_LABELED
+from trainer.skeleton import BODY25_EDGES
 
 __all__ = ["InferResult", "infer", "read_frames"]
 
@@ -106,7 +106,7 @@ def _write_overlay(path: Path, frames: list[np.ndarray], joints2d: np.ndarray, f
                 pts = np.round(j).astype(int)
                 for a, b in BODY25_EDGES:
                     cv2.line(img, tuple(pts[a]), tuple(pts[b]), (0, 200, 255), max(1, r // 2), cv2.LINE_AA)
-                for k in np.flatnonzero(BODY25_LABELED):
+                for k in range(25):
                     cv2.circle(img, tuple(pts[k]), r, (0, 0, 255), -1, cv2.LINE_AA)
                 writer.write(img)
         finally:

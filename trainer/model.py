@@ -19,7 +19,6 @@ from torch import Tensor, nn
 
 from trainer.prior import PriorTables
 from trainer.resnet import make_resnet
-from trainer.skeleton import BODY25_FROM_SMPL
 
 __all__ = ["MotionEmbeddingNet", "Prediction", "normalize_images", "rot6d_to_rotmat"]
 
@@ -61,10 +60,13 @@ class Prediction:
 
 
 class MotionEmbeddingNet(nn.Module):
-    """tables: the prior; joint_model: a body model (or its vertex subset) mapping poses/betas to joints."""
+    """tables: the prior; joint_model: a body model or its vertex subset (poses, betas -> joints, vertices);
+    body25: (25, 24) joint weights of the BODY_25 keypoints; body25_vertex: (25,) row of `joint_model`'s
+    vertices for surface keypoints, -1 for joint keypoints (see `trainer.training.build_model`)."""
 
-    def __init__(self, tables: PriorTables, joint_model: nn.Module, backbone: str = "resnet18", width: int = 64,
-                 hidden: int = 512, num_betas: int = 10, direct_pose: bool = False):
+    def __init__(self, tables: PriorTables, joint_model: nn.Module, body25, body25_vertex,
+                 backbone: str = "resnet18", width: int = 64, hidden: int = 512, num_betas: int = 10,
+                 direct_pose: bool = False):
         super().__init__()
         self.tables_identity = tables.identity
         self.direct_pose = bool(direct_pose)
@@ -74,7 +76,8 @@ class MotionEmbeddingNet(nn.Module):
         self.register_buffer("means", torch.as_tensor(tables.means))
         self.register_buffer("components", torch.as_tensor(tables.components))
         self.register_buffer("mask", torch.as_tensor(tables.mask))
-        self.register_buffer("body25", torch.as_tensor(BODY25_FROM_SMPL))
+        self.register_buffer("body25", torch.as_tensor(body25, dtype=torch.float32))
+        self.register_buffer("body25_vertex", torch.as_tensor(body25_vertex, dtype=torch.long))
         self.encoder = make_resnet(backbone, width)
         self.fc = nn.Sequential(nn.Linear(self.encoder.out_channels, hidden), nn.ReLU(inplace=True),
                                 nn.Linear(hidden, hidden), nn.ReLU(inplace=True))
@@ -131,9 +134,12 @@ class MotionEmbeddingNet(nn.Module):
         betas = self.betas_head(h)
         cam = self.cam_head(h)
         cam = torch.cat([torch.exp(cam[:, :1]), cam[:, 1:]], dim=1)
-        joints = self.joint_model(poses, betas).joints
-        joints = joints - joints[:, :1]
+        body = self.joint_model(poses, betas)
+        pelvis = body.joints[:, :1]
+        joints = body.joints - pelvis
         j25 = torch.einsum("ij,bjk->bik", self.body25, joints)
+        on_surface = (self.body25_vertex >= 0)[None, :, None]
+        j25 = torch.where(on_surface, (body.vertices - pelvis)[:, self.body25_vertex.clamp_min(0)], j25)
         joints2d = cam[:, None, :1] * torch.stack([j25[..., 0], -j25[..., 1]], -1) + cam[:, None, 1:]
         return Prediction(logits=logits, submotion=m, alpha=alpha, theta=theta, poses=poses, betas=betas, cam=cam,
                           joints3d=joints, joints2d=joints2d)

@@ -3,10 +3,11 @@
 For each sample: a sub-motion class (uniform), a pose from that class's space (`space.sample`), random
 shape, a random view (yaw all round, pitch +-30 deg, distance 5-7 m) applied as the root orientation in the
 camera frame, random mesh colour, light and background (flat colour + noise). The camera is a pinhole at
-(0, 0, D) looking down -Z (x right, y up), vertical field of view 30 deg; 2D joints are the exact pinhole
-projections of the SMPL joints mapped to BODY_25. Visibility compares each joint's depth with the rendered
-depth buffer at its pixel: a joint more than `occlusion_tol` metres behind the visible surface is
-"labeled but not visible" (1), else visible (2); joints SMPL cannot give are "not labeled" (0).
+(0, 0, D) looking down -Z (x right, y up), vertical field of view 30 deg; 2D keypoints are the exact pinhole
+projections of the BODY_25 keypoints as `capture.body25` makes them (14 from joints, 11 from surface
+vertices), like the capture export. Visibility compares each keypoint's depth with the rendered depth
+buffer at its pixel: a joint keypoint more than `occlusion_tol` metres (a surface keypoint: `surface_tol`)
+behind the visible surface is "labeled but not visible" (1), else visible (2).
 Crops: a square around the projected mesh (15 % margin), resized to `size` x `size`.
 Body forward runs vectorized over chunks of samples; rendering is one reused plotter, one image at a time.
 """
@@ -21,7 +22,7 @@ import numpy as np
 from trainer.dataset import PairedData
 from trainer.errors import UserInputError
 from trainer.prior import GENERAL
-from trainer.skeleton import BODY25_FROM_SMPL, BODY25_LABELED
+from trainer.skeleton import body25_layout
 
 __all__ = ["SynthConfig", "make_synthetic"]
 
@@ -40,7 +41,8 @@ class SynthConfig:
     pitch_range: float = 30.0
     distance: tuple[float, float] = (5.0, 7.0)
     beta_std: float = 0.8
-    occlusion_tol: float = 0.2
+    occlusion_tol: float = 0.2    # joint keypoints (inside the body)
+    surface_tol: float = 0.03     # surface keypoints (nose, eyes, ears, toes, heels)
     held_out: float = 0.1
 
     def check(self) -> "SynthConfig":
@@ -195,8 +197,11 @@ def make_synthetic(space, body_model, cfg: SynthConfig = SynthConfig(),
     verts, normals, joints = _posed_bodies(body_model, poses, betas)
     verts += offset[:, None].astype(np.float32)
     joints += offset[:, None].astype(np.float32)
-    j25 = np.einsum("bs,nsk->nbk", BODY25_FROM_SMPL, joints)
+    layout = body25_layout(body_model)
+    j25 = layout.keypoints(joints, verts)
     uv25, jdepth = _project(j25, distance, res)
+    # a joint keypoint lies inside the body, a surface keypoint on it: different depth tolerances
+    tol = np.where(layout.vertex_ids >= 0, cfg.surface_tol, cfg.occlusion_tol)
 
     images = np.empty((n, size, size, 3), np.uint8)
     joints2d = np.empty((n, 25, 2), np.float32)
@@ -215,8 +220,8 @@ def make_synthetic(space, body_model, cfg: SynthConfig = SynthConfig(),
             # visibility from the depth buffer at each joint's pixel
             px = np.clip(np.floor(uv25[i]).astype(int), 0, res - 1)
             surface = depth[px[:, 1], px[:, 0]]
-            hidden = np.isfinite(surface) & (jdepth[i] - surface > cfg.occlusion_tol)
-            vis[i] = np.where(BODY25_LABELED, np.where(hidden, 1, 2), 0)
+            hidden = np.isfinite(surface) & (jdepth[i] - surface > tol)
+            vis[i] = np.where(hidden, 1, 2)
             # square crop around the silhouette
             ys, xs = np.nonzero(fg)
             if len(xs) == 0:
@@ -238,7 +243,8 @@ def make_synthetic(space, body_model, cfg: SynthConfig = SynthConfig(),
     meta = {"generator": "trainer.synthetic", "seed": cfg.seed, "n": n, "size": size, "fov_deg": _FOV_DEG,
             "render_resolution": res, "prior": f"{space.name}@{space.version}", "prior_digest": str(space.digest),
             "body_model_id": str(body_model.model_id), "body_model_digest": str(body_model.digest),
-            "occlusion_tol_m": cfg.occlusion_tol}
+            "occlusion_tol_m": cfg.occlusion_tol, "surface_tol_m": cfg.surface_tol,
+            "body25_vertex_ids": [int(v) for v in layout.vertex_ids]}
     return PairedData(images=images, joints2d=joints2d, visibility=vis, bbox=bbox, submotion=labels.astype(np.int16),
                       submotions=tuple(classes), poses=poses.astype(np.float32), betas=betas,
                       joints3d=joints.astype(np.float32), split=split, source="synthetic", meta=meta)

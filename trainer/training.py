@@ -159,11 +159,16 @@ def _batch(t: dict, idx, device) -> dict:
 
 
 def build_model(tables: PriorTables, body_model, cfg: TrainConfig):
-    """The network for `tables` with joints from `body_model` (a one-vertex subset: FK joints only)."""
+    """The network for `tables`; the body model is evaluated at the 11 surface keypoints' vertices only."""
     from trainer.model import MotionEmbeddingNet
+    from trainer.skeleton import body25_layout
 
-    return MotionEmbeddingNet(tables, body_model.subset([0]), backbone=cfg.backbone, width=cfg.width,
-                              hidden=cfg.hidden, direct_pose=cfg.no_prior_loss)
+    lay = body25_layout(body_model)
+    on_surface = lay.vertex_ids >= 0
+    rows = np.full(25, -1, np.int64)
+    rows[on_surface] = np.arange(int(on_surface.sum()))
+    return MotionEmbeddingNet(tables, body_model.subset(lay.vertex_ids[on_surface]), lay.joint_matrix, rows,
+                              backbone=cfg.backbone, width=cfg.width, hidden=cfg.hidden, direct_pose=cfg.no_prior_loss)
 
 
 def predict(model, t: dict, device, batch_size: int = 64, submotion=None) -> dict:

@@ -8,7 +8,6 @@ import pytest
 from core.errors import MissingFileError
 from trainer.dataset import read_pairs, write_pairs
 from trainer.errors import DatasetFormatError
-from trainer.skeleton import BODY25_LABELED
 
 
 def test_round_trip(tiny_data, tiny_dataset):
@@ -24,8 +23,9 @@ def test_synthetic_set_properties(tiny_data, space):
     d = tiny_data
     assert d.images.shape == (48, 32, 32, 3) and d.images.dtype == np.uint8
     assert set(np.unique(d.visibility)) <= {0, 1, 2}
-    assert (d.visibility[:, ~BODY25_LABELED] == 0).all() and (d.visibility[:, BODY25_LABELED] > 0).all()
-    lab = d.joints2d[:, BODY25_LABELED]
+    assert (d.visibility > 0).all()                            # every keypoint is labeled (exact truth)
+    assert (d.visibility == 1).any() and (d.visibility == 2).mean() > 0.6
+    lab = d.joints2d
     assert (lab > -1).all() and (lab < 33).all()               # the crop holds the whole body
     assert d.submotions == tuple(space.submotions)
     assert d.held_out().sum() == 12

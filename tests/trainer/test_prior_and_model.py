@@ -6,8 +6,12 @@ import pytest
 import torch
 
 from trainer.errors import TrainerError
-from trainer.model import MotionEmbeddingNet
 from trainer.prior import PriorTables
+from trainer.training import TrainConfig, build_model
+
+
+def _net(tables, body_model):
+    return build_model(tables, body_model, TrainConfig(prior="p", data="d", out="o", width=8, hidden=32))
 
 
 def test_tables_decode_like_the_space(space):
@@ -40,7 +44,7 @@ def test_general_mode_needs_a_general_space(space):
 def test_predicted_poses_lie_inside_the_span(space, body_model):
     torch.manual_seed(0)
     t = PriorTables.from_space(space)
-    net = MotionEmbeddingNet(t, body_model.subset([0]), width=8, hidden=32)
+    net = _net(t, body_model)
     with torch.no_grad():  # large random head weights: predictions far from the mean
         net.pose_head.weight.normal_(0.0, 1.0)
         p = net(torch.randn(6, 3, 32, 32))
@@ -60,7 +64,7 @@ def test_predicted_poses_lie_inside_the_span(space, body_model):
 
 def test_gradients_flow_through_decode_to_the_encoder(space, body_model):
     t = PriorTables.from_space(space)
-    net = MotionEmbeddingNet(t, body_model.subset([0]), width=8, hidden=32)
+    net = _net(t, body_model)
     p = net(torch.randn(2, 3, 32, 32), torch.tensor([0, 2]))
     p.joints2d.square().sum().backward()
     assert net.pose_head.weight.grad.abs().sum() > 0
