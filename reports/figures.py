@@ -63,8 +63,9 @@ def curves(
     ylabel: str,
     title: str,
     hline: float | None = None,
+    xmax: float | None = None,
 ) -> Path:
-    """Several named (x, y) curves on one axis (explained variance vs K, error vs K)."""
+    """Several named (x, y) curves on one axis (explained variance vs K, error vs K); x cut at `xmax`."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for name, (x, y) in series.items():
@@ -72,6 +73,8 @@ def curves(
                 linestyle="--" if name == "general" else "-")
     if hline is not None:
         ax.axhline(hline, color="grey", linewidth=0.8, linestyle=":")
+    if xmax is not None:
+        ax.set_xlim(0, xmax)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -146,7 +146,8 @@ def write_prior_report(space, out_dir: str | Path, body_model=None) -> PriorRepo
     if series:
         page.heading("Cumulative explained variance (per sub-motion vs general)")
         p = figures.curves(series, out / "explained_variance.png", "number of components K",
-                           "share of total variance", "cumulative explained variance", hline=0.95)
+                           "share of total variance", "cumulative explained variance", hline=0.95,
+                           xmax=min(space.dim, 30) + 0.5)
         images.append(p)
         page.image(p.name, "dashed: the general space over all sub-motions")
 
