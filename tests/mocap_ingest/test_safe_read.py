@@ -89,16 +89,18 @@ def test_byte_flips_never_crash_the_parent(good, tmp_path):
     assert sum(outcomes.values()) == 25
 
 
-@pytest.mark.parametrize("fault,match", [
-    ("segv", r"parser crashed \(signal 11, SIGSEGV\)"),
-    ("hang", r"parser timed out after 1.5 s"),
-    ("alloc", r"out of memory|signal|killed"),
+# Only the hang case uses a short timeout: on a loaded machine the crash and allocation cases could
+# otherwise time out before they fail the way they are meant to.
+@pytest.mark.parametrize("fault,match,timeout_s", [
+    ("segv", r"parser crashed \(signal 11, SIGSEGV\)", 30.0),
+    ("hang", r"parser timed out after 1.5 s", 1.5),
+    ("alloc", r"out of memory|signal|killed", 30.0),
 ])
-def test_worker_crash_hang_and_runaway_memory_become_errors(good, tmp_path, monkeypatch, fault, match):
+def test_worker_crash_hang_and_runaway_memory_become_errors(good, tmp_path, monkeypatch, fault, match, timeout_s):
     monkeypatch.setenv("SPORTSCAP_C3D_WORKER_FAULT", fault)
     bad = tmp_path / f"{fault}.c3d"
     bad.write_bytes(good.read_bytes())
-    with SafeReader(timeout_s=1.5, memory_mb=512) as reader:
+    with SafeReader(timeout_s=timeout_s, memory_mb=512) as reader:
         with pytest.raises(C3DFormatError, match=match):
             reader.parse(bad)
         # the next file goes through a fresh worker
