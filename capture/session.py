@@ -41,6 +41,7 @@ def probe_box(port: str, *, seconds: float = 3.0, log_path: str | Path | None = 
                     "rtt_ms_median": round(float(np.median(rtt)), 3), "rtt_ms_max": round(float(rtt.max()), 3),
                     "drift_ppm": round(fit.drift_ppm, 2) if fit else None,
                     "offset_s": round(float(fit.host_to_device(time.monotonic()) - time.monotonic()), 6) if fit else None,
+                    "modem_lines": {k: ("n/a" if v is None else v) for k, v in box.modem_status().items()},
                     "faults": [f["event"] for f in box.faults]}
     finally:
         if tmp is not None:

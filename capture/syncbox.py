@@ -387,6 +387,21 @@ class SyncBox:
     def status(self) -> Message:
         return self.command("STATUS")
 
+    def modem_status(self) -> dict[str, bool | None]:
+        """CTS/DSR/RI/CD of the port; None for lines the port cannot report (a pty raises ENOTTY)."""
+        ser = self._ser
+        out: dict[str, bool | None] = {}
+        for name in ("cts", "dsr", "ri", "cd"):
+            try:
+                out[name] = bool(getattr(ser, name)) if ser is not None else None
+            except (OSError, ValueError, AttributeError) as exc:
+                log.debug("cannot read %s on %s: %s", name, self.port, exc)
+                out[name] = None
+            except Exception as exc:  # serial.SerialException on some adapters
+                log.debug("cannot read %s on %s: %s", name, self.port, exc)
+                out[name] = None
+        return out
+
     def wait_until(self, predicate: Callable[["SyncBox"], bool], timeout_s: float) -> bool:
         """Block until `predicate(self)` holds (checked every 10 ms) or the time is up."""
         end = self._clock() + timeout_s

@@ -81,6 +81,7 @@ def test_nak_and_timeouts_are_user_errors(tmp_path):
                 box.start()  # not ARMed
             st = box.status()
             assert st.get("state") == "IDLE"
+            assert set(box.modem_status().values()) <= {None, True, False}  # a pty: ENOTTY, guarded
             sim.stop()       # the box goes away for good
             with pytest.raises(SyncBoxError):
                 box.ping()
