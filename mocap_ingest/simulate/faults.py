@@ -104,10 +104,11 @@ def add_dropouts(missing: np.ndarray, target_rate: float, median_frames: float, 
     return out
 
 
-def neighbour_pairs(rest_markers: np.ndarray, max_dist_m: float = 0.15) -> np.ndarray:
-    """(P, 2) int index pairs of markers closer than `max_dist_m` at rest (candidates for a label swap)."""
+def neighbour_pairs(rest_markers: np.ndarray, max_dist_m: float = 0.15, min_dist_m: float = 0.03) -> np.ndarray:
+    """(P, 2) int index pairs of markers `min_dist_m`..`max_dist_m` apart at rest (label-swap candidates:
+    neighbours get confused; markers closer than a ball's width apart are one blob, not a swap)."""
     d = np.linalg.norm(rest_markers[:, None] - rest_markers[None], axis=-1)
-    i, j = np.nonzero(np.triu(d < max_dist_m, k=1))
+    i, j = np.nonzero(np.triu((d < max_dist_m) & (d >= min_dist_m), k=1))
     return np.stack([i, j], axis=1)
 
 
