@@ -241,13 +241,13 @@ def visibility(rig: MarkerRig, posed: PosedRig, cameras: np.ndarray, water_y: fl
     frames = np.arange(0, T, step)
     counts = np.zeros((len(frames), K), dtype=np.int64)
     covered = np.zeros((len(frames), K), bool)
-    # A marker's rays ignore the capsules of its own body region (bones at its home joint and its parent):
-    # the facing test already covers the local surface, and fat torso capsules would swallow back markers.
+    # A marker's rays ignore the capsules of its own body region (bones touching its home joint, the
+    # parent or a child of it): the facing test already covers the local surface, and torso capsules
+    # (spine, collars) would swallow back markers.
     bones = rig.bones
     own = np.zeros((K, len(bones)), bool)
     for k, j in enumerate(rig.home_joint):
-        par = bones[bones[:, 1] == j, 0]
-        near = np.concatenate([[j], par])
+        near = np.concatenate([[j], bones[bones[:, 1] == j, 0], bones[(bones[:, 0] == j) & (bones[:, 1] >= 0), 1]])
         own[k] = np.isin(bones[:, 0], near) | np.isin(bones[:, 1], near)
     r = rig.radii
     for a in range(0, len(frames), chunk):

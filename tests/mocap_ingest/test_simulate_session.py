@@ -87,6 +87,17 @@ def test_gaps_swaps_ghosts_and_noise_match_the_truth(faulty):
     assert total_swaps >= 1
 
 
+def test_occlusion_grows_when_the_body_folds_and_under_water(faulty):
+    share = {}
+    for st, truth, _ in _pairs(faulty):
+        for label, a, b in truth.submotions:
+            share.setdefault(label, []).append(truth.occluded[a:b + 1].mean())
+    share = {k: float(np.mean(v)) for k, v in share.items()}
+    assert share["static"] < 0.01
+    assert share["somersault"] > 3 * share["take-off"] + 0.01      # tucked/piked: thighs against the chest
+    assert share["entry"] > 0.3                                     # hands and head below the water surface
+
+
 def test_clean_markers_sit_on_the_skin_at_their_offset(clean, model):
     for st, truth, trial in _pairs(clean):
         assert not trial.missing.any() and trial.unlabeled.shape[1] == 0 and not truth.swaps
