@@ -20,7 +20,7 @@ class FitConfig:
     anneal: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125)   # prior weight multipliers, one solve each (MoSh++)
     calib_iters: int = 6                # Gauss-Newton iterations per anneal step
     skin_distance_m: float = 0.0095     # marker centre above the skin when the layout gives none
-    drift_sigma_m: float = 0.02         # marker slide on the surface costs 1 at this distance from its layout vertex
+    drift_sigma_m: float = 0.01         # marker slide on the surface costs 1 at this distance from its layout vertex
     skin_sigma_m: float = 0.01          # fitted height above the skin costs 1 at this change from the layout's
     betas_weight: float = 1.0           # weight of |betas|^2 (unit-variance shape space)
     # both stages
@@ -36,6 +36,8 @@ class FitConfig:
     chain_iters: int = 5                # iterations per key frame (warm start, constant velocity)
     level_iters: int = 2                # iterations per in-between frame (warm start, interpolation)
     cold_iters: int = 25                # iterations for the first frame of a trial (rigid init)
+    interp_tol_mm: float = 0.3          # an in-between frame keeps its interpolated pose if that fits within this
+    interp_max_gap: int = 4             # ... of its neighbours' robust RMS residual (gaps up to this; < 0 tol: never)
     refine_iters: int = 0               # final batched sweeps with both neighbours fixed
     temporal_rot_rad_s: float = 4.0     # typical joint speed: temporal term costs 1 at this speed x gap
     temporal_trans_m_s: float = 2.0

@@ -171,11 +171,14 @@ def track_frames(
     R_v = np.full((n, J, 3, 3), np.nan)
     t_v = np.full((n, 3), np.nan)
 
+    rms_v = np.full(n, np.nan)  # robust RMS residual (m) of solved frames, for the interpolation test
+
     def solve_at(pos, R0, T0, pred, iters):
         f = vidx[pos]
         R1, T1 = _solve_batched(rig, R0, T0, obs[f], vis[f], prior, cfg, iters, pred, stiff_all[f])
         R_v[pos], t_v[pos] = R1, T1
         solved[pos] = True
+        rms_v[pos] = np.nan
 
     # 1. key frames: several segments tracked side by side (one batch), each sequentially from its start
     seg = max(2, cfg.segment_keys)
@@ -260,7 +263,23 @@ def track_frames(
         # wide gaps (few frames, rough interpolation) get the key-frame iterations, the last levels fewer
         gapw = np.median(b - a)
         iters = cfg.level_iters + 1 if gapw > 4 else (cfg.level_iters if gapw > 2 else max(1, cfg.level_iters - 1))
-        solve_at(mid, Ri, ti, Prediction(Ri, ti, sr, st), iters)
+        todo = np.ones(len(mid), dtype=bool)
+        if cfg.interp_tol_mm >= 0 and gapw <= cfg.interp_max_gap:
+            # A midpoint whose interpolated pose already fits its markers as well as its two solved neighbours
+            # fit theirs (within interp_tol_mm robust RMS) keeps the interpolation: one forward pass instead
+            # of a solve. Only the data decides; fast or jerky frames fail the test and are solved.
+            need = np.unique(np.concatenate([a, b])[np.isnan(rms_v[np.concatenate([a, b])])])
+            if len(need):
+                rms_v[need] = np.sqrt(_robust_cost(rig, R_v[need], t_v[need], obs_v[need], vis_v[need]))
+            rms_i = np.sqrt(_robust_cost(rig, Ri, ti, obs_v[mid], vis_v[mid]))
+            keep = rms_i <= np.maximum(rms_v[a], rms_v[b]) + cfg.interp_tol_mm / 1000.0
+            R_v[mid[keep]], t_v[mid[keep]] = Ri[keep], ti[keep]
+            solved[mid[keep]] = True
+            rms_v[mid[keep]] = rms_i[keep]
+            todo = ~keep
+        if todo.any():
+            m2 = mid[todo]
+            solve_at(m2, Ri[todo], ti[todo], Prediction(Ri[todo], ti[todo], sr[todo], st[todo]), iters)
 
     # 3. refinement sweeps with both neighbours fixed (Jacobi)
     for _ in range(cfg.refine_iters):
