@@ -297,39 +297,9 @@ def _load_model(body_model):
     return load_body_model(body_model)
 
 
-def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int = 3, trials: int = 4, seed: int = 0,
-                     *, marker_set: Any = "plug-in-gait-39", faults: F.FaultConfig | None = None,
-                     body_model: Any = "default", rate_hz: float = 120.0, static: bool = True,
-                     placement_jitter_m: float = 0.01, date: str | None = None,
-                     overwrite: bool = False) -> SimulatedSession:
-    """Simulate `athletes` athletes x (`static` calibration + `trials` motion trials) of `sport`.
-
-    Deterministic for a given seed (and body model, layout). `faults=None` means the default FaultConfig;
-    pass `FaultConfig.clean()` for perfect data. `marker_set` and `body_model` take names (or loaded
-    objects, for tests). Refuses to write into a folder that already holds a simulation unless `overwrite`.
-    """
-    t_start = time.perf_counter()
-    check_sport(sport)
-    if not 1 <= athletes <= 99:
-        raise UserInputError(f"athletes must be in 1..99, got {athletes}")
-    if not 0 <= trials <= 99:
-        raise UserInputError(f"trials must be in 0..99, got {trials}")
-    if not 30 <= rate_hz <= 1000:
-        raise UserInputError(f"rate_hz must be in 30..1000, got {rate_hz}")
-    faults = (F.FaultConfig() if faults is None else faults).validate()
-    out = Path(out_dir)
-    index = out / "simulation.json"
-    if index.exists() and not overwrite:
-        raise UserInputError("a simulated session already exists here", path=out, hint="pass --force to replace it")
-    model = _load_model(body_model)
-    layout = _load_layout(marker_set, model)
-    layout_name = marker_set if isinstance(marker_set, str) else getattr(layout, "name", "custom")
-    import torch
-
-    def height_fn(b: np.ndarray) -> float:
-        with torch.no_grad():
-            return float(model.height(torch.as_tensor(b, dtype=model.dtype)))
-
+def _generate(out, sport, athletes, trials, seed, model, layout, layout_name, faults, rate_hz, static,
+              placement_jitter_m, date, height_fn):
+    """Athletes, rigs and trials of `simulate_session` (arguments as there, already checked and loaded)."""
     root = np.random.SeedSequence(seed)
     s_people, *s_each = root.spawn(1 + athletes)
     people = sample_athletes(athletes, sport, model.num_betas, height_fn, np.random.default_rng(s_people))
@@ -367,6 +337,51 @@ def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int =
                                    notes=f"simulated by sportscap (seed {seed}); ground truth in *.truth.npz")
         write_manifest(manifest, folder, overwrite=True)
         session_dirs.append(folder)
+    return people, all_trials, session_dirs
+
+
+def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int = 3, trials: int = 4, seed: int = 0,
+                     *, marker_set: Any = "plug-in-gait-39", faults: F.FaultConfig | None = None,
+                     body_model: Any = "default", rate_hz: float = 120.0, static: bool = True,
+                     placement_jitter_m: float = 0.01, date: str | None = None,
+                     overwrite: bool = False) -> SimulatedSession:
+    """Simulate `athletes` athletes x (`static` calibration + `trials` motion trials) of `sport`.
+
+    Deterministic for a given seed (and body model, layout). `faults=None` means the default FaultConfig;
+    pass `FaultConfig.clean()` for perfect data. `marker_set` and `body_model` take names (or loaded
+    objects, for tests). Refuses to write into a folder that already holds a simulation unless `overwrite`.
+    """
+    t_start = time.perf_counter()
+    check_sport(sport)
+    if not 1 <= athletes <= 99:
+        raise UserInputError(f"athletes must be in 1..99, got {athletes}")
+    if not 0 <= trials <= 99:
+        raise UserInputError(f"trials must be in 0..99, got {trials}")
+    if not 30 <= rate_hz <= 1000:
+        raise UserInputError(f"rate_hz must be in 30..1000, got {rate_hz}")
+    faults = (F.FaultConfig() if faults is None else faults).validate()
+    out = Path(out_dir)
+    index = out / "simulation.json"
+    if index.exists() and not overwrite:
+        raise UserInputError("a simulated session already exists here", path=out, hint="pass --force to replace it")
+    model = _load_model(body_model)
+    layout = _load_layout(marker_set, model)
+    layout_name = marker_set if isinstance(marker_set, str) else getattr(layout, "name", "custom")
+    import torch
+
+    def height_fn(b: np.ndarray) -> float:
+        with torch.no_grad():
+            return float(model.height(torch.as_tensor(b, dtype=model.dtype)))
+
+    # Many small batched torch ops: one thread is 3x faster than two here (measured: a 3-athlete diving
+    # session 2.4 s vs 8 s wall on the 2-core lab machine), so pin it for the generation and restore after.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        people, all_trials, session_dirs = _generate(out, sport, athletes, trials, seed, model, layout, layout_name,
+                                                     faults, rate_hz, static, placement_jitter_m, date, height_fn)
+    finally:
+        torch.set_num_threads(threads)
     seconds = time.perf_counter() - t_start
     atomic_write_text(index, json.dumps({
         "format": "sportscap.simulation", "version": 1, "sport": sport, "seed": seed, "marker_set": layout_name,

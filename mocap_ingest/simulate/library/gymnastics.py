@@ -10,7 +10,7 @@ from mocap_ingest.simulate.motions import Key, Move, Segment
 
 def run(steps: int = 4, step_time: float = 0.3, speed: float = 4.5) -> Segment:
     """Running steps; the body leans forward, arms swing opposite to the legs."""
-    keys = [Key.at(0.0, hip_flex=0, knee=10, arm_elev=20, elbow=80, arm_twist=-60, spine_flex=8, pitch=4,
+    keys = [Key.at(0.0, hip_flex=0, knee=10, arm_elev=20, elbow=95, arm_twist=-85, spine_flex=8, pitch=4,
                    px=0, py=0.93, pz=0)]
     for i in range(1, steps + 1):
         lead, trail = ("l", "r") if i % 2 else ("r", "l")
