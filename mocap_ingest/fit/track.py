@@ -8,7 +8,9 @@ Order of work inside a chunk of frames (all frames with enough markers; the othe
    this is what makes a resumed fit equal to an uninterrupted one); a key whose robust residual says the
    track was lost is re-initialized cold and the better solution kept;
 2. the frames between solved ones are filled in by bisection: every midpoint of every gap is solved in one
-   batch, started from and pulled toward the geodesic interpolation of its two solved neighbours;
+   batch, started from and pulled toward the geodesic interpolation of its two solved neighbours; on the
+   last levels (gaps <= `interp_max_gap`) a midpoint whose interpolated pose already fits its markers as
+   well as its neighbours fit theirs (robust RMS within `interp_tol_mm`) keeps it without a solve;
 3. `refine_iters` batched sweeps re-solve every frame with both neighbours as the temporal term.
 Each step is a batched `solve_frames` call, so the cost is a handful of big array operations per level.
 """
