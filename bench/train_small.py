@@ -8,7 +8,7 @@ SMART-style annotations give). Prints held-out PCK@0.3/0.5 (torso-normalized), M
 sub-motion accuracy and seconds per step of each, and the mean-pose baseline (every joint at its
 training-set mean position).
 
-    python bench/train_small.py                     # ~8 min on 2 shared CPU cores
+    python bench/train_small.py                     # ~5 min on 2 shared CPU cores (measured 5m11s)
     python bench/train_small.py --n 600 --epochs 2  # a quick look
 """
 from __future__ import annotations

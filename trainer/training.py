@@ -272,7 +272,7 @@ def train(cfg: TrainConfig, *, space=None, body_model=None) -> TrainResult:
         diff = [k for k, v in cfg.identity().items() if json.dumps(ck["config"].get(k), default=str)
                 != json.dumps(v, default=str)]
         if diff:
-            raise CheckpointMismatchError(f"run was started with other options ({', '.join(diff)} differ)",
+            raise CheckpointMismatchError(f"run was started with other options (different: {', '.join(diff)})",
                                           path=last, hint="resume with the same options, or train into a new --out")
 
     t_all = dataset_tensors(data, tables)
