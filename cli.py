@@ -5,6 +5,8 @@ and prints. Heavy imports (torch, cv2, pyvista) happen inside commands, so `spor
 """
 from __future__ import annotations
 
+import logging
+import os
 import sys
 
 import typer
@@ -47,8 +49,27 @@ for _name, _register in REGISTRY:
     _register(app, _name)
 
 
+class _OneLineFormatter(logging.Formatter):
+    """Library warnings reach the user as `sportscap: warning: ...`, one line each."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        return f"sportscap: {record.levelname.lower()}: {' '.join(record.getMessage().split())}"
+
+
+def _configure_logging() -> None:
+    root = logging.getLogger()
+    if any(getattr(h, "_sportscap", False) for h in root.handlers):
+        return
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_OneLineFormatter())
+    handler._sportscap = True  # type: ignore[attr-defined]
+    root.addHandler(handler)
+    root.setLevel(logging.DEBUG if os.environ.get("SPORTSCAP_DEBUG") else logging.WARNING)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point. Returns the exit code (0 ok, 1 user error, 2 usage error, 130 interrupted)."""
+    _configure_logging()
     command = typer.main.get_command(app)
     args = sys.argv[1:] if argv is None else list(argv)
     try:
