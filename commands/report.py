@@ -6,7 +6,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from commands._common import BodyModelOption, RegistryOption, StoreOption, group
+from commands._common import BodyModelOption, RegistryOption, StoreOption, group, render_progress
 
 HELP = "Render trial and prior reports (images, HTML)."
 app = group(HELP)
@@ -25,7 +25,9 @@ def trial(
     """Contact sheet of the fitted mesh and markers, residual heatmap, turntable MP4, shape summary."""
     from reports.actions import report_trial
 
-    rep = report_trial(fit_or_trial, store=store, out=out, body_model=body_model, video_frames=video_frames)
+    with render_progress("render") as update:
+        rep = report_trial(fit_or_trial, store=store, out=out, body_model=body_model, video_frames=video_frames,
+                           progress=update)
     typer.echo(f"wrote {rep.html} ({len(rep.images)} images{', 1 video' if rep.video else ''})")
 
 
@@ -39,7 +41,8 @@ def prior(
     """Principal components at mean +-1 sd, explained variance vs general, held-out error vs K, frame counts."""
     from reports.actions import report_prior
 
-    rep = report_prior(spec, registry=registry, out=out, body_model=body_model)
+    with render_progress("render") as update:
+        rep = report_prior(spec, registry=registry, out=out, body_model=body_model, progress=update)
     typer.echo(f"wrote {rep.html} ({len(rep.images)} images)")
 
 

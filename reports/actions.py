@@ -13,7 +13,7 @@ def _safe(name: str) -> str:
 
 
 def report_trial(fit_or_trial: str, *, store: Path | None = None, out: Path | None = None,
-                 body_model: str = "default", video_frames: int = 90) -> TrialReport:
+                 body_model: str = "default", video_frames: int = 90, progress=None) -> TrialReport:
     """Report on a fit (by fit id, or the newest fit of a trial id) from the lab store."""
     from body.loaders import load_body_arrays
     from mocap_ingest.fit import read_fit
@@ -32,11 +32,11 @@ def report_trial(fit_or_trial: str, *, store: Path | None = None, out: Path | No
         trial = st.load_trial(rec.trial_id, rec.revision)
     model = load_body_arrays(body_model)
     folder = out or Path("reports") / _safe(rec.trial_id)
-    return write_trial_report(fit, trial, model, folder, video_frames=video_frames)
+    return write_trial_report(fit, trial, model, folder, video_frames=video_frames, progress=progress)
 
 
 def report_prior(spec: str, *, registry: Path | None = None, out: Path | None = None,
-                 body_model: str = "default") -> PriorReport:
+                 body_model: str = "default", progress=None) -> PriorReport:
     """Report on a prior from the registry (name@version) or a file."""
     import priors
 
@@ -47,4 +47,4 @@ def report_prior(spec: str, *, registry: Path | None = None, out: Path | None = 
 
         bm = load_body_model(body_model)
     folder = out or Path("reports") / _safe(f"{space.name}@{space.version}")
-    return write_prior_report(space, folder, bm)
+    return write_prior_report(space, folder, bm, progress=progress)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -94,10 +95,12 @@ def _frame_counts(space) -> dict[str, dict[str, int]]:
     return {m: {"all": int(space.space(m).n_frames)} for m in space.spaces if space.space(m).n_frames > 0}
 
 
-def write_prior_report(space, out_dir: str | Path, body_model=None) -> PriorReport:
+def write_prior_report(space, out_dir: str | Path, body_model=None,
+                       progress: Callable[[int, int], None] | None = None) -> PriorReport:
     """Render the report of one EmbeddingSpace into `out_dir` (index.html + PNGs); returns what it wrote.
 
     body_model: a body.BodyModel for mesh renders of rotation spaces (required for those).
+    progress(done, total) is called after each space's principal components are rendered.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -125,7 +128,7 @@ def write_prior_report(space, out_dir: str | Path, body_model=None) -> PriorRepo
 
         renderer = OffscreenRenderer(np.asarray(body_model.faces), window_size=(200, 260))
     try:
-        for m in space.spaces:
+        for i, m in enumerate(space.spaces):
             feats, caps = _pc_poses(space, m)
             imgs = (_render_rotation_rows(feats, rep, body_model, renderer) if renderer is not None
                     else _skeleton_images(feats, rep))
@@ -133,6 +136,8 @@ def write_prior_report(space, out_dir: str | Path, body_model=None) -> PriorRepo
                                          title=f"{m}: first principal components")
             images.append(path)
             page.image(path.name, f"{m}: rows PC1-PC3, columns -1 sd, mean, +1 sd")
+            if progress is not None:
+                progress(i + 1, len(space.spaces))
     finally:
         if renderer is not None:
             renderer.close()

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -56,6 +57,17 @@ def _mesh(model: SMPLArrays, fit, frames: np.ndarray) -> np.ndarray:
     return out.vertices.numpy()
 
 
+def _counter(progress: Callable[[int, int], None] | None) -> Callable[[int], None]:
+    done = [0]
+
+    def tick(total: int) -> None:
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], total)
+
+    return tick
+
+
 def _facing(root_rotvec: np.ndarray) -> np.ndarray:
     """Unit forward direction (x, 0, z) of a body whose root has this rotation (+Z at zero pose)."""
     from scipy.spatial.transform import Rotation
@@ -74,8 +86,13 @@ def _pick_frames(valid: np.ndarray, n: int) -> np.ndarray:
 
 
 def write_trial_report(fit, trial, model: SMPLArrays, out_dir: str | Path, *, n_frames: int = 6,
-                       video_frames: int = 90, video_fps: float = 30.0, size=(240, 320)) -> TrialReport:
-    """Render the report of one fitted trial into `out_dir` (index.html, PNGs, MP4)."""
+                       video_frames: int = 90, video_fps: float = 30.0, size=(240, 320),
+                       progress: Callable[[int, int], None] | None = None) -> TrialReport:
+    """Render the report of one fitted trial into `out_dir` (index.html, PNGs, MP4).
+
+    progress(done, total) is called after each rendered image (contact sheet, then video frames).
+    """
+    tick = _counter(progress)
     from mocap_ingest.fit.export import fitted_markers
 
     out = Path(out_dir)
@@ -102,12 +119,14 @@ def write_trial_report(fit, trial, model: SMPLArrays, out_dir: str | Path, *, n_
         views = [("front", View(direction=(fwd[0], 0.15, fwd[2]), distance=4.5)),
                  ("side", View(direction=(side[0], 0.15, side[2]), distance=4.5))]
         imgs, caps = [], []
+        vframes = _pick_frames(fit.frame_valid, video_frames) if video_frames > 0 else frames[:0]
         with OffscreenRenderer(model.faces, window_size=size) as r:
             for name, view in views:
                 for i, t in enumerate(frames):
                     pts = [PointSet(observed[t], OBSERVED, 0.014), PointSet(predicted[t], MODEL, 0.02, "cross")]
                     focus = 0.5 * (verts[i].min(0) + verts[i].max(0))
                     imgs.append(r.render(verts[i], pts, view, focus))
+                    tick(2 * len(frames) + len(vframes))
                     caps.append(f"{name}, frame {t} ({t / fit.rate_hz:.2f} s)")
             p = figures.contact_sheet(imgs, caps, cols=len(frames), path=out / "contact_sheet.png",
                                       title="fitted body; blue dots: observed markers, red crosses: model markers")
@@ -115,19 +134,21 @@ def write_trial_report(fit, trial, model: SMPLArrays, out_dir: str | Path, *, n_
             page.heading("Fitted body and markers")
             page.image(p.name, "top row front view, bottom row side view")
 
-            vframes = _pick_frames(fit.frame_valid, video_frames)
-            vverts = _mesh(model, fit, vframes)
 
             def gen():
+                vverts = _mesh(model, fit, vframes)
                 for i, t in enumerate(vframes):
                     a = 2 * np.pi * i / max(len(vframes), 1)
                     view = View(direction=(float(np.sin(a)), 0.25, float(np.cos(a))), distance=5.5)
                     pts = [PointSet(observed[t], OBSERVED, 0.014), PointSet(predicted[t], MODEL, 0.02, "cross")]
                     yield r.render(vverts[i], pts, view, focus=0.5 * (vverts[i].min(0) + vverts[i].max(0)))
+                    tick(2 * len(frames) + len(vframes))
 
-            video = write_mp4(gen(), out / "fit_turntable.mp4", video_fps)
-            page.heading("Fit over time (camera turning)")
-            page.video(video.name, f"{len(vframes)} frames of the trial, every {max(1, fit.num_frames // max(len(vframes), 1))}th")
+            if len(vframes):
+                video = write_mp4(gen(), out / "fit_turntable.mp4", video_fps)
+                page.heading("Fit over time (camera turning)")
+                page.video(video.name, f"{len(vframes)} frames of the trial, every "
+                                       f"{max(1, fit.num_frames // max(len(vframes), 1))}th")
     else:
         page.paragraph("no valid frame: nothing to render", cls="warn")
 
