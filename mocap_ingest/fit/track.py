@@ -30,7 +30,7 @@ from mocap_ingest.fit.solver import Prediction, marker_residuals, solve_frames
 
 __all__ = ["Carry", "TrackResult", "track_frames", "usable_frames", "rigid_init"]
 
-_BATCH = 128  # frames per solver call (keeps the normal matrices in cache)
+_BATCH = 256  # frames per solver call (keeps the normal matrices in cache)
 
 
 @dataclass(frozen=True, eq=False)
