@@ -12,7 +12,7 @@ HELP = "Run the whole pipeline on built-in simulated data."
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for everything the demo writes.")] = Path("demo-out"),
     athletes: Annotated[int, typer.Option(min=1, help="Simulated athletes.")] = 3,
-    dives: Annotated[int, typer.Option(min=1, help="Dives per athlete (plus one static trial each).")] = 3,
+    dives: Annotated[int, typer.Option(min=1, help="Dives per athlete (plus one static trial each).")] = 4,
     seed: Annotated[int, typer.Option(help="Seed of the simulation.")] = 0,
 ) -> None:
     """Simulate a diving session, ingest it, fit it, build and publish diving@0.1.0, write the reports."""

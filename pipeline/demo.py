@@ -37,10 +37,11 @@ class DemoResult:
     headline: dict = field(default_factory=dict)
 
 
-def run_demo(out_dir: str | Path, *, athletes: int = 3, dives: int = 3, seed: int = 0, name: str = "diving",
+def run_demo(out_dir: str | Path, *, athletes: int = 3, dives: int = 4, seed: int = 0, name: str = "diving",
              version: str = "0.1.0", report_trials: int = 1, video_frames: int = 48,
              say: Say = lambda s: None) -> DemoResult:
-    """Simulate a diving session (athletes x (static + dives)), ingest, fit, build + publish
+    """Simulate a diving session (athletes x (static + dives); 4 dives cover the 5132D twist dive), ingest, fit,
+    build + publish
     `name@version` into OUT/registry, render reports under OUT/reports. Returns paths, timings, headline numbers.
 
     report_trials: how many dives per athlete get a trial report (each renders images and a short video).
@@ -100,7 +101,14 @@ def run_demo(out_dir: str | Path, *, athletes: int = 3, dives: int = 3, seed: in
     registry = out / "registry"
     spec = f"{name}@{version}"
     say(f"[4/5] build + publish {spec} -> {registry}")
-    built = build(sport="diving", name=name, version=version, store=store_dir, registry=registry)
+    from priors.errors import PublishConflictError
+
+    try:
+        built = build(sport="diving", name=name, version=version, store=store_dir, registry=registry)
+    except PublishConflictError:
+        raise DemoError(f"{registry} already holds {spec} built from other fits (an older code version?); "
+                        "published priors are immutable", path=out,
+                        hint=f"remove {out} or run the demo with another --out") from None
     space = priors.load(spec, registry=registry)
     ks = {m: space.num_components(m) for m in space.spaces}
     say("      " + ", ".join(f"{m}: K={k}" for m, k in ks.items()) + f" ({built.status})")
