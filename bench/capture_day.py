@@ -19,31 +19,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-class BlankCamera:
-    """A 30 fps camera whose frames are rendered afterwards (the stamps are what matter while recording)."""
-
-    fps = 30.0
-
-    def __init__(self, n: int, size: tuple[int, int], drop: set[int]):
-        self.n, self.size, self.drop, self.i, self.t0 = n, size, drop, 0, None
-
-    def read(self):
-        if self.t0 is None:
-            self.t0 = time.monotonic()
-        while self.i in self.drop:
-            self.i += 1
-        if self.i >= self.n:
-            return False, None
-        wait = self.t0 + self.i / self.fps - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
-        self.i += 1
-        return True, np.zeros((self.size[1], self.size[0], 3), np.uint8)
-
-    def release(self):
-        pass
-
-
 def main() -> None:
     import cv2
     import torch
@@ -54,6 +29,7 @@ def main() -> None:
     from capture.boxsim import PtyBox
     from capture.calibration import BoardSpec, CameraModel, calibrate_intrinsics, extrinsics_from_board
     from capture.camera import record
+    from capture.testing import PacedBlankCamera
     from capture.export import FitArrays, export_session, interpolate_fit
     from capture.synthetic import camera_rays, random_board_poses, render_board_view
     from capture.synthetic_video import render_body_frames, write_video
@@ -111,7 +87,7 @@ def main() -> None:
                 box.arm(rate_hz=120)
                 box.start()
                 box.wait_until(lambda b: b.latest_pulse is not None and b.latest_pulse.n > 5, 3)
-                rec = record(BlankCamera(a.frames, (W, H), drop={20, 21}), session, box=box)
+                rec = record(PacedBlankCamera(a.frames, (W, H), drop={20, 21}), session, box=box)
                 for _ in range(5):
                     box.ping()
                 box.stop()

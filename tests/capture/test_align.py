@@ -1,7 +1,6 @@
 """A recorded session (simulated box on a pty + a live-paced camera) aligned to mocap frames vs the truth."""
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -11,32 +10,8 @@ from capture.boxsim import PtyBox
 from capture.camera import FrameStamps, record
 from capture.errors import AlignmentError
 from capture.synclog import load_sync_log
+from capture.testing import PacedBlankCamera
 from capture.syncbox import SyncBox
-
-
-class LiveCamera:
-    """30 fps frames paced by the real clock; frames in `drop` are lost by the 'driver'."""
-
-    fps, size = 30.0, (32, 24)
-
-    def __init__(self, n: int, drop: set[int]):
-        self.n, self.drop, self.i, self.t0 = n, drop, 0, None
-
-    def read(self):
-        if self.t0 is None:
-            self.t0 = time.monotonic()
-        while self.i in self.drop:
-            self.i += 1
-        if self.i >= self.n:
-            return False, None
-        wait = self.t0 + self.i / self.fps - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
-        self.i += 1
-        return True, np.zeros((24, 32, 3), np.uint8)
-
-    def release(self):
-        pass
 
 
 def test_session_alignment_within_a_frame(tmp_path):
@@ -46,7 +21,7 @@ def test_session_alignment_within_a_frame(tmp_path):
             box.arm(rate_hz=120)
             box.start()
             box.wait_until(lambda b: b.latest_pulse is not None, 2)
-            res = record(LiveCamera(60, drop={20, 21}), session, box=box)
+            res = record(PacedBlankCamera(60, drop={20, 21}), session, box=box)
             for _ in range(3):
                 box.ping()
             box.stop()

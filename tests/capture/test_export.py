@@ -4,7 +4,6 @@ motion, align, export pairs; 2D joints checked against the TRUE camera within 2 
 from __future__ import annotations
 
 import json
-import time
 
 import cv2
 import numpy as np
@@ -21,6 +20,7 @@ from capture.camera import record
 from capture.export import FitArrays, export_session, interpolate_fit
 from capture.synthetic import render_board_view
 from capture.syncbox import SyncBox
+from capture.testing import PacedBlankCamera
 from capture.visibility import first_hits
 
 W, H = 640, 480
@@ -34,29 +34,6 @@ def look_at(C, target):
     x /= np.linalg.norm(x)
     R = np.stack([x, np.cross(z, x), z])
     return R, -R @ C
-
-
-class BlankLiveCamera:
-    fps, size = 30.0, (W, H)
-
-    def __init__(self, n, drop):
-        self.n, self.drop, self.i, self.t0 = n, drop, 0, None
-
-    def read(self):
-        if self.t0 is None:
-            self.t0 = time.monotonic()
-        while self.i in self.drop:
-            self.i += 1
-        if self.i >= self.n:
-            return False, None
-        wait = self.t0 + self.i / self.fps - time.monotonic()
-        if wait > 0:
-            time.sleep(wait)
-        self.i += 1
-        return True, np.zeros((H, W, 3), np.uint8)
-
-    def release(self):
-        pass
 
 
 def make_motion(T=480, rate=120.0):
@@ -107,7 +84,7 @@ def day(tmp_path_factory, pinhole_board_views):
             box.arm(rate_hz=120)
             box.start()
             box.wait_until(lambda b: b.latest_pulse is not None and b.latest_pulse.n > 12, 3)
-            rec = record(BlankLiveCamera(40, drop={15, 16}), session, box=box)
+            rec = record(PacedBlankCamera(40, (W, H), drop={15, 16}), session, box=box)
             for _ in range(5):
                 box.ping()
             box.stop()
