@@ -3,7 +3,7 @@ synthetic paired dataset from a prior's sub-motion spaces)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 

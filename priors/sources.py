@@ -326,7 +326,6 @@ def _sequence_from_fit(rec, trial, fit) -> PoseSequence:
     if trial.annotation_path:
         intervals, label = load_annotation(trial.annotation_path)
     poses = np.asarray(fit.poses, dtype=np.float64)[:, :NUM_SMPL_JOINTS]
-    T = poses.shape[0]
     res = np.asarray(fit.marker_residual_mm, dtype=np.float64)
     outl = np.asarray(fit.outlier, dtype=bool)
     visible = np.isfinite(res)

@@ -32,7 +32,7 @@ from typing import Any, Iterable, Iterator
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError, NotFoundError, SportscapError, UserInputError
 from core.paths import default_store_dir
-from mocap_ingest.errors import C3DFormatError, StoreError, StoreVersionError
+from mocap_ingest.errors import StoreError, StoreVersionError
 from mocap_ingest.manifest import SessionManifest
 from mocap_ingest.store import arrays as _arrays
 from mocap_ingest.store.catalog import connect

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from c3d_cases import LABELS, set_point_rate, set_zero_frames, standing_body, write_simple
+from c3d_cases import LABELS, set_point_rate, set_zero_frames, write_simple
 from core.errors import MissingFileError
 from mocap_ingest.c3d_read import read_trial
 from mocap_ingest.c3d_write import write_c3d
