@@ -1,8 +1,10 @@
 """Simulated athletes: body shape (betas with a realistic height spread), tempo, amplitude and movement style.
 
 Everything is drawn from one seeded generator, so a session is reproducible from its seed. The per-athlete
-differences are what a per-sub-motion PCA has to find: amplitude gains and style offsets are per channel
-(left and right drawn independently), and each trial adds key jitter and smooth style noise on top.
+differences are what a per-sub-motion PCA has to find: amplitude gains and style offsets per channel, and each
+trial adds key jitter and smooth style noise on top. All of them are coherent, as real athletes' are: most of
+the variation moves an anatomical synergy as a whole (`motions.SYNERGIES`, both sides together), only a share
+`STYLE_INDEPENDENT` of the std is per channel (and per side); the per-channel std is the documented amplitude.
 """
 from __future__ import annotations
 
@@ -11,10 +13,15 @@ from typing import Callable
 
 import numpy as np
 
-from mocap_ingest.simulate.motions import Variation
+from mocap_ingest.simulate.motions import Variation, coherent_normal
 from mocap_ingest.simulate.poses import JOINT_CHANNELS
 
-__all__ = ["Athlete", "sample_athletes", "HEIGHTS", "trial_variation"]
+__all__ = ["Athlete", "sample_athletes", "HEIGHTS", "trial_variation", "STYLE_INDEPENDENT"]
+
+# Share of the std of every style term that is independent per channel; the rest (91 % of the variance) is
+# shared within the channel's synergy. Real trial-to-trial and athlete-to-athlete variation is this kind of
+# low-dimensional, coordinated change, not independent noise on every joint.
+STYLE_INDEPENDENT = 0.3
 
 # (mean, std) standing height in metres per sport (elite athletes are smaller in diving and gymnastics).
 HEIGHTS: dict[str, tuple[float, float]] = {"diving": (1.68, 0.07), "boxing": (1.76, 0.07),
@@ -76,8 +83,9 @@ def sample_athletes(n: int, sport: str, num_betas: int, height_fn: Callable[[np.
         target = float(np.clip(rng.normal(mean + (0.05 if sex == "male" else -0.05), std),
                                mean - 2.5 * std, mean + 2.5 * std))
         betas, height = _fit_height(betas, target, height_fn, free=k)
-        gains = {c: float(np.clip(rng.normal(1.0, 0.08), 0.8, 1.2)) for c in JOINT_CHANNELS}
-        bias = {c: float(rng.normal(0.0, 3.0)) for c in JOINT_CHANNELS}
+        g = np.clip(1.0 + coherent_normal(rng, 0.08, STYLE_INDEPENDENT), 0.8, 1.2)
+        gains = {c: float(v) for c, v in zip(JOINT_CHANNELS, g)}
+        bias = {c: float(v) for c, v in zip(JOINT_CHANNELS, coherent_normal(rng, 3.0, STYLE_INDEPENDENT))}
         out.append(Athlete(f"Athlete{i + 1:02d}", sex, betas, float(height),
                            float(np.clip(rng.normal(1.0, 0.06), 0.88, 1.12)), gains, bias,
                            float(rng.uniform(2.0, 4.0))))
@@ -93,4 +101,5 @@ def trial_variation(athlete: Athlete, num_segments: int, rng: np.random.Generato
     if still:
         return Variation(tempo=1.0, bias_deg={c: 0.3 * v for c, v in athlete.bias_deg.items()}, noise_deg=0.6)
     return Variation(tempo=athlete.tempo, segment_jitter=tuple(rng.normal(1.0, 0.04, size=num_segments).clip(0.9, 1.1)),
-                     gains=athlete.gains, bias_deg=athlete.bias_deg, key_jitter_deg=2.5, noise_deg=athlete.noise_deg)
+                     gains=athlete.gains, bias_deg=athlete.bias_deg, key_jitter_deg=2.5, noise_deg=athlete.noise_deg,
+                     independent=STYLE_INDEPENDENT)

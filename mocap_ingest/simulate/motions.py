@@ -7,6 +7,11 @@ px/py/pz in metres, see `poses`). Each channel is interpolated on its own keys w
 without pops. Airborne stretches are ballistic: the pelvis follows a parabola under gravity between the
 take-off key and the next position key (the entry or landing anchor), whatever the tempo makes the flight
 time. Per-athlete variation (tempo, amplitude, style) is applied here, by `realize_move`.
+
+Variation is coherent, as in real athletes: most of it moves whole anatomical synergies (both legs flex
+together, the arms reach together, the trunk curls with the neck; `SYNERGIES`) and only a share
+(`Variation.independent`, of the std) is independent per channel. Per-channel independent noise on every
+channel would be a high-dimensional, athlete-specific floor that no low-dimensional pose space can model.
 """
 from __future__ import annotations
 
@@ -18,9 +23,42 @@ from scipy.interpolate import PchipInterpolator
 
 from mocap_ingest.simulate.poses import CHANNELS, JOINT_CHANNELS, NEUTRAL, expand_sides
 
-__all__ = ["Key", "Segment", "Move", "Variation", "Clip", "realize_move", "smooth_noise", "GRAVITY"]
+__all__ = ["Key", "Segment", "Move", "Variation", "Clip", "realize_move", "smooth_noise", "GRAVITY", "SYNERGIES",
+           "synergy_matrix", "coherent_normal"]
 
 GRAVITY = 9.81  # m/s^2
+
+# Groups of channels that vary together (unsided names: both sides share the mode, loading 1 each).
+SYNERGIES: dict[str, tuple[str, ...]] = {
+    "leg_flexion": ("hip_flex", "knee", "ankle"),
+    "leg_abduction": ("hip_abd", "hip_rot"),
+    "arm_reach": ("arm_elev", "arm_fwd", "elbow"),
+    "arm_roll": ("arm_twist", "wrist", "collar"),
+    "trunk_flexion": ("spine_flex", "neck_flex"),
+    "trunk_axial": ("spine_bend", "spine_twist", "neck_twist"),
+}
+
+
+def synergy_matrix() -> np.ndarray:
+    """(C, G) 0/1 loadings of JOINT_CHANNELS on the SYNERGIES modes; every joint channel is in exactly one."""
+    M = np.zeros((len(JOINT_CHANNELS), len(SYNERGIES)))
+    for g, names in enumerate(SYNERGIES.values()):
+        for c in expand_sides({n: 0.0 for n in names}):
+            M[JOINT_CHANNELS.index(c), g] = 1.0
+    return M
+
+
+_SYNERGY = synergy_matrix()
+
+
+def coherent_normal(rng: np.random.Generator, std: float, independent: float = 1.0, rows: int | None = None) -> np.ndarray:
+    """Normal draws over JOINT_CHANNELS, (C,) or (rows, C), std `std` per channel: a share `independent` of the
+    std per channel, the rest shared by the channel's synergy (its mode value, same on both sides)."""
+    shape = () if rows is None else (rows,)
+    if independent >= 1.0:
+        return rng.normal(0.0, std, size=shape + (len(JOINT_CHANNELS),))
+    z = rng.normal(0.0, std * np.sqrt(1.0 - independent ** 2), size=shape + (_SYNERGY.shape[1],))
+    return z @ _SYNERGY.T + rng.normal(0.0, std * independent, size=shape + (len(JOINT_CHANNELS),))
 
 
 @dataclass(frozen=True)
@@ -77,6 +115,8 @@ class Variation:
     bias_deg:     channel -> constant style offset, degrees.
     key_jitter_deg: std of independent per-key noise on joint channels, degrees.
     noise_deg:    amplitude of smooth (0.3-2 Hz) style noise added to every joint channel, degrees.
+    independent:  share (of the std) of key jitter and style noise drawn per channel; the rest moves the
+                  channel's synergy (see `SYNERGIES`). 1.0 = every channel on its own.
     """
 
     tempo: float = 1.0
@@ -85,6 +125,7 @@ class Variation:
     bias_deg: Mapping[str, float] = field(default_factory=dict)
     key_jitter_deg: float = 0.0
     noise_deg: float = 0.0
+    independent: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,14 +178,20 @@ def _segment_times(move: Move, var: Variation) -> np.ndarray:
 def _channel_keys(move: Move, starts: np.ndarray, scales: np.ndarray, var: Variation,
                   rng: np.random.Generator) -> dict[str, list[tuple[float, float]]]:
     keys: dict[str, list[tuple[float, float]]] = {c: [] for c in CHANNELS}
+    col = {c: i for i, c in enumerate(JOINT_CHANNELS)}
     for seg, t0, sc in zip(move.segments, starts[:-1], scales):
         for key in seg.keys:
             t = t0 + min(key.t, seg.duration) * sc
+            # one draw per key: a keyed pose varies as a whole (a tighter tuck flexes hips, knees and ankles)
+            jit = coherent_normal(rng, var.key_jitter_deg, var.independent) \
+                if var.key_jitter_deg and var.independent < 1.0 else None
             for c, v in key.values.items():
                 if c in JOINT_CHANNELS:
                     n = NEUTRAL[c]
                     v = n + var.gains.get(c, 1.0) * (v - n) + var.bias_deg.get(c, 0.0)
-                    if var.key_jitter_deg:
+                    if jit is not None:
+                        v += jit[col[c]]
+                    elif var.key_jitter_deg:
                         v += rng.normal(0.0, var.key_jitter_deg)
                 keys[c].append((t, float(v)))
     for c in JOINT_CHANNELS:  # a channel no key mentions still carries the athlete's style offset
@@ -219,7 +266,10 @@ def realize_move(move: Move, rate_hz: float, var: Variation = Variation(),
         for axis, c in enumerate(("px", "py", "pz")):
             channels[c][inside] = p0[axis] + v0[axis] * s - (0.5 * GRAVITY * s ** 2 if axis == 1 else 0.0)
     if var.noise_deg:
-        noise = smooth_noise(T, rate_hz, len(JOINT_CHANNELS), rng, var.noise_deg)
+        r = float(np.clip(var.independent, 0.0, 1.0))
+        noise = smooth_noise(T, rate_hz, len(JOINT_CHANNELS), rng, var.noise_deg * r)
+        if r < 1.0:  # the coherent share: one smooth curve per synergy, shared by its channels
+            noise += smooth_noise(T, rate_hz, _SYNERGY.shape[1], rng, var.noise_deg * np.sqrt(1 - r * r)) @ _SYNERGY.T
         for k, c in enumerate(JOINT_CHANNELS):
             channels[c] = channels[c] + noise[:, k]
     bounds = np.clip(np.round(starts * rate_hz).astype(int), 0, T)
