@@ -56,13 +56,27 @@ class _OneLineFormatter(logging.Formatter):
         return f"sportscap: {record.levelname.lower()}: {' '.join(record.getMessage().split())}"
 
 
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever sys.stderr is at the time of the record (tests and tools swap it)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+
+    @property
+    def stream(self):  # type: ignore[override]
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
+
+
 def _configure_logging() -> None:
     root = logging.getLogger()
-    if any(getattr(h, "_sportscap", False) for h in root.handlers):
+    if any(isinstance(h, _StderrHandler) for h in root.handlers):
         return
-    handler = logging.StreamHandler(sys.stderr)
+    handler = _StderrHandler()
     handler.setFormatter(_OneLineFormatter())
-    handler._sportscap = True  # type: ignore[attr-defined]
     root.addHandler(handler)
     root.setLevel(logging.DEBUG if os.environ.get("SPORTSCAP_DEBUG") else logging.WARNING)
 

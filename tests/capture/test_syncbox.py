@@ -35,7 +35,7 @@ def test_drift_disconnect_and_log_survive_a_pulled_cable(tmp_path):
             box.start()
             assert box.wait_until(lambda b: b.latest_pulse is not None and b.latest_pulse.n >= 230, 5)
             before = log_path.read_bytes()       # everything logged before the cable is pulled
-            _capture(box, 5.0)
+            _capture(box, 10.0)
             stop = box.stop()
             fit = box.clock_fit()
             events = [f["event"] for f in box.faults]
@@ -54,9 +54,9 @@ def test_drift_disconnect_and_log_survive_a_pulled_cable(tmp_path):
     early = n[sync.pulse_host_s < down]
     assert np.array_equal(early, np.arange(1, early.size + 1))   # every pulse before the outage, in order
     assert n.max() == int(stop.get("n")) or n.max() >= int(stop.get("n")) - 1
-    # Drift: 100 ppm. Over only ~5 s the floor of the pty latency wanders by ~30 us on a loaded 2-core
-    # host, i.e. up to ~10 ppm; bench/capture_drift.py measures longer runs (the estimator itself is
-    # checked to < 1 ppm in test_clock.py).
+    # Drift: 100 ppm. The floor of the pty latency wanders by ~30-40 us on a loaded 2-core host: over a
+    # 5 s capture that was up to 16 ppm, so the capture runs 10 s; bench/capture_drift.py measures longer
+    # runs (the estimator itself is checked to < 1 ppm in test_clock.py).
     print(f"drift estimate {fit.drift_ppm:.2f} ppm (truth 100), offset error {truth_offset * 1e6:.0f} us")
     assert abs(fit.drift_ppm - 100.0) < 15.0
     assert abs(truth_offset) < 2e-3
