@@ -29,6 +29,13 @@ _EXPORTS: dict[str, str] = {
     "TrialRecord": "mocap_ingest.store",
     "FitRecord": "mocap_ingest.store",
     "ingest_paths": "mocap_ingest.ingest",
+    # the fitter and the simulator
+    "Fit": "mocap_ingest.fit",
+    "FitConfig": "mocap_ingest.fit",
+    "fit_store": "mocap_ingest.fit",
+    "fit_trials": "mocap_ingest.fit",
+    "read_fit": "mocap_ingest.fit",
+    "simulate_session": "mocap_ingest.simulate",
 }
 
 __all__ = sorted(_EXPORTS)
