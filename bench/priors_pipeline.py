@@ -1,7 +1,7 @@
 """Per-sub-motion vs general embedding spaces through the real lab pipeline: simulate -> ingest -> fit -> build.
 
     python bench/priors_pipeline.py [--athletes 6] [--dives 5] [--seed 0] [--held-out 2] [--out DIR]
-                                    [--source fits|truth|both] [--no-faults]
+                                    [--source fits|truth|both] [--no-faults] [--independent-style]
 
 Simulates a diving session (athletes x (static + dives)), ingests it into a temporary store, fits every session,
 builds the prior (`priors.actions.build`, smpl_body, variance 0.95) with `--held-out` athletes held out
@@ -9,7 +9,9 @@ builds the prior (`priors.actions.build`, smpl_body, variance 0.95) with `--held
 (`priors.evaluate.format_evaluation`) plus, per sub-motion, the K its own space needs for the error the
 general space reaches at the general K. `--source truth` builds the same prior from the simulator's ground-truth
 poses (same labels, same split), which separates what the simulator puts into the data from what the fitter
-adds; `both` prints both. Timings per stage at the end.
+adds; `both` prints both. `--independent-style` simulates the athletes' style as the simulator did before
+it became coherent (every style term drawn independently per channel: `athletes.STYLE_INDEPENDENT = 1.0`,
+which reproduces the old draws exactly), for before/after comparisons. Timings per stage at the end.
 """
 from __future__ import annotations
 
@@ -57,6 +59,8 @@ def main(argv=None) -> int:
     ap.add_argument("--held-out", type=int, default=2, help="hold out the last N athletes (0: the build's default)")
     ap.add_argument("--source", choices=("fits", "truth", "both"), default="fits")
     ap.add_argument("--no-faults", action="store_true", help="simulate clean markers (no noise, gaps, swaps, ghosts)")
+    ap.add_argument("--independent-style", action="store_true",
+                    help="style noise independent per channel (the simulator before synergies), for comparison")
     ap.add_argument("--out", type=Path, default=None, help="keep the session, store and registry here")
     args = ap.parse_args(argv)
 
@@ -77,6 +81,10 @@ def main(argv=None) -> int:
     from priors.evaluate import format_evaluation
     from priors.taxonomy import load_taxonomy
     import body
+    import mocap_ingest.simulate.athletes as sim_athletes
+
+    if args.independent_style:  # read at call time by sample_athletes / trial_variation
+        sim_athletes.STYLE_INDEPENDENT = 1.0
 
     tmp = None
     if args.out is None:
@@ -89,7 +97,8 @@ def main(argv=None) -> int:
     names = [f"Athlete{i + 1:02d}" for i in range(args.athletes)]
     held = tuple(names[-args.held_out:]) if args.held_out > 0 else None
     print(f"diving: {args.athletes} athletes x (static + {args.dives} dives), seed {args.seed}, "
-          f"held out: {', '.join(held) if held else 'default split'}; faults {'off' if args.no_faults else 'default'}")
+          f"held out: {', '.join(held) if held else 'default split'}; faults {'off' if args.no_faults else 'default'}; "
+          f"style {'independent per channel' if args.independent_style else 'coherent (synergies)'}")
 
     t = time.perf_counter()
     sim = simulate_session(out / "session", sport="diving", athletes=args.athletes, trials=args.dives, seed=args.seed,
