@@ -23,7 +23,7 @@ from mocap_ingest.fit.prior import PosePrior
 from mocap_ingest.fit.rig import BodyShape, MarkerRig, build_rig
 from mocap_ingest.fit.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 from mocap_ingest.fit.solver import _sub, assemble, robust_weights
-from mocap_ingest.fit.track import track_frames, usable_frames
+from mocap_ingest.fit.track import track_frames
 
 __all__ = ["CalibrationInput", "SubjectCalibration", "calibrate_subject", "marker_rig"]
 
