@@ -62,21 +62,30 @@ def _all_vertices(shape, fit, frames):
     return rig.forward(rotvec_to_rotmat(fit.poses[frames]), fit.trans[frames])
 
 
-def simulated(model, cfg, quick: bool, clean: bool, seed: int):
+def simulated(model, cfg, quick: bool, clean: bool, seed: int, sport: str = "gymnastics", athletes: int = 1,
+              trials: int = 2):
     from mocap_ingest.c3d_read import read_trial
-    from mocap_ingest.fit.rig import build_rig, chain_transforms
+    from mocap_ingest.fit.rig import chain_transforms
     from mocap_ingest.fit.rotations import rotvec_to_rotmat
     from mocap_ingest.simulate import FaultConfig, simulate_session
 
     faults = FaultConfig.clean() if clean else FaultConfig(noise_mm=2.0, gap_rate=0.10, swap_rate=0.01, ghost_rate=0.5)
     out = Path(tempfile.mkdtemp(prefix="fitbench-"))
-    sim = simulate_session(out, "gymnastics", athletes=1, trials=1 if quick else 2, seed=seed, faults=faults,
+    sim = simulate_session(out, sport, athletes=athletes, trials=1 if quick else trials, seed=seed, faults=faults,
                            marker_set="plug-in-gait-39")
-    trials = [read_trial(t.c3d) for t in sim.trials]
-    static = [t.kind == "static" for t in sim.trials]
-    shape, calib, spec, fits, fps, cpu_fps = _fit_subject(model, trials, cfg, static)
+    # one subject calibration per athlete, as the lab fits them
+    pairs, frames_s, cpu_s, heights, stage1 = [], 0.0, 0.0, [], []  # heights: error per athlete (the worst is reported)
+    for athlete in sorted({t.athlete for t in sim.trials}):
+        sts = [t for t in sim.trials if t.athlete == athlete]
+        shape, calib, spec, fits, fps, cpu_fps = _fit_subject(model, [read_trial(t.c3d) for t in sts], cfg,
+                                                              [t.kind == "static" for t in sts])
+        n = sum(f.num_frames for f in fits)
+        frames_s, cpu_s = frames_s + n / fps, cpu_s + n / cpu_fps
+        heights.append(abs(float(np.ptp(shape.rest_vertices(calib.betas)[:, 1])) - float(sts[0].load_truth().height_m)))
+        stage1.append(calib.seconds)
+        pairs += [(st, fit, shape) for st, fit in zip(sts, fits)]
     jerr, verr, swaps_hit, swaps_n, res = [], [], 0, 0, []
-    for st, fit in zip(sim.trials, fits):
+    for st, fit, shape in pairs:
         truth = st.load_truth()
         v = fit.frame_valid
         _, pj = chain_transforms(rotvec_to_rotmat(fit.poses[v]), model.parents, shape.rest_joints(fit.betas))
@@ -92,15 +101,15 @@ def simulated(model, cfg, quick: bool, clean: bool, seed: int):
                 swaps_n += 1
                 swaps_hit += bool(fit.outlier[sw.start:sw.stop, [col[sw.a], col[sw.b]]].any())
         res.append(fit.marker_residual_mm[np.isfinite(fit.marker_residual_mm)])
-    height_err = abs(float(np.ptp(shape.rest_vertices(calib.betas)[:, 1])) - float(sim.trials[0].load_truth().height_m))
-    frames = sum(f.num_frames for f in fits)
+    frames = sum(f.num_frames for _, f, _ in pairs)
     r = np.concatenate(res)
     return {
-        "data": f"sim {'clean' if clean else '2mm/10%gaps/1%swaps/ghosts'} ({frames} fr)",
+        "data": f"sim {sport} x{athletes} {'clean' if clean else '2mm/10%gaps/1%swaps/ghosts'} ({frames} fr)",
         "joint_mm": float(np.mean(np.concatenate(jerr)) * 1000), "vertex_mm": float(np.mean(np.concatenate(verr)) * 1000),
-        "height_mm": height_err * 1000, "swaps": f"{swaps_hit}/{swaps_n}" if swaps_n else "-",
-        "median": float(np.median(r)), "p95": float(np.percentile(r, 95)), "lost": sum(int((~f.frame_valid).sum()) for f in fits),
-        "fps": fps, "cpu_fps": cpu_fps, "stage1": calib.seconds, "drift": None,
+        "height_mm": float(np.max(heights)) * 1000, "swaps": f"{swaps_hit}/{swaps_n}" if swaps_n else "-",
+        "median": float(np.median(r)), "p95": float(np.percentile(r, 95)),
+        "lost": sum(int((~f.frame_valid).sum()) for _, f, _ in pairs),
+        "fps": frames / frames_s, "cpu_fps": frames / cpu_s, "stage1": float(np.max(stage1)), "drift": None,
     }
 
 
@@ -131,6 +140,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-real", action="store_true")
     ap.add_argument("--skip-sim", action="store_true")
+    ap.add_argument("--sim-athletes", type=int, default=3, help="simulated athletes per sport (faulty data)")
     args = ap.parse_args()
     import logging
 
@@ -142,7 +152,11 @@ def main() -> None:
     cfg = FitConfig()
     rows = []
     if not args.skip_sim:
-        rows.append(simulated(model, cfg, args.quick, clean=False, seed=args.seed))
+        # faulty data: several athletes of two sports, so that swaps and heights are counted over many
+        rows.append(simulated(model, cfg, args.quick, clean=False, seed=args.seed, sport="gymnastics",
+                              athletes=args.sim_athletes))
+        rows.append(simulated(model, cfg, args.quick, clean=False, seed=args.seed, sport="diving",
+                              athletes=args.sim_athletes, trials=4))
         rows.append(simulated(model, cfg, args.quick, clean=True, seed=args.seed + 1))
     if not args.skip_real:
         for p in REAL:
@@ -152,7 +166,7 @@ def main() -> None:
                 print(f"(missing {p}, skipped)")
     f = lambda v, d=1: "-" if v is None else (f"{v:.{d}f}" if isinstance(v, float) else str(v))  # noqa: E731
     head = ["data", "joint mm", "vertex mm", "height err mm", "swaps flagged", "residual median mm",
-            "residual p95 mm", "frames lost", "stage 2 frames/s (x 120 Hz)", "cpu frames/s", "stage 1 s"]
+            "residual p95 mm", "frames without fit", "stage 2 frames/s (x 120 Hz)", "cpu frames/s", "stage 1 s"]
     table = [[r["data"], f(r["joint_mm"]), f(r["vertex_mm"]), f(r["height_mm"]), r["swaps"], f(r["median"]),
               f(r["p95"]), r["lost"], f"{r['fps']:.0f} ({r['fps'] / 120:.1f}x)", f"{r['cpu_fps']:.0f}",
               f(r["stage1"])] for r in rows]
