@@ -34,7 +34,12 @@ def demo(
     typer.echo(f"report     {res.prior_report}")
     typer.echo(f"fitted {h['trials']} trials, {h['frames_fitted']} frames; marker residual median "
                f"{h['residual_median_mm']:.1f} mm (mean over trials), worst trial p95 {h['residual_p95_mm']:.1f} mm")
-    typer.echo("components: " + ", ".join(f"{m} {k}" for m, k in h["components"].items()))
+    typer.echo("components (95 % variance): " + ", ".join(f"{m} {k}" for m, k in h["components"].items()))
+    if h["k_for_general_error"]:
+        typer.echo(f"held-out athlete(s) {', '.join(h['held_out'])}: components each sub-motion's own space needs "
+                   "for the general space's error at its K: "
+                   + ", ".join(f"{m} {own if own is not None else '>max'} vs {gen}"
+                               for m, (own, gen) in h["k_for_general_error"].items()))
     typer.echo("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in t.items()))
 
 
