@@ -5,7 +5,7 @@ OpenCV 5 API: `cv2.aruco.CharucoBoard((cols, rows), square, marker, dictionary)`
 `cv2.calibrateCamera`. The board frame: origin at the board's top-left chessboard corner, x along the
 columns, y along the rows (down the printed image), z into the board; units metres.
 
-The camera file (`camera.json`, format "sportscap.camera" v1) is documented in docs/readme/capture.md:
+The camera file (`camera.json`, format "sportscap.camera" v1) is documented in the README (capture section) and docs/paired-dataset-format.md:
 K (3x3, pixels), dist (OpenCV k1 k2 p1 p2 k3), image_size [w, h], rms_px, the board, and optionally the
 pose world -> camera (`R`, `t` metres; x_cam = R x_world + t; the world is mocap, metres, Y up).
 """
