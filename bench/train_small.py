@@ -10,6 +10,10 @@ training-set mean position).
 
     python bench/train_small.py                     # ~5 min on 2 shared CPU cores (measured 5m11s)
     python bench/train_small.py --n 600 --epochs 2  # a quick look
+    python bench/train_small.py --data DIR --seed 1 # same rendered set (DIR: <work>/data), another init
+
+Single-seed differences of a few PCK points are within seed noise here: every variant first sits on a
+plateau at the untrained net's level and leaves it at a seed-dependent step (see README, trainer "Measured").
 """
 from __future__ import annotations
 
@@ -28,6 +32,8 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=32)
     ap.add_argument("--width", type=int, default=16, help="ResNet-18 stem channels")
     ap.add_argument("--lr", type=float, default=2e-3)
+    ap.add_argument("--seed", type=int, default=0,
+                    help="model-init / batch-order seed of every run (the dataset is always rendered with seed 0)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1: on a shared 2-core machine 2 threads were 7x slower per step)")
     ap.add_argument("--augment", action="store_true",
                     help="train with the paper's augmentation (off by default: this run is short)")
@@ -73,7 +79,7 @@ def main() -> None:
         for label, no_prior in (("with L_prior", False), ("without L_prior", True)):
             name = f"run-smpl{w_smpl:g}" + ("-noprior" if no_prior else "")
             cfg = TrainConfig(prior="bench-diving@1.0.0", data=str(ds), out=str(work / name), epochs=args.epochs,
-                              batch_size=args.batch_size, lr=args.lr, width=args.width, hidden=256,
+                              seed=args.seed, batch_size=args.batch_size, lr=args.lr, width=args.width, hidden=256,
                               no_prior_loss=no_prior, augment=args.augment, prior_target=args.prior_target,
                               progress=False, held_out=0.15, val_every=args.epochs, weights=LossWeights(smpl=w_smpl))
             t0 = time.perf_counter()
