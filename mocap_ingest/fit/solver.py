@@ -25,7 +25,8 @@ __all__ = ["Prediction", "solve_frames", "robust_weights", "marker_residuals", "
 
 @dataclass(frozen=True, eq=False)
 class Prediction:
-    """Where each frame is expected to be (temporal term): R (B, J, 3, 3), trans (B, 3), sigmas (B,) rad / m."""
+    """Where each frame is expected to be (temporal term): R (B, J, 3, 3), trans (B, 3), sigmas rad / m:
+    sig_rot (B,) or per joint (B, J), sig_trans (B,)."""
 
     R: np.ndarray
     trans: np.ndarray
@@ -88,10 +89,16 @@ def _cost_at(x, R, trans, obs, vis, w, prior_sub, cfg, stiff, pred):
     cost = cost + _prior_terms(theta[:, 1:], prior_sub, cfg, stiff)[0]
     if pred is not None:
         e = rotmat_to_rotvec(np.swapaxes(pred.R, -1, -2) @ R)
-        cost = cost + np.einsum("bji,bji->b", e, e) / pred.sig_rot ** 2
+        cost = cost + np.einsum("bji,bji,bj->b", e, e, _rot_weights(pred, R.shape[1]))
         dt = trans - pred.trans
         cost = cost + np.einsum("bi,bi->b", dt, dt) / pred.sig_trans ** 2
     return cost, np.sqrt(rr)
+
+
+def _rot_weights(pred: Prediction, J: int) -> np.ndarray:
+    """(B, J) 1 / sig_rot^2 of the temporal rotation term."""
+    ir = 1.0 / np.asarray(pred.sig_rot, dtype=np.float64) ** 2
+    return np.broadcast_to(ir[:, None], (len(ir), J)) if ir.ndim == 1 else ir
 
 
 def _sub(prior: PosePrior) -> PosePrior:
@@ -125,14 +132,14 @@ def assemble(rig, R, trans, obs0, vis, wd, prior_sub, cfg, stiff, pred, fwd=None
     cost = np.einsum("bm,bmc,bmc->b", wd, r, r) + c_p
     if pred is not None:
         e = rotmat_to_rotvec(np.swapaxes(pred.R, -1, -2) @ R)       # d e / d incr = Jr_inv(e) ~ I (e small)
-        ir = 1.0 / pred.sig_rot ** 2
-        g[:, : 3 * J] += (e * ir[:, None, None]).reshape(B, -1)
-        H[:, diag[: 3 * J], diag[: 3 * J]] += ir[:, None]
+        ir = _rot_weights(pred, J)                                    # (B, J)
+        g[:, : 3 * J] += (e * ir[:, :, None]).reshape(B, -1)
+        H[:, diag[: 3 * J], diag[: 3 * J]] += np.repeat(ir, 3, axis=1)
         it = 1.0 / pred.sig_trans ** 2
         dtr = trans - pred.trans
         g[:, 3 * J:] += dtr * it[:, None]
         H[:, diag[3 * J:], diag[3 * J:]] += it[:, None]
-        cost = cost + np.einsum("bji,bji->b", e, e) * ir + np.einsum("bi,bi->b", dtr, dtr) * it
+        cost = cost + np.einsum("bji,bji,bj->b", e, e, ir) + np.einsum("bi,bi->b", dtr, dtr) * it
     return H, g, cost, r
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from mocap_ingest.fit.config import FitConfig
 from mocap_ingest.fit.prior import PosePrior
-from mocap_ingest.fit.rig import MarkerRig
+from mocap_ingest.fit.rig import MarkerRig, _ancestry
 from mocap_ingest.fit.rotations import interpolate_rotmats, rotmat_to_rotvec, rotvec_to_rotmat
 from mocap_ingest.fit.solver import Prediction, marker_residuals, solve_frames
 
@@ -90,6 +90,21 @@ def rigid_init(rig: MarkerRig, obs: np.ndarray, vis: np.ndarray) -> tuple[np.nda
     trans = R @ p0 + t - p0
     Rs = [R @ rotvec_to_rotmat(np.array([0.0, yaw, 0.0])) for yaw in (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi)]
     return np.stack(Rs), np.repeat(trans[None], 4, axis=0)
+
+
+def hidden_share(rig: MarkerRig, vis: np.ndarray) -> np.ndarray:
+    """(T, J) share (0..1) of each joint's marker influence that is not visible; vis (T, M) bool.
+
+    A joint's rotation is seen only through the markers it moves (skinned to it or below it). When those
+    disappear (occlusion, a body entering water) nothing but the prior constrains it, and the prior's mean
+    pose is the wrong answer for a joint that was elsewhere a frame ago: the tracker then makes the joint
+    hold its last pose (its velocity was a guess from frames that saw it) and tightens its temporal term.
+    """
+    anc = _ancestry(rig.parents)                                                       # (J, J)
+    infl = np.einsum("mk,jmk->mj", rig.bone_w, anc[:, rig.bones].astype(np.float64))   # (M, J)
+    total = infl.sum(axis=0)
+    seen = vis.astype(np.float64) @ infl
+    return np.clip(np.where(total > 0, 1.0 - seen / np.where(total > 0, total, 1.0), 0.0), 0.0, 1.0)
 
 
 def _robust_cost(rig, R, trans, obs, vis) -> np.ndarray:
@@ -164,6 +179,8 @@ def track_frames(
     if len(vidx) == 0:
         return TrackResult(R_out, t_out, valid)
     stiff_all = np.minimum(M / np.maximum(vis.sum(axis=1), 1), 10.0).astype(np.float64)
+    hidden_v = hidden_share(rig, vis[vidx])                                      # (n, J)
+    hscale_v = 1.0 / (1.0 + cfg.temporal_hidden_gain * hidden_v)                  # temporal sigma factor
     n = len(vidx)
     keys = list(range(0, n, cfg.key_stride))
     if keys[-1] != n - 1:
@@ -235,8 +252,14 @@ def track_frames(
             Rp_l.append(Rp), tp_l.append(tp), dt_l.append(dt)
         pos = np.array([p for _, p in todo])
         Rp, tp = np.stack(Rp_l), np.stack(tp_l)
+        # A hidden joint's velocity is a guess from frames that saw it: it holds its last pose instead of
+        # rotating on (the velocity fades with the share of its markers that are gone).
+        last = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
+        Rlast = np.where((last >= 0)[:, None, None, None], R_v[np.maximum(last, 0)],
+                         carry.R[1][None] if carry is not None else Rp)
+        Rp = interpolate_rotmats(Rlast, Rp, 1.0 - hidden_v[pos])
         sr, st = _sigmas(np.array(dt_l), cfg)
-        solve_at(pos, Rp, tp, Prediction(Rp, tp, sr, st), cfg.chain_iters)
+        solve_at(pos, Rp, tp, Prediction(Rp, tp, sr[:, None] * hscale_v[pos], st), cfg.chain_iters)
         # Lost track (fast turn, long gap, bad start)? Re-initialize those keys cold and keep the better.
         cost = _robust_cost(rig, R_v[pos], t_v[pos], obs_v[pos], vis_v[pos])
         lost = cost > (cfg.lost_mm / 1000.0) ** 2
@@ -281,7 +304,8 @@ def track_frames(
             todo = ~keep
         if todo.any():
             m2 = mid[todo]
-            solve_at(m2, Ri[todo], ti[todo], Prediction(Ri[todo], ti[todo], sr[todo], st[todo]), iters)
+            solve_at(m2, Ri[todo], ti[todo], Prediction(Ri[todo], ti[todo], sr[todo, None] * hscale_v[m2], st[todo]),
+                     iters)
 
     # 3. refinement sweeps with both neighbours fixed (Jacobi)
     for _ in range(cfg.refine_iters):
@@ -293,7 +317,7 @@ def track_frames(
         Ri = interpolate_rotmats(R_v[p - 1], R_v[p + 1], np.broadcast_to(frac[:, None], (len(p), J)))
         ti = t_v[p - 1] + (t_v[p + 1] - t_v[p - 1]) * frac[:, None]
         sr, st = _sigmas(np.minimum(tm - ta, tb - tm), cfg)
-        solve_at(p, R_v[p], t_v[p], Prediction(Ri, ti, sr, st), 1)
+        solve_at(p, R_v[p], t_v[p], Prediction(Ri, ti, sr[:, None] * hscale_v[p], st), 1)
 
     R_out[vidx], t_out[vidx] = R_v, t_v
     return TrackResult(R_out, t_out, valid)
