@@ -12,8 +12,9 @@ training-set mean position).
     python bench/train_small.py --n 600 --epochs 2  # a quick look
     python bench/train_small.py --data DIR --seed 1 # same rendered set (DIR: <work>/data), another init
 
-Single-seed differences of a few PCK points are within seed noise here: every variant first sits on a
-plateau at the untrained net's level and leaves it at a seed-dependent step (see README, trainer "Measured").
+Check conclusions on a second seed: before the head-init fix in trainer/model.py every variant sat on a
+seed-dependent plateau and single-seed differences of a few PCK points were noise (README, trainer
+"Measured"); since, PCK@0.5 agrees across seeds 0 and 1 to 0.001.
 """
 from __future__ import annotations
 

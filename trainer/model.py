@@ -23,6 +23,7 @@ from trainer.resnet import make_resnet
 __all__ = ["MotionEmbeddingNet", "Prediction", "normalize_images", "rot6d_to_rotmat"]
 
 _MEAN, _STD = 0.5, 0.25
+_HEAD_INIT_STD = 0.03  # ~ nn.Linear's default for 256-1024 inputs (1 / sqrt(3 fan_in))
 
 
 def normalize_images(images: Tensor) -> Tensor:
@@ -87,7 +88,11 @@ class MotionEmbeddingNet(nn.Module):
         self.betas_head = nn.Linear(hidden, self.num_betas)
         self.cam_head = nn.Linear(hidden, 3)
         for head in (self.pose_head, self.root_head, self.betas_head, self.cam_head):
-            nn.init.normal_(head.weight, std=1e-3)  # start at the mean pose, identity root, unit scale
+            # Biases give the mean pose, identity root, unit scale. The weights' scale matters: at std 1e-3
+            # (30x below the classifier's default init) the encoder got almost no gradient from these heads
+            # and every run sat on a plateau at the untrained level for a seed-dependent 150-600 steps (README,
+            # trainer "Measured"); at this scale the untrained net's MPJPE moves by ~1 mm.
+            nn.init.normal_(head.weight, std=_HEAD_INIT_STD)
             nn.init.zeros_(head.bias)
         with torch.no_grad():
             self.root_head.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
