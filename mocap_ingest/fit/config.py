@@ -28,6 +28,8 @@ class FitConfig:
     robust_sigma_m: float = 0.03        # Geman-McClure scale: residuals well above it are down-weighted
     outlier_mm: float = 40.0            # residual over this flags the marker in that frame
     pose_prior_weight: float = 1.0
+    prior_stiff_max: float = 3.0        # stage 2: the pose prior stiffens x (markers / visible) up to this; hidden
+                                        # joints are held by the temporal term, so the pull to the mean stays mild
     limit_weight: float = 10.0
     # stage 2: motion
     key_stride: int = 8                 # frames between the sequentially tracked key frames

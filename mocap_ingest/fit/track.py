@@ -178,7 +178,7 @@ def track_frames(
     vidx = np.flatnonzero(valid)
     if len(vidx) == 0:
         return TrackResult(R_out, t_out, valid)
-    stiff_all = np.minimum(M / np.maximum(vis.sum(axis=1), 1), 10.0).astype(np.float64)
+    stiff_all = np.minimum(M / np.maximum(vis.sum(axis=1), 1), cfg.prior_stiff_max).astype(np.float64)
     hidden_v = hidden_share(rig, vis[vidx])                                      # (n, J)
     hscale_v = 1.0 / (1.0 + cfg.temporal_hidden_gain * hidden_v)                  # temporal sigma factor
     n = len(vidx)
