@@ -5,8 +5,7 @@ so `import body` stays light for code that only needs the arrays or the marker v
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from core.lazy import lazy_getattr
 
 from body.arrays import SMPL_JOINT_NAMES, SMPL_PARENTS, BodyModelFormatError, SMPLArrays
 
@@ -25,9 +24,4 @@ _LAZY = {
 __all__ = ["SMPL_JOINT_NAMES", "SMPL_PARENTS", "BodyModelFormatError", "SMPLArrays", *_LAZY]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'body' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

@@ -8,8 +8,7 @@ board views for tests), `align` (video frame -> mocap frame), `export` (paired d
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from core.lazy import lazy_getattr
 
 _LAZY = {
     "Message": "capture.protocol", "parse_line": "capture.protocol", "format_line": "capture.protocol",
@@ -30,9 +29,4 @@ _LAZY = {
 __all__ = sorted(_LAZY)
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'capture' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

@@ -6,8 +6,7 @@ the losses and metrics. Torch-dependent names are imported on first use, so `imp
 """
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from core.lazy import lazy_getattr
 
 from trainer.errors import CheckpointMismatchError, DatasetFormatError, TrainerError
 
@@ -28,9 +27,4 @@ _LAZY = {
 __all__ = ["CheckpointMismatchError", "DatasetFormatError", "TrainerError", *_LAZY]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'trainer' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)
