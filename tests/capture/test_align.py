@@ -27,9 +27,11 @@ def test_session_alignment_within_a_frame(tmp_path):
             box.stop()
         start_dev = sim.start_device_s
         truth_of = lambda host: (np.array([sim.device_time(h) for h in host]) - start_dev) * 120.0
-    # The two lost frames are found (a loaded host can add a stall at the very end, which no stamp can tell
-    # from lost frames, so only this gap is asserted exactly).
-    assert (20, 2) in res.dropped.gaps
+    # The two lost frames (source frames 20 and 21) are found. The count is exact; where it is put is not,
+    # when the host stalls around the drop: a stall that spans it moves the gap to the stall's start (found
+    # in an idle CI run: (16, 2)), never later. A stall at the very end adds drops no stamp can tell from
+    # lost frames, so only gaps up to frame 20 are counted.
+    assert sum(n for k, n in res.dropped.gaps if k <= 20) == 2, res.dropped.gaps
     al = align_session(session)
     err = np.abs(al.mocap_frame - truth_of(al.host_s))
     print(f"alignment error: max {err.max():.4f} mocap frames (120 Hz), drift {al.clock.drift_ppm:.1f} ppm")
