@@ -215,10 +215,10 @@ def export_pairs(
         raise UserInputError("give exactly one of --fit FIT_ID or --trial TRIAL_ID")
     with Store.open(store, create=False) as st:
         if fit is None:
-            fits = [f for f in st.fits() if f.trial_id == trial]
-            if not fits:
+            latest = st.latest_fits().get(trial)
+            if latest is None:
                 raise NotFoundError(f"trial {trial!r} has no fit in the store", hint="run `sportscap fit` first")
-            fit = fits[-1].fit_id
+            fit = latest.fit_id
         f = read_fit(st.fit_path(fit))
         labels = labels or (Path(p) if (p := st.trial(f.trial_id).annotation_path) else None)
     arrays = FitArrays(f.betas, f.poses, f.trans, f.rate_hz, f.frame_valid, source=fit)

@@ -300,10 +300,7 @@ def sequences_from_store(store_dir: str | Path, sport: str, *, session_id: str |
     sport_key = sport.strip().lower()
     out = []
     with Store.open(store_dir, create=False) as store:
-        latest: dict[str, object] = {}
-        for rec in store.fits(session_id=session_id):
-            if rec.trial_id not in latest or rec.created_at >= latest[rec.trial_id].created_at:
-                latest[rec.trial_id] = rec
+        latest = store.latest_fits(session_id)
         other_sports = set()
         for rec in latest.values():
             trial = store.trial(rec.trial_id, rec.revision)

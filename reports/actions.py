@@ -20,14 +20,12 @@ def report_trial(fit_or_trial: str, *, store: Path | None = None, out: Path | No
     from mocap_ingest.store import Store
 
     with Store.open(store, create=False) as st:
-        fits = st.fits()
-        rec = next((r for r in fits if r.fit_id == fit_or_trial), None)
+        rec = next((r for r in st.fits() if r.fit_id == fit_or_trial), None)
         if rec is None:
-            of_trial = [r for r in fits if r.trial_id == fit_or_trial]
-            if not of_trial:
+            rec = st.latest_fits().get(fit_or_trial)
+            if rec is None:
                 raise NotFoundError(f"no fit or fitted trial {fit_or_trial!r} in the store", path=st.root,
                                     hint="'sportscap fit TRIAL --store ...' makes one")
-            rec = max(of_trial, key=lambda r: (r.revision, r.created_at))
         fit = read_fit(st.fit_path(rec.fit_id))
         trial = st.load_trial(rec.trial_id, rec.revision)
     model = load_body_arrays(body_model)

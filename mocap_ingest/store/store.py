@@ -483,14 +483,19 @@ class Store:
         return str(r["fit_id"]) if r else None
 
     def fits(self, session_id: str | None = None) -> list[FitRecord]:
+        """Every stored fit, by trial, then trial revision, then the order they were added."""
         sql = ("SELECT f.*, t.session_id FROM fits f JOIN trials t ON t.trial_id = f.trial_id "
-               + ("WHERE t.session_id = ? " if session_id else "") + "ORDER BY f.trial_id, f.revision, f.fit_id")
+               + ("WHERE t.session_id = ? " if session_id else "") + "ORDER BY f.trial_id, f.revision, f.rowid")
         rows = self._con.execute(sql, (session_id,) if session_id else ()).fetchall()
         return [FitRecord(fit_id=r["fit_id"], trial_id=r["trial_id"], revision=int(r["revision"]),
                           session_id=r["session_id"], config_hash=r["config_hash"], config=json.loads(r["config"]),
                           summary=json.loads(r["summary"]), body_model_digest=r["body_model_digest"],
                           path=str(self.root / r["path"]), sha256=r["sha256"], created_at=r["created_at"])
                 for r in rows]
+
+    def latest_fits(self, session_id: str | None = None) -> dict[str, FitRecord]:
+        """The current fit of each fitted trial: of the newest trial revision, the last one added."""
+        return {rec.trial_id: rec for rec in self.fits(session_id)}  # `fits` lists the current one last
 
     def fit_path(self, fit_id: str) -> Path:
         r = self._con.execute("SELECT path FROM fits WHERE fit_id = ?", (fit_id,)).fetchone()

@@ -140,6 +140,21 @@ def test_fits_are_copied_in_idempotently(tmp_path):
         assert st.verify().ok
 
 
+def test_latest_fit_is_the_newest_revisions_newest_fit(tmp_path):
+    src = write_simple(tmp_path / "a.c3d")
+    fit = tmp_path / "fit.h5"
+    fit.write_bytes(b"first fit")
+    with Store.open(tmp_path / "store") as st:
+        tid = st.ingest_file(src, session_id="S").trials[0].trial_id
+        first = st.add_fit(tid, fit, {"v": 1}, {}, "sha256:abc")
+        assert st.latest_fits()[tid].fit_id == first
+        fit.write_bytes(b"second fit, another config")
+        second = st.add_fit(tid, fit, {"v": 2}, {}, "sha256:abc")
+        assert {r.fit_id for r in st.fits("S")} == {first, second}
+        assert st.latest_fits("S")[tid].fit_id == second
+        assert st.latest_fits("no-such-session") == {}
+
+
 _CHILD = """
 import sys
 from mocap_ingest.store import Store
