@@ -44,6 +44,7 @@ class FitConfig:
     temporal_rot_rad_s: float = 4.0     # typical joint speed: temporal term costs 1 at this speed x gap
     temporal_trans_m_s: float = 2.0
     temporal_hidden_gain: float = 3.0   # a joint whose markers are all hidden: temporal sigma / (1 + this)
+    hidden_velocity_tau_s: float = 0.1  # ... and its last measured velocity fades with this time constant
     min_markers: int = 3                # fewer usable markers: the frame is left NaN and flagged
     chunk_frames: int = 1200            # frames per resumable chunk on disk
     device: str = "cpu"

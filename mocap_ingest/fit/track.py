@@ -93,18 +93,33 @@ def rigid_init(rig: MarkerRig, obs: np.ndarray, vis: np.ndarray) -> tuple[np.nda
 
 
 def hidden_share(rig: MarkerRig, vis: np.ndarray) -> np.ndarray:
-    """(T, J) share (0..1) of each joint's marker influence that is not visible; vis (T, M) bool.
+    """(T, J) share (0..1) of what a joint's rotation is measured by that is not visible; vis (T, M) bool.
 
-    A joint's rotation is seen only through the markers it moves (skinned to it or below it). When those
-    disappear (occlusion, a body entering water) nothing but the prior constrains it, and the prior's mean
-    pose is the wrong answer for a joint that was elsewhere a frame ago: the tracker then makes the joint
-    hold its last pose (its velocity was a guess from frames that saw it) and tightens its temporal term.
+    A joint's rotation is seen through the markers it moves (skinned to it or below it) against the markers
+    of its ancestors' own segments. When the markers below go (occlusion) nothing but the prior constrains it;
+    when the ancestors' go (a diver's trunk under water, only the legs seen) the visible markers still show the
+    limb's world orientation, but not how it splits between this joint and those above it. Either way the
+    prior's mean pose is the wrong answer for a joint that was elsewhere a frame ago: the tracker makes the
+    joint keep its last pose (its velocity fades) and tightens its temporal term. The ancestor side counts in
+    proportion to the share of the whole body that is hidden, so that a few gaps in a well-seen frame (one
+    pelvis marker occluded in a tuck) leave the hips free while a body under water holds its shape.
     """
-    anc = _ancestry(rig.parents)                                                       # (J, J)
-    infl = np.einsum("mk,jmk->mj", rig.bone_w, anc[:, rig.bones].astype(np.float64))   # (M, J)
-    total = infl.sum(axis=0)
-    seen = vis.astype(np.float64) @ infl
-    return np.clip(np.where(total > 0, 1.0 - seen / np.where(total > 0, total, 1.0), 0.0), 0.0, 1.0)
+    anc = _ancestry(rig.parents)                                                       # (J, J) a is b or above b
+    bw = rig.bone_w.astype(np.float64)
+    infl = np.einsum("mk,jmk->mj", bw, anc[:, rig.bones].astype(np.float64))           # (M, J) j moves m
+    own = np.zeros((len(bw), len(rig.parents)))                                        # (M, J) m on j's segment
+    np.add.at(own, (np.repeat(np.arange(len(bw)), bw.shape[1]), rig.bones.ravel()), bw.ravel())
+    above = (anc & ~np.eye(len(rig.parents), dtype=bool)).astype(np.float64)          # strict ancestors
+    v = vis.astype(np.float64)
+
+    def share(weights: np.ndarray) -> np.ndarray:
+        total = weights.sum(axis=0)
+        seen = v @ weights
+        return np.clip(np.where(total > 0, 1.0 - seen / np.where(total > 0, total, 1.0), 0.0), 0.0, 1.0)
+
+    below = share(infl)
+    chain = share(own @ above)                                                          # (T, J); 0 for the root
+    return np.maximum(below, chain * below[:, :1])
 
 
 def _robust_cost(rig, R, trans, obs, vis) -> np.ndarray:
@@ -252,12 +267,15 @@ def track_frames(
             Rp_l.append(Rp), tp_l.append(tp), dt_l.append(dt)
         pos = np.array([p for _, p in todo])
         Rp, tp = np.stack(Rp_l), np.stack(tp_l)
-        # A hidden joint's velocity is a guess from frames that saw it: it holds its last pose instead of
-        # rotating on (the velocity fades with the share of its markers that are gone).
+        # A hidden joint's velocity was measured by frames that saw it: it keeps the seen share of it, and
+        # at least a part that fades with hidden_velocity_tau_s (limbs decelerate; a constant velocity
+        # would carry a joint through its range, stopping it at once leaves it where it was last seen).
         last = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
         Rlast = np.where((last >= 0)[:, None, None, None], R_v[np.maximum(last, 0)],
                          carry.R[1][None] if carry is not None else Rp)
-        Rp = interpolate_rotmats(Rlast, Rp, 1.0 - hidden_v[pos])
+        fade = np.exp(-np.abs(np.array(dt_l)) / max(cfg.hidden_velocity_tau_s, 1e-6))
+        hold = np.minimum(hidden_v[pos], 1.0 - fade[:, None])
+        Rp = interpolate_rotmats(Rlast, Rp, 1.0 - hold)
         sr, st = _sigmas(np.array(dt_l), cfg)
         solve_at(pos, Rp, tp, Prediction(Rp, tp, sr[:, None] * hscale_v[pos], st), cfg.chain_iters)
         # Lost track (fast turn, long gap, bad start)? Re-initialize those keys cold and keep the better.

@@ -183,3 +183,25 @@ def test_pose_prior_from_fits(noisy_fit):
     _, fit = noisy_fit
     prior = fit_pose_prior(fit.poses)
     assert prior.mean.shape == (24, 3) and np.all(np.linalg.eigvalsh(prior.precision[1:]) > 0)
+
+
+def test_hidden_share_sees_both_sides_of_a_joint(toy):
+    """Legs seen, trunk gone (a diver under water): the hips cannot be told from the pelvis, so they count as
+    hidden; one occluded marker in a well-seen frame leaves them free; the root is hidden only by its markers."""
+    from mocap_ingest.fit.track import hidden_share
+
+    shape = BodyShape.from_model(toy)
+    ids = np.random.default_rng(3).choice(toy.num_vertices, 200, replace=False)
+    rig = build_rig(shape, np.zeros(4), ids, shape.rest_vertices(np.zeros(4), ids))
+    legs = [1, 2, 4, 5, 7, 8, 10, 11]
+    on_legs = np.isin(rig.bones[:, 0], legs) & (rig.bone_w[:, 0] > 0.9)
+    assert on_legs.sum() >= 10
+    only_legs = hidden_share(rig, on_legs[None])[0]
+    assert only_legs[1] > 0.5 and only_legs[2] > 0.5       # hips: nothing on the pelvis side
+    assert only_legs[0] > 0.5                              # root: most of the body is gone
+    assert only_legs[16] > 0.9                             # a shoulder: its arm is gone
+    one_gap = np.ones(len(ids), dtype=bool)
+    one_gap[np.flatnonzero(rig.bones[:, 0] == 0)[0]] = False
+    almost = hidden_share(rig, one_gap[None])[0]
+    assert almost.max() < 0.2 and almost[1] < 0.05
+    np.testing.assert_allclose(hidden_share(rig, np.ones((1, len(ids)), dtype=bool)), 0.0, atol=1e-12)
