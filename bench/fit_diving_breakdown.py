@@ -20,6 +20,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+SMOOTH_WINDOW = 15  # frames (0.125 s at 120 Hz): a zero-phase Savitzky-Golay filter of the fitted rotations
+
 PARTS = {"root": [0], "legs": [1, 2, 4, 5, 7, 8, 10, 11], "spine/head": [3, 6, 9, 12, 15],
          "arms": [13, 14, 16, 17, 18, 19, 20, 21, 22, 23]}
 
@@ -30,6 +32,21 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     Ra, Rb = rotvec_to_rotmat(a), rotvec_to_rotmat(b)
     c = (np.trace(np.swapaxes(Ra, -1, -2) @ Rb, axis1=-2, axis2=-1) - 1) / 2
     return np.degrees(np.arccos(np.clip(c, -1, 1)))
+
+
+def _smoothed(poses: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """The fitted rotations (T, J, 3) low-passed over the valid frames: is the error jitter or bias?"""
+    from scipy.signal import savgol_filter
+
+    from mocap_ingest.fit.rotations import rotmat_to_rotvec, rotvec_to_rotmat
+
+    out = poses.copy()
+    idx = np.flatnonzero(valid)
+    if len(idx) > SMOOTH_WINDOW:
+        R = savgol_filter(rotvec_to_rotmat(poses[idx]), SMOOTH_WINDOW, 2, axis=0, mode="interp")
+        U, _, Vt = np.linalg.svd(R)          # back onto rotations
+        out[idx] = rotmat_to_rotvec(U @ Vt)
+    return out
 
 
 def main() -> None:
@@ -49,7 +66,7 @@ def main() -> None:
     faults = FaultConfig(noise_mm=2.0, gap_rate=0.10, swap_rate=0.01, ghost_rate=0.5)
     sim = simulate_session(Path(tempfile.mkdtemp(prefix="divebreak-")), "diving", athletes=args.athletes, trials=4,
                            seed=args.seed, faults=faults, marker_set="plug-in-gait-39")
-    lab_l, nvis_l, ve_l, jang_l, part_l = [], [], [], [], {p: [] for p in PARTS}
+    lab_l, nvis_l, ve_l, jang_l, smooth_l, part_l = [], [], [], [], [], {p: [] for p in PARTS}
     for athlete in sorted({t.athlete for t in sim.trials}):
         sts = [t for t in sim.trials if t.athlete == athlete]
         shape, _, _, fits, _, _ = _fit_subject(model, [read_trial(t.c3d) for t in sts], cfg,
@@ -72,11 +89,12 @@ def main() -> None:
             nvis_l.append(np.isfinite(fit.marker_residual_mm[sub]).sum(axis=1))
             ve_l.append(err(fit.poses))
             jang_l.append(_angle_deg(truth.poses[sub], fit.poses[sub]))
+            smooth_l.append(_angle_deg(truth.poses[sub], _smoothed(fit.poses, fit.frame_valid)[sub]))
             for p, js in PARTS.items():
                 P = fit.poses.copy()
                 P[:, js] = truth.poses[:, js]
                 part_l[p].append(err(P))
-    lab, nvis, ve, jang = map(np.concatenate, (lab_l, nvis_l, ve_l, jang_l))
+    lab, nvis, ve, jang, smooth = map(np.concatenate, (lab_l, nvis_l, ve_l, jang_l, smooth_l))
     part = {p: np.concatenate(v) for p, v in part_l.items()}
     print(f"diving x{args.athletes}, seed {args.seed}: mean vertex error {ve.mean():.2f} mm over {len(ve)} frames")
     print(f"{'sub-motion':>12} {'frames':>6} {'vertex mm':>9} {'share of error':>14}")
@@ -89,6 +107,8 @@ def main() -> None:
         if k.any():
             print(f"{f'{lo}-{hi - 1}':>12} {k.sum():6d} {ve[k].mean():9.2f} {ve[k].sum() / ve.sum() * 100:13.1f}%")
     ent = lab == "entry"
+    print(f"mean rotation error over joints 1-23: {jang[:, 1:].mean():.2f} deg; after a {SMOOTH_WINDOW}-frame "
+          f"Savitzky-Golay low-pass of the fitted rotations: {smooth[:, 1:].mean():.2f} deg")
     print("per-joint rotation error, deg (all / entry):")
     print("  " + " ".join(f"{j}:{a:.1f}/{b:.1f}" for j, (a, b) in enumerate(zip(jang.mean(0), jang[ent].mean(0)))))
     print(f"entry vertex error {ve[ent].mean():.1f} mm; with the true pose of one part put in:")
