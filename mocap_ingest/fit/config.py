@@ -33,7 +33,7 @@ class FitConfig:
     limit_weight: float = 10.0
     # stage 2: motion
     key_stride: int = 8                 # frames between the sequentially tracked key frames
-    segment_keys: int = 48              # keys per independently started segment (segments run side by side)
+    segment_keys: int = 32              # keys per independently started segment (segments run side by side)
     lost_mm: float = 20.0               # a key whose robust RMS residual exceeds this is re-initialized cold
     chain_iters: int = 5                # iterations per key frame (warm start, constant velocity)
     level_iters: int = 2                # iterations per in-between frame (warm start, interpolation)

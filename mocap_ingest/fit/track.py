@@ -217,6 +217,10 @@ def track_frames(
     # 1. key frames: several segments tracked side by side (one batch), each sequentially from its start
     seg = max(2, cfg.segment_keys)
     segs = [keys[i:i + seg] for i in range(0, len(keys), seg)]
+    if len(segs) > 1 and len(segs[-1]) < seg // 2:
+        # a short tail would buy little parallelism for one more cold start (3x less accurate than a warm
+        # one, and at a trial's end, e.g. a diver's entry, often on few markers): it extends the last segment
+        segs[-2:] = [np.concatenate(segs[-2:])]
     obs_v, vis_v = obs[vidx], vis[vidx]
     tim_v = times[vidx]
 
