@@ -30,6 +30,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from capture.errors import AlignmentError, CameraError
+from capture.realtime import hold_gc, release_gc
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError, UserInputError
 
@@ -171,6 +172,7 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
     n = 0
     t_start = clock()
     times: list[float] = []
+    hold_gc()   # a full collection mid-capture would stall grabs and stamps by tens of ms
     try:
         with open(partial, "w", encoding="utf-8", newline="") as fh:
             out = csv.writer(fh)
@@ -213,6 +215,7 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
         os.replace(tmp_video, video)
         os.replace(partial, stamps)
     finally:
+        release_gc()
         if writer is not None:
             writer.release()
         with contextlib.suppress(FileNotFoundError):

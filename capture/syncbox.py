@@ -21,6 +21,7 @@ from typing import Callable
 from capture.clock import ClockFit
 from capture.errors import BoxDisconnectedError, ProtocolError, SyncBoxError
 from capture.protocol import PROTOCOL_VERSION, Message, format_line, make_message, parse_line, seq_gap
+from capture.realtime import hold_gc, release_gc
 from capture.synclog import EventLog, SyncLog, sync_log_from_records
 from core.version import __version__
 
@@ -113,6 +114,7 @@ class SyncBox:
         self._connected = threading.Event()
         self._internal: set[int] = set()
         self._thread: threading.Thread | None = None
+        self._gc_held = False
         self.info: BoxInfo | None = None
 
     # -- connection ---------------------------------------------------------------------------------
@@ -131,6 +133,9 @@ class SyncBox:
             raise SyncBoxError(f"cannot open sync box port: {exc}", path=self.port,
                                hint="check the cable and the port name (e.g. /dev/ttyACM0)") from None
         self.log.write({"dir": "host", "event": "open", "detail": self.port})
+        # The reader thread stamps each line with the host clock: no full GC walk may stall it while open.
+        hold_gc()
+        self._gc_held = True
         self._connected.set()
         self._thread = threading.Thread(target=self._reader, name="syncbox-reader", daemon=True)
         self._thread.start()
@@ -142,17 +147,22 @@ class SyncBox:
         return self.info
 
     def close(self) -> None:
-        self._closing.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5)
-        ser, self._ser = self._ser, None
-        if ser is not None:
-            try:
-                ser.close()
-            except Exception:  # closing a port that already failed
-                pass
-        self.log.write({"dir": "host", "event": "close", "detail": ""})
-        self.log.close()
+        try:
+            self._closing.set()
+            if self._thread is not None:
+                self._thread.join(timeout=5)
+            ser, self._ser = self._ser, None
+            if ser is not None:
+                try:
+                    ser.close()
+                except Exception:  # closing a port that already failed
+                    pass
+            self.log.write({"dir": "host", "event": "close", "detail": ""})
+            self.log.close()
+        finally:
+            if self._gc_held:
+                self._gc_held = False
+                release_gc()
 
     def __enter__(self) -> "SyncBox":
         self.open()

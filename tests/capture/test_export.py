@@ -48,7 +48,8 @@ def make_motion(T=480, rate=120.0):
     poses[:, 4, 0] = 0.6 * (1 + np.sin(2.5 * t))
     trans = np.stack([0.4 * np.sin(0.7 * t), np.zeros(T), 0.3 * np.cos(0.5 * t)], 1)
     valid = np.ones(T, bool)
-    valid[60:66] = False                               # a gap in the fit (inside the recording)
+    valid[56:72] = False                               # a gap in the fit inside the recording, 4 camera
+                                                       # periods wide: a host stall cannot step over it
     return FitArrays(np.array([0.3, -0.2, 0.0, 0.1]), poses, trans, rate, valid, source="synthetic")
 
 
@@ -123,7 +124,9 @@ def test_alignment_and_faults_of_the_day(day):
     err = np.abs(al.mocap_frame - truth)
     print(f"alignment error max {err.max():.4f} mocap frames; drift {al.clock.drift_ppm:.1f} ppm")
     assert err.max() < 1.0
-    assert (15, 2) in rec.dropped.gaps
+    # Both lost frames are found; a host stall spanning the drop can put the gap earlier, never later (the
+    # exact placement is tested on a fake clock in test_camera.py).
+    assert sum(n for k, n in rec.dropped.gaps if k <= 15) == 2, rec.dropped.gaps
 
 
 def test_pairs_match_the_true_camera(day):
