@@ -3,6 +3,7 @@ record with the simulated box (100 ppm drift, dropped frames), render the video 
 motion, align, export pairs; 2D joints checked against the TRUE camera within 2 px."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import cv2
@@ -47,10 +48,7 @@ def make_motion(T=480, rate=120.0):
     poses[:, 2, 0] = 0.5 * np.sin(2.5 * t)
     poses[:, 4, 0] = 0.6 * (1 + np.sin(2.5 * t))
     trans = np.stack([0.4 * np.sin(0.7 * t), np.zeros(T), 0.3 * np.cos(0.5 * t)], 1)
-    valid = np.ones(T, bool)
-    valid[56:72] = False                               # a gap in the fit inside the recording, 4 camera
-                                                       # periods wide: a host stall cannot step over it
-    return FitArrays(np.array([0.3, -0.2, 0.0, 0.1]), poses, trans, rate, valid, source="synthetic")
+    return FitArrays(np.array([0.3, -0.2, 0.0, 0.1]), poses, trans, rate, np.ones(T, bool), source="synthetic")
 
 
 @pytest.fixture(scope="module")
@@ -94,6 +92,12 @@ def day(tmp_path_factory, pinhole_board_views):
     # 4. What the camera saw: the body at each frame's true mocap time, rendered by the TRUE camera.
     al = align_session(session)
     truth = truth_frames(al.host_s)
+    # A gap in the fit around the middle recorded frame, put where the host's pacing actually put that frame
+    # (a stall early in the recording can make the frames after it arrive in a burst past a fixed gap).
+    mid = int(round(truth[len(truth) // 2]))
+    valid = np.ones(len(fit.poses), bool)
+    valid[mid - 3:mid + 4] = False
+    fit = dataclasses.replace(fit, valid=valid)
     poses, trans, ok = interpolate_fit(fit, truth)
     with torch.no_grad():
         out = model(torch.as_tensor(poses, dtype=torch.float32),
