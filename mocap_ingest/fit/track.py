@@ -3,7 +3,7 @@
 Order of work inside a chunk of frames (all frames with enough markers; the others stay NaN):
 1. key frames every `key_stride` usable frames are tracked one after another (constant-velocity
    extrapolation as start and temporal term) in segments of `segment_keys` keys that run side by side in
-   one batch; a segment starts cold (rigid alignment, four heading hypotheses, `cold_iters`), except the
+   one batch (a tail shorter than half a segment extends the last one); a segment starts cold (rigid alignment, four heading hypotheses, `cold_iters`), except the
    first segment of a later chunk, which continues from the previous chunk's last two frames (`Carry`:
    this is what makes a resumed fit equal to an uninterrupted one); a key whose robust residual says the
    track was lost is re-initialized cold and the better solution kept;
