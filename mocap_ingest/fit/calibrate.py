@@ -1,14 +1,15 @@
 """Stage 1: subject calibration. Shape (betas) and latent marker placement from frames of all the subject's trials.
 
 Unknowns: betas (S), each marker's slide on the skin (2 tangent coordinates at its anchor vertex) and its
-height above the skin (pulled to the layout's distance with `skin_sigma_m`: wands and wrist bars sit higher) and pose + trans of F selected frames. The frames are
-chosen after a quick track with the template body: the static trial's first (when there is one), then
-farthest-point sampling in pose space among well-covered frames of every trial (complete coverage is not
-required: missing markers are masked). Solve: Gauss-Newton with the frame blocks eliminated (Schur
-complement onto the S + 2M globals); the global Jacobian comes from central differences (a marker's slide
-moves only that marker, so all tangent columns cost four evaluations). Prior weights are annealed
-(cfg.anneal, MoSh++'s x[1, .5, .25, .125]); between solves every marker is re-anchored to the vertex
-nearest its slid position, so it can travel a few cm over a curved surface with the right skinning weights.
+height above the skin (pulled to the layout's distance with `skin_sigma_m`: wands and wrist bars sit
+higher) and pose + trans of F selected frames. The frames are chosen after a quick track with the template
+body: the static trial's first (when there is one), then farthest-point sampling in pose space among
+well-covered frames of every trial (complete coverage is not required: missing markers are masked). Solve:
+Gauss-Newton with the frame blocks eliminated (Schur complement onto the S + 3M globals); the global
+Jacobian comes from central differences (a marker's placement moves only that marker, so the placement
+columns of all markers cost six evaluations). Prior weights are annealed (cfg.anneal, MoSh++'s
+x[1, .5, .25, .125]); between solves every marker is re-anchored to the vertex nearest its slid position,
+so it can travel a few cm over a curved surface with the right skinning weights.
 """
 from __future__ import annotations
 
@@ -44,7 +45,8 @@ class SubjectCalibration:
 
     betas (S,); labels (M,); anchors (M,) vertex each marker is skinned like; points (M, 3) m rest-pose marker
     positions (shaped body); layout_vertex_ids (M,); skin_m (M,); drift_m (M,) how far the marker slid from its
-    layout vertex (m) (skin_m is the fitted height above the skin); frames: (trial index, frame) pairs used; seconds: wall time of the calibration.
+    layout vertex (m) (skin_m is the fitted height above the skin); frames: (trial index, frame) pairs used;
+    seconds: wall time of the calibration.
     """
 
     betas: np.ndarray
@@ -152,9 +154,7 @@ def calibrate_subject(
     sub = _sub(prior)
     diag = np.arange(n)
 
-    tang_now = [tang]
-
-    def total(rig, R, tr, w, betas, surf, lay_pts, a):
+    def total(rig, R, tr, w, betas, tang, surf, lay_pts, a):
         x = rig.forward(R, tr)
         r = np.where(vis[..., None], x - obs0, 0.0)
         c = np.einsum("fm,fmc,fmc->", w * inv_s2, r, r)
@@ -163,7 +163,7 @@ def calibrate_subject(
         c += a * cfg.pose_prior_weight * np.einsum("fji,jik,fjk->", d, sub.precision, d)
         c += a * cfg.betas_weight * betas @ betas
         c += a * np.sum((surf - lay_pts) ** 2) / cfg.drift_sigma_m ** 2
-        return c + np.sum(tang_now[0][:, 2] ** 2) / cfg.skin_sigma_m ** 2
+        return c + np.sum(tang[:, 2] ** 2) / cfg.skin_sigma_m ** 2
 
     for a in cfg.anneal:
         normals = shape.vertex_normals(betas)
@@ -224,8 +224,7 @@ def calibrate_subject(
             col = S + 3 * np.arange(M) + 2
             gg[col] += ks * tang[:, 2]
             Hgg[col, col] += ks
-            tang_now[0] = tang
-            cost0 = total(rig, R, tr, w, betas, surf, lay_pts, a)
+            cost0 = total(rig, R, tr, w, betas, tang, surf, lay_pts, a)
             for _attempt in range(4):
                 Hf = H.copy()
                 Hf[:, diag, diag] *= 1.0 + lam
@@ -244,8 +243,7 @@ def calibrate_subject(
                 tr2 = tr + du[:, 3 * J:]
                 p2, s2, _ = geometry(b2, anchors, t2, normals)
                 rig2 = dataclasses.replace(rig, rest_joints=shape.rest_joints(b2), points=p2)
-                tang_now[0] = t2
-                cost1 = total(rig2, R2, tr2, w, b2, s2, shape.rest_vertices(b2, lay), a)
+                cost1 = total(rig2, R2, tr2, w, b2, t2, s2, shape.rest_vertices(b2, lay), a)
                 if cost1 <= cost0:
                     betas, tang, R, tr = b2, t2, R2, tr2
                     lam = max(lam / 3.0, 1e-7)

@@ -3,10 +3,11 @@
 Order of work inside a chunk of frames (all frames with enough markers; the others stay NaN):
 1. key frames every `key_stride` usable frames are tracked one after another (constant-velocity
    extrapolation as start and temporal term) in segments of `segment_keys` keys that run side by side in
-   one batch (a tail shorter than half a segment extends the last one); a segment starts cold (rigid alignment, four heading hypotheses, `cold_iters`), except the
-   first segment of a later chunk, which continues from the previous chunk's last two frames (`Carry`:
-   this is what makes a resumed fit equal to an uninterrupted one); a key whose robust residual says the
-   track was lost is re-initialized cold and the better solution kept;
+   one batch (a tail shorter than half a segment extends the last one); a segment starts cold (rigid
+   alignment, four heading hypotheses, `cold_iters`), except the first segment of a later chunk, which
+   continues from the previous chunk's last two frames (`Carry`: this is what makes a resumed fit equal to
+   an uninterrupted one); a key whose robust residual says the track was lost is re-initialized cold and
+   the better solution kept;
 2. the frames between solved ones are filled in by bisection: every midpoint of every gap is solved in one
    batch, started from and pulled toward the geodesic interpolation of its two solved neighbours; on the
    last levels (gaps <= `interp_max_gap`) a midpoint whose interpolated pose already fits its markers as
@@ -277,10 +278,11 @@ def track_frames(
         last = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
         Rlast = np.where((last >= 0)[:, None, None, None], R_v[np.maximum(last, 0)],
                          carry.R[1][None] if carry is not None else Rp)
-        fade = np.exp(-np.abs(np.array(dt_l)) / max(cfg.hidden_velocity_tau_s, 1e-6))
+        dt = np.array(dt_l)
+        fade = np.exp(-np.abs(dt) / max(cfg.hidden_velocity_tau_s, 1e-6))
         hold = np.minimum(hidden_v[pos], 1.0 - fade[:, None])
         Rp = interpolate_rotmats(Rlast, Rp, 1.0 - hold)
-        sr, st = _sigmas(np.array(dt_l), cfg)
+        sr, st = _sigmas(dt, cfg)
         solve_at(pos, Rp, tp, Prediction(Rp, tp, sr[:, None] * hscale_v[pos], st), cfg.chain_iters)
         # Lost track (fast turn, long gap, bad start)? Re-initialize those keys cold and keep the better.
         cost = _robust_cost(rig, R_v[pos], t_v[pos], obs_v[pos], vis_v[pos])
