@@ -170,10 +170,10 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
     tmp_video = _video_temp(video)
     writer = None
     n = 0
-    t_start = clock()
     times: list[float] = []
-    hold_gc()   # a full collection mid-capture would stall grabs and stamps by tens of ms
+    hold_gc()   # a full collection mid-capture would stall grabs and stamps by tens of ms (it collects now)
     try:
+        t_start = clock()   # after the collection: it must not eat into the pacing or the duration
         with open(partial, "w", encoding="utf-8", newline="") as fh:
             out = csv.writer(fh)
             out.writerow(STAMP_COLUMNS)

@@ -8,12 +8,10 @@ what the capture itself allocates; they are handed back when the last capture in
 """
 from __future__ import annotations
 
-import contextlib
 import gc
 import threading
-from collections.abc import Iterator
 
-__all__ = ["steady_gc", "hold_gc", "release_gc"]
+__all__ = ["hold_gc", "release_gc"]
 
 _lock = threading.Lock()
 _depth = 0
@@ -38,12 +36,3 @@ def release_gc() -> None:
         _depth -= 1
         if _depth == 0:
             gc.unfreeze()
-
-
-@contextlib.contextmanager
-def steady_gc() -> Iterator[None]:
-    hold_gc()
-    try:
-        yield
-    finally:
-        release_gc()

@@ -5,7 +5,7 @@ import gc
 
 import pytest
 
-from capture.realtime import hold_gc, release_gc, steady_gc
+from capture.realtime import hold_gc, release_gc
 
 
 def test_nested_windows_unfreeze_only_at_the_last():
@@ -14,8 +14,9 @@ def test_nested_windows_unfreeze_only_at_the_last():
     hold_gc()
     frozen = gc.get_freeze_count()
     assert frozen >= len(keep)
-    with steady_gc():                       # a recording inside an open sync-box session
-        assert gc.get_freeze_count() >= frozen
+    hold_gc()                               # a recording inside an open sync-box session
+    assert gc.get_freeze_count() >= frozen
+    release_gc()
     assert gc.get_freeze_count() >= frozen  # the outer window still holds
     release_gc()
     assert gc.get_freeze_count() == 0
@@ -23,10 +24,21 @@ def test_nested_windows_unfreeze_only_at_the_last():
     assert gc.get_freeze_count() == 0
 
 
-def test_window_is_released_when_the_capture_fails():
+class _UnpluggedCamera:
+    fps = 30.0
+
+    def read(self):
+        raise RuntimeError("camera unplugged")
+
+    def release(self) -> None:
+        pass
+
+
+def test_window_is_released_when_the_capture_fails(tmp_path):
+    from capture.camera import record
+
     with pytest.raises(RuntimeError):
-        with steady_gc():
-            raise RuntimeError("camera unplugged")
+        record(_UnpluggedCamera(), tmp_path / "s")
     assert gc.get_freeze_count() == 0
 
 
