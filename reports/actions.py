@@ -20,12 +20,13 @@ def report_trial(fit_or_trial: str, *, store: Path | None = None, out: Path | No
     from mocap_ingest.store import Store
 
     with Store.open(store, create=False) as st:
-        rec = next((r for r in st.fits() if r.fit_id == fit_or_trial), None)
-        if rec is None:
+        try:
+            rec = st.fit(fit_or_trial)
+        except NotFoundError:
             rec = st.latest_fits().get(fit_or_trial)
             if rec is None:
                 raise NotFoundError(f"no fit or fitted trial {fit_or_trial!r} in the store", path=st.root,
-                                    hint="'sportscap fit TRIAL --store ...' makes one")
+                                    hint="'sportscap fit TRIAL --store ...' makes one") from None
         fit = read_fit(st.fit_path(rec.fit_id))
         trial = st.load_trial(rec.trial_id, rec.revision)
     model = load_body_arrays(body_model)

@@ -330,8 +330,8 @@ def fit_store(
             for r in recs:
                 existing = store.find_fit(r.trial_id, chash)
                 if existing:
-                    rec = next(f for f in store.fits(r.session_id) if f.fit_id == existing)
-                    outcomes.append(FitOutcome(r.trial_id, existing, "unchanged", r.frames, 0.0, None, rec.summary))
+                    outcomes.append(FitOutcome(r.trial_id, existing, "unchanged", r.frames, 0.0, None,
+                                               store.fit(existing).summary))
                 else:
                     todo.append(r)
             if not todo:

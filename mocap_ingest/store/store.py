@@ -482,16 +482,27 @@ class Store:
                               (rec.trial_id, rec.revision, config_hash)).fetchone()
         return str(r["fit_id"]) if r else None
 
+    _FIT_SQL = "SELECT f.*, t.session_id FROM fits f JOIN trials t ON t.trial_id = f.trial_id "
+
+    def _fit_record(self, r: sqlite3.Row) -> FitRecord:
+        return FitRecord(fit_id=r["fit_id"], trial_id=r["trial_id"], revision=int(r["revision"]),
+                         session_id=r["session_id"], config_hash=r["config_hash"], config=json.loads(r["config"]),
+                         summary=json.loads(r["summary"]), body_model_digest=r["body_model_digest"],
+                         path=str(self.root / r["path"]), sha256=r["sha256"], created_at=r["created_at"])
+
     def fits(self, session_id: str | None = None) -> list[FitRecord]:
         """Every stored fit, by trial, then trial revision, then the order they were added."""
-        sql = ("SELECT f.*, t.session_id FROM fits f JOIN trials t ON t.trial_id = f.trial_id "
-               + ("WHERE t.session_id = ? " if session_id else "") + "ORDER BY f.trial_id, f.revision, f.rowid")
+        sql = (self._FIT_SQL + ("WHERE t.session_id = ? " if session_id else "")
+               + "ORDER BY f.trial_id, f.revision, f.rowid")
         rows = self._con.execute(sql, (session_id,) if session_id else ()).fetchall()
-        return [FitRecord(fit_id=r["fit_id"], trial_id=r["trial_id"], revision=int(r["revision"]),
-                          session_id=r["session_id"], config_hash=r["config_hash"], config=json.loads(r["config"]),
-                          summary=json.loads(r["summary"]), body_model_digest=r["body_model_digest"],
-                          path=str(self.root / r["path"]), sha256=r["sha256"], created_at=r["created_at"])
-                for r in rows]
+        return [self._fit_record(r) for r in rows]
+
+    def fit(self, fit_id: str) -> FitRecord:
+        """One stored fit by id."""
+        r = self._con.execute(self._FIT_SQL + "WHERE f.fit_id = ?", (fit_id,)).fetchone()
+        if r is None:
+            raise NotFoundError(f"no fit {fit_id!r} in the store", path=self.root)
+        return self._fit_record(r)
 
     def latest_fits(self, session_id: str | None = None) -> dict[str, FitRecord]:
         """The current fit of each fitted trial: of the newest trial revision, the last one added."""

@@ -133,6 +133,9 @@ def test_fits_are_copied_in_idempotently(tmp_path):
         assert st.fit_path(fid).read_bytes() == fit.read_bytes()
         (rec,) = st.fits("S")
         assert rec.summary == {"residual_mm": 4.2} and rec.session_id == "S" and rec.revision == 1
+        assert st.fit(fid) == rec
+        with pytest.raises(NotFoundError, match="no fit 'fit-nope'"):
+            st.fit("fit-nope")
         st.add_prior_provenance("diving@1.0.0", [fid], {"bins": 4})
         assert st.prior_provenance("diving@1.0.0") == [fid]
         with pytest.raises(NotFoundError):
