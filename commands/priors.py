@@ -33,7 +33,8 @@ def build(
     mirror: Annotated[bool, typer.Option("--mirror", help="Add left/right mirrored frames.")] = False,
     max_residual_mm: Annotated[float, typer.Option("--max-residual-mm", help="Quality gate: max fit residual.")] = 30.0,
     max_outlier_frac: Annotated[float, typer.Option("--max-outlier-frac", help="Quality gate: max outlier share.")] = 0.25,
-    held_out: Annotated[Optional[list[str]], typer.Option("--held-out", help="Athlete held out for evaluation (repeat).")] = None,
+    held_out: Annotated[Optional[list[str]], typer.Option("--held-out", help="Athlete (with --split-by trial: trial id) held out for evaluation (repeat).")] = None,
+    split_by: Annotated[str, typer.Option("--split-by", help="Hold out whole athletes, or trials (one-athlete data).")] = "athlete",
     default_label: Annotated[Optional[str], typer.Option("--default-label", help="Sub-motion of trials no other source labels.")] = None,
     taxonomy: Annotated[Optional[str], typer.Option("--taxonomy", help="Taxonomy .toml (default: the sport's built-in one).")] = None,
     parent: Annotated[str, typer.Option("--parent", help="Version this one derives from.")] = "",
@@ -44,7 +45,7 @@ def build(
 ) -> None:
     """Build sub-motion PCA spaces and publish them.
 
-    Per-sub-motion and general spaces from fits, evaluated on held-out athletes.
+    Per-sub-motion and general spaces from fits, evaluated on held-out athletes (or trials).
     """
     from priors.actions import build as do_build
     from priors.evaluate import format_evaluation
@@ -52,7 +53,8 @@ def build(
     res = do_build(sport=sport, name=name, version=version, fits=fits, store=store, representation=representation,
                    variance=variance, n_components=components, stride=stride, mirror=mirror,
                    max_residual_mm=max_residual_mm, max_outlier_frac=max_outlier_frac,
-                   held_out=tuple(held_out) if held_out else None, default_label=default_label, taxonomy=taxonomy,
+                   held_out=tuple(held_out) if held_out else None, split_by=split_by, default_label=default_label,
+                   taxonomy=taxonomy,
                    parent_version=parent, body_model=body_model, registry=registry, out=out)
     if as_json:
         return _echo_json(res.to_dict())

@@ -141,7 +141,7 @@ def run_demo(out_dir: str | Path, *, athletes: int = 3, dives: int = 4, seed: in
         # per sub-motion: K of its own space for the general space's held-out error at the general K
         "k_for_general_error": {m: (summary[m].get("k_bin_for_same_error"), summary[m].get("k_general"))
                                 for m in space.submotions if m in summary},
-        "held_out": list((space.evaluation or {}).get("held_out_athletes", [])),
+        "held_out": list((space.evaluation or {}).get("held_out", (space.evaluation or {}).get("held_out_athletes", []))),
         "residual_median_mm": float(sum(medians) / len(medians)) if medians else None,
         "residual_p95_mm": float(max(p95s)) if p95s else None,
         "components": ks, "prior_status": built.status, "prior_digest": space.digest,

@@ -53,7 +53,8 @@ def _body_model(spec: str | None, needed: bool):
 def build(*, sport: str, name: str, version: str, fits: Path | None = None, store: Path | None = None,
           representation: str = "smpl_body", variance: float | None = 0.95, n_components: int | None = None,
           stride: int = 1, mirror: bool = False, max_residual_mm: float = 30.0, max_outlier_frac: float = 0.25,
-          held_out: tuple[str, ...] | None = None, default_label: str | None = None, taxonomy: str | None = None,
+          held_out: tuple[str, ...] | None = None, split_by: str = "athlete", default_label: str | None = None,
+          taxonomy: str | None = None,
           parent_version: str = "", body_model: str | None = "default", registry: Path | None = None,
           out: Path | None = None) -> BuildOutcome:
     """Build from a fits folder (AMASS-style .npz) or the lab store, then publish (or write to `out`)."""
@@ -69,7 +70,8 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
     else:
         seqs = sequences_from_store(store, sport)
     config = BuildConfig(name=name, version=version, representation=representation, variance=variance,
-                         n_components=n_components, held_out=held_out or None, parent_version=parent_version,
+                         n_components=n_components, held_out=held_out or None, split_by=split_by,
+                         parent_version=parent_version,
                          binning=BinningConfig(GateConfig(max_residual_mm, max_outlier_frac), stride, mirror,
                                                default_label))
     result = build_prior(seqs, tax, config, arrays)

@@ -190,17 +190,18 @@ def bin_sequences(sequences: list[PoseSequence], taxonomy: Taxonomy,
     return out, report
 
 
-def split_by_athlete(athletes, held_out: tuple[str, ...] | None = None,
-                     fraction: float = 0.25) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """(train athletes, held-out athletes). Explicit `held_out` wins; otherwise a deterministic choice of
-    round(fraction * n) athletes (at least 1 when there are >= 2), ranked by sha256 of the name so the split
-    does not depend on input order. With one athlete nothing is held out."""
-    names = sorted(set(athletes))
+def split_held_out(groups, held_out: tuple[str, ...] | None = None, fraction: float = 0.25, *,
+                   what: str = "athlete") -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(train groups, held-out groups); a group is an athlete (or a trial, `what` names which in messages).
+    Explicit `held_out` wins; otherwise a deterministic choice of round(fraction * n) groups (at least 1 when
+    there are >= 2), ranked by sha256 of the name so the split does not depend on input order. With one group
+    nothing is held out."""
+    names = sorted(set(groups))
     if held_out is not None:
         missing = sorted(set(held_out) - set(names))
         if missing:
-            raise UserInputError(f"held-out athlete(s) {', '.join(missing)} not in the data "
-                                 f"(athletes: {', '.join(names)})")
+            raise UserInputError(f"held-out {what}(s) {', '.join(missing)} not in the data "
+                                 f"({what}s: {', '.join(names)})")
         held = tuple(sorted(set(held_out)))
     else:
         if not 0.0 <= fraction < 1.0:
@@ -223,5 +224,5 @@ __all__ = [
     "BinnedSequence",
     "BinningReport",
     "bin_sequences",
-    "split_by_athlete",
+    "split_held_out",
 ]

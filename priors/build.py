@@ -4,8 +4,8 @@ Passes over the data (each vectorized per trial, memory bounded by one trial's f
 1. rotation representations only: per space, the quaternion mean of every joint (the continuity reference,
    from every REFERENCE_STRIDE-th frame);
 2. per space and athlete, streaming moments of the (continuous) feature vectors;
-3. evaluation: the held-out athletes' frames (at most `eval_max_frames` per space, evenly strided).
-The published spaces are fit on all athletes; the evaluation spaces on the training athletes only.
+3. evaluation: the held-out athletes' (or trials', `split_by`) frames (at most `eval_max_frames` per space, evenly strided).
+The published spaces are fit on all athletes; the evaluation spaces on the training athletes (trials) only.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from body.arrays import SMPLArrays
 from core.errors import UserInputError
 from core.version import __version__
 from priors.artifact import PriorArtifact, Subspace, check_name, parse_semver
-from priors.bins import BinningConfig, BinningReport, bin_sequences, split_by_athlete
+from priors.bins import BinningConfig, BinningReport, bin_sequences, split_held_out
 from priors.errors import PriorError
 from priors.evaluate import evaluate_spaces
 from priors.pca import Moments, StreamingPCA
@@ -33,6 +33,9 @@ from priors.taxonomy import GENERAL, Taxonomy
 log = logging.getLogger(__name__)
 
 
+SPLIT_BY = ("athlete", "trial")
+
+
 @dataclass(frozen=True)
 class BuildConfig:
     """What to build. variance: share of the total variance K must explain (ignored when n_components is set)."""
@@ -43,8 +46,9 @@ class BuildConfig:
     variance: float | None = 0.95
     n_components: int | None = None
     binning: BinningConfig = BinningConfig()
-    held_out: tuple[str, ...] | None = None
+    held_out: tuple[str, ...] | None = None   # athlete names (or trial ids with split_by="trial")
     held_out_fraction: float = 0.25
+    split_by: str = "athlete"  # "athlete" or "trial" (one athlete: hold out repetitions instead)
     views: tuple[float, ...] = DEFAULT_VIEWS
     parent_version: str = ""
     eval_max_frames: int = 5000
@@ -56,6 +60,8 @@ class BuildConfig:
         if self.parent_version:
             parse_semver(self.parent_version)
         get_representation(self.representation)
+        if self.split_by not in SPLIT_BY:
+            raise UserInputError(f"--split-by must be one of {', '.join(SPLIT_BY)}, got {self.split_by!r}")
         if self.n_components is None and (self.variance is None or not 0.0 < self.variance <= 1.0):
             raise UserInputError(f"--variance must lie in (0, 1], got {self.variance}")
         return self
@@ -66,6 +72,16 @@ class BuildResult:
     artifact: PriorArtifact
     binning: BinningReport
     skipped: dict[str, str] = field(default_factory=dict)
+
+
+def _group_keys(binned, split_by: str) -> list[str]:
+    """Per binned sequence, the unit held out together: its athlete, or its trial (session/trial where
+    trial ids repeat across sessions). A trial's mirrored copy shares its key, so it never leaks across."""
+    if split_by == "athlete":
+        return [b.athlete for b in binned]
+    pairs = {(b.seq.session_id, b.seq.trial_id) for b in binned}
+    unique = len({t for _, t in pairs}) == len(pairs)
+    return [b.seq.trial_id if unique else f"{b.seq.session_id}/{b.seq.trial_id}" for b in binned]
 
 
 def _rows_per_frame(rep: Representation, views) -> int:
@@ -124,31 +140,32 @@ def _build(sequences, taxonomy, config, body_model, created_utc) -> BuildResult:
         raise PriorError(f"representation {rep.name} needs the body model", hint="pass --body-model")
 
     binned, breport = bin_sequences(sequences, taxonomy, config.binning)
-    train, held = split_by_athlete([b.athlete for b in binned], config.held_out, config.held_out_fraction)
+    groups = _group_keys(binned, config.split_by)
+    train, held = split_held_out(groups, config.held_out, config.held_out_fraction, what=config.split_by)
     refs = _references(binned, rep, taxonomy)
     rows = _rows_per_frame(rep, config.views)
 
-    # pass 2: moments per (space, athlete)
+    # pass 2: moments per (space, group)
     moments: dict[tuple[str, str], Moments] = defaultdict(lambda: Moments.zeros(rep.dim))
-    for b in binned:
+    for b, g in zip(binned, groups):
         poses = b.poses()
         labels = np.repeat(b.labels, rows)
         if rep.is_rotation:  # both representatives once per trial, then one choice per space
             cand = ContinuityCandidates(poses[:, rep.joint_slice])
-            moments[(GENERAL, b.athlete)].add(cand.choose(refs[GENERAL]).reshape(len(poses), -1))
+            moments[(GENERAL, g)].add(cand.choose(refs[GENERAL]).reshape(len(poses), -1))
             for idx in np.unique(b.labels):
                 m = taxonomy.submotions[idx]
                 sel = b.labels == idx
-                moments[(m, b.athlete)].add(cand.choose(refs[m], sel).reshape(int(sel.sum()), -1))
+                moments[(m, g)].add(cand.choose(refs[m], sel).reshape(int(sel.sum()), -1))
         else:
             X = poses_to_features(poses, rep, joint_model=jm, views=config.views)
-            moments[(GENERAL, b.athlete)].add(X)
+            moments[(GENERAL, g)].add(X)
             for idx in np.unique(b.labels):
-                moments[(taxonomy.submotions[idx], b.athlete)].add(X[labels == idx])
+                moments[(taxonomy.submotions[idx], g)].add(X[labels == idx])
 
-    def merged(space: str, athletes) -> Moments:
+    def merged(space: str, members) -> Moments:
         out = Moments.zeros(rep.dim)
-        for a in athletes:
+        for a in members:
             if (space, a) in moments:
                 out.merge(moments[(space, a)])
         return out
@@ -156,9 +173,9 @@ def _build(sequences, taxonomy, config, body_model, created_utc) -> BuildResult:
     spaces: dict[str, Subspace] = {}
     train_pca: dict[str, StreamingPCA] = {}
     skipped: dict[str, str] = {}
-    all_athletes = tuple(sorted(set(train) | set(held)))
+    all_groups = tuple(sorted(set(train) | set(held)))
     for key in list(taxonomy.submotions) + [GENERAL]:
-        mo = merged(key, all_athletes)
+        mo = merged(key, all_groups)
         if mo.n < max(config.min_frames, 2):
             skipped[key] = f"{mo.n} frames (< {max(config.min_frames, 2)})"
             continue
@@ -175,9 +192,14 @@ def _build(sequences, taxonomy, config, body_model, created_utc) -> BuildResult:
     if GENERAL not in spaces:
         raise PriorError(f"too few frames to build any space ({breport.frames_per_bin})")
 
-    evaluation = evaluate_spaces(binned, taxonomy, rep, train_pca, spaces, refs, held, jm, config) if held else {
-        "skipped": "fewer than two athletes: no held-out evaluation"}
-    evaluation.update({"train_athletes": list(train), "held_out_athletes": list(held)})
+    held_set = set(held)
+    held_binned = [b for b, g in zip(binned, groups) if g in held_set]
+    evaluation = evaluate_spaces(held_binned, taxonomy, rep, train_pca, spaces, refs, jm, config) if held else {
+        "skipped": f"fewer than two {config.split_by}s: no held-out evaluation"
+                   + (" (one athlete: --split-by trial holds out trials instead)" if config.split_by == "athlete" else "")}
+    evaluation.update({"split_by": config.split_by, "train": list(train), "held_out": list(held)})
+    if config.split_by == "athlete":  # the keys schema-2 artifacts have always carried
+        evaluation.update({"train_athletes": list(train), "held_out_athletes": list(held)})
 
     sources = tuple({"session_id": s.session_id, "trial_id": s.trial_id, "fit_id": s.fit_id,
                      "content_hash": s.content_hash, "athlete": s.athlete, "frames": s.num_frames,

@@ -1,4 +1,4 @@
-"""Held-out-athlete evaluation of embedding spaces: reconstruction error vs K, per-bin vs general at equal K.
+"""Held-out evaluation of embedding spaces (athletes, or trials for a one-athlete lab): reconstruction error vs K, per-bin vs general at equal K.
 
 Errors are means over frames and joints: degrees of geodesic angle for rotation representations (plus mm
 of root-relative joints through the body model when one is given), mm for joints3d, normalized units for
@@ -43,9 +43,8 @@ def _curve(pca: StreamingPCA, X: np.ndarray, ks, rep: Representation, jm: JointM
     return err, (err_mm or None)
 
 
-def _held_out_features(binned, taxonomy, rep, refs, held, jm, config):
+def _held_out_features(hb, taxonomy, rep, refs, jm, config):
     """Per bin: (features with the bin's reference, features with the general reference); and the general set."""
-    hb = [b for b in binned if b.athlete in held]
     counts = {m: 0 for m in taxonomy.submotions}
     for b in hb:
         for idx, n in zip(*np.unique(b.labels, return_counts=True)):
@@ -79,11 +78,12 @@ def _held_out_features(binned, taxonomy, rep, refs, held, jm, config):
     return {m: (cat(a), cat(g)) for m, (a, g) in per_bin.items()}, cat(general)
 
 
-def evaluate_spaces(binned, taxonomy, rep: Representation, train_pca: dict, spaces: dict, refs: dict,
-                    held, jm: JointModel | None, config) -> dict:
-    """The evaluation stored in the artifact under /evaluation (JSON); see the module docstring."""
+def evaluate_spaces(held_binned, taxonomy, rep: Representation, train_pca: dict, spaces: dict, refs: dict,
+                    jm: JointModel | None, config) -> dict:
+    """The evaluation stored in the artifact under /evaluation (JSON); see the module docstring.
+    held_binned: the binned sequences of the held-out athletes (or trials); train_pca: spaces fit without them."""
     ks = [k for k in sorted(set(K_GRID) | {sp.num_components for sp in spaces.values()}) if k <= rep.dim]
-    per_bin, general = _held_out_features(binned, taxonomy, rep, refs, held, jm, config)
+    per_bin, general = _held_out_features(held_binned, taxonomy, rep, refs, jm, config)
     units = {"rad": "deg", "m": "mm"}.get(rep.units, rep.units)
     out: dict = {"units": units, "k": ks, "bins": list(taxonomy.submotions), "spaces": {}, "per_bin_vs_general": {}, "summary": {},
                  "mm_available": bool(rep.is_rotation and jm is not None) or rep.name == "joints3d"}
@@ -120,13 +120,20 @@ def _table(evaluation: dict, key: str, gen_key: str, units: str, max_rows: int) 
     cmp = evaluation["per_bin_vs_general"]
     bins = [m for m in evaluation.get("bins", cmp) if m in cmp]  # taxonomy order (JSON keys come back sorted)
     gen = evaluation["spaces"].get(GENERAL, {}).get(gen_key)
-    lines = [f"held-out athletes: {', '.join(evaluation.get('held_out_athletes', []))}; mean per-joint error in "
+    lines = [f"{held_out_line(evaluation)}; mean per-joint error in "
              f"{units} (per-bin space / general space, equal K)",
              f"{'K':>4} " + " ".join(f"{m:>20}" for m in bins) + f" {'general (all bins)':>20}"]
     for i, k in enumerate(ks[:max_rows]):
         cells = [f"{cmp[m][key][i]:9.3f} /{cmp[m]['general' + key[3:]][i]:9.3f}" for m in bins]
         lines.append(f"{k:>4} " + " ".join(f"{c:>20}" for c in cells) + (f" {gen[i]:20.3f}" if gen else ""))
     return lines
+
+
+def held_out_line(evaluation: dict) -> str:
+    """'held-out athletes: A, B' (or 'held-out trials: ...'); artifacts before split_by carry athletes only."""
+    what = evaluation.get("split_by", "athlete")
+    names = evaluation.get("held_out", evaluation.get("held_out_athletes", []))
+    return f"held-out {what}s: {', '.join(names) or '-'}"
 
 
 def format_evaluation(evaluation: dict, max_rows: int = 12) -> str:
@@ -147,4 +154,4 @@ def format_evaluation(evaluation: dict, max_rows: int = 12) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["K_GRID", "evaluate_spaces", "format_evaluation"]
+__all__ = ["K_GRID", "evaluate_spaces", "format_evaluation", "held_out_line"]

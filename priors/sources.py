@@ -3,11 +3,13 @@
 A build never waits for the fitter: anything that yields `PoseSequence`s can feed it. Loaders here:
 - `load_annotation(path)`: a per-trial label file (CSV or JSON intervals, or a whole-trial JSON label);
 - `sequences_from_npz_folder(folder)`: AMASS-style `.npz` fits with optional side files;
-- `sequences_from_store(store_dir, sport)`: the fitter's fits in the lab store.
+- `sequences_from_store(store_dir, sport)`: the fitter's fits in the lab store;
+- `sequence_from_fit(fit, ...)`: one in-memory `Fit` (or a slice of it).
 """
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -322,29 +324,48 @@ def _sequence_from_fit(rec, trial, fit) -> PoseSequence:
     intervals, label = None, None
     if trial.annotation_path:
         intervals, label = load_annotation(trial.annotation_path)
-    poses = np.asarray(fit.poses, dtype=np.float64)[:, :NUM_SMPL_JOINTS]
-    res = np.asarray(fit.marker_residual_mm, dtype=np.float64)
-    outl = np.asarray(fit.outlier, dtype=bool)
+    return sequence_from_fit(fit, athlete=str(trial.athlete or fit.subject or trial.subject or trial.session_id),
+                             session_id=rec.session_id, trial_id=rec.trial_id, fit_id=rec.fit_id,
+                             content_hash=rec.sha256, body_model_digest=rec.body_model_digest,
+                             intervals=intervals, trial_label=label, fitter_config=dict(rec.config or {}))
+
+
+def sequence_from_fit(fit, *, athlete: str, trial_id: str, session_id: str = "", frames: slice | None = None,
+                      fit_id: str | None = None, content_hash: str | None = None,
+                      body_model_digest: str | None = None, **kw) -> PoseSequence:
+    """A fitter `Fit` (or its `frames` slice, e.g. one repetition of a long trial; event frames are then
+    relative to the slice) as a PoseSequence. Per-frame gate inputs: `frame_valid`, the mean residual over
+    visible non-outlier markers (mm) and the outlier share among visible markers. `kw`: labels (intervals,
+    trial_label) and `fitter_config`."""
+    sl = frames if frames is not None else slice(None)
+    poses = np.asarray(fit.poses, dtype=np.float64)[sl, :NUM_SMPL_JOINTS]
+    res = np.asarray(fit.marker_residual_mm, dtype=np.float64)[sl]
+    outl = np.asarray(fit.outlier, dtype=bool)[sl]
     visible = np.isfinite(res)
     good = visible & ~outl
     n_good = good.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         residual = np.where(n_good > 0, np.where(good, res, 0.0).sum(axis=1) / np.maximum(n_good, 1), np.nan)
         outlier_frac = np.where(visible.sum(axis=1) > 0, (outl & visible).sum(axis=1) / visible.sum(axis=1), np.nan)
+    start, stop, _ = sl.indices(len(fit.poses))
+    events = tuple(fit.events) if frames is None else tuple(
+        dataclasses.replace(e, frame=e.frame - start) for e in fit.events if start <= e.frame < stop)
+    if content_hash is None:
+        content_hash = hashlib.sha256(np.ascontiguousarray(poses).tobytes()).hexdigest()
     return PoseSequence(
-        poses=poses, valid=np.asarray(fit.frame_valid, dtype=bool), residual_mm=residual, outlier_frac=outlier_frac,
-        rate_hz=float(fit.rate_hz), athlete=str(trial.athlete or fit.subject or trial.subject or trial.session_id),
-        session_id=rec.session_id, trial_id=rec.trial_id, fit_id=rec.fit_id, content_hash=rec.sha256,
-        events=tuple(fit.events), betas=np.asarray(fit.betas, dtype=np.float64).reshape(-1),
-        body_model_digest=rec.body_model_digest, body_model_id=fit.body_model_id,
-        intervals=intervals, trial_label=label, fitter_config=dict(rec.config or {}),
-    )
+        poses=poses, valid=np.asarray(fit.frame_valid, dtype=bool)[sl], residual_mm=residual,
+        outlier_frac=outlier_frac, rate_hz=float(fit.rate_hz), athlete=athlete, session_id=session_id,
+        trial_id=trial_id, fit_id=fit_id or trial_id, content_hash=content_hash, events=events,
+        betas=np.asarray(fit.betas, dtype=np.float64).reshape(-1),
+        body_model_digest=fit.body_model_digest if body_model_digest is None else body_model_digest,
+        body_model_id=fit.body_model_id, **kw)
 
 
 __all__ = [
     "Interval",
     "PoseSequence",
     "make_sequence",
+    "sequence_from_fit",
     "load_annotation",
     "read_npz_fit",
     "sequences_from_npz_folder",

@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from body.arrays import SMPL_PARENTS
+from priors.evaluate import held_out_line
 from reports import figures
 from reports.html import HtmlReport
 
@@ -168,8 +169,7 @@ def write_prior_report(space, out_dir: str | Path, body_model=None,
             series[f"{m} (own space)"] = (ks, np.asarray(c[key]))
             series[f"{m} (general)"] = (ks, np.asarray(c["general" + key[3:]]))
         page.heading("Held-out reconstruction error vs K")
-        page.paragraph(f"held-out athletes: {', '.join(ev.get('held_out_athletes', [])) or '-'}; mean per-joint "
-                       f"error in {unit}")
+        page.paragraph(f"{held_out_line(ev)}; mean per-joint error in {unit}")
         p = figures.curves(series, out / "heldout_error.png", "number of components K", f"error ({unit})",
                            "held-out reconstruction error")
         images.append(p)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mocap_ingest.trial import Event
-from priors.bins import BinningConfig, GateConfig, bin_sequences, label_frames, quality_gate, split_by_athlete
+from priors.bins import BinningConfig, GateConfig, bin_sequences, label_frames, quality_gate, split_held_out
 from priors.errors import AnnotationError, TaxonomyError
 from priors.rotations import mirror_poses
 from priors.sources import Interval, load_annotation, make_sequence
@@ -123,10 +123,10 @@ def test_mirror_matches_reflected_joints(toy_body):
     np.testing.assert_allclose(jmir, j[:, mirror_permutation()] * [-1, 1, 1], atol=1e-12)
 
 
-def test_split_by_athlete_is_deterministic():
+def test_split_held_out_is_deterministic():
     names_ = [f"A{i}" for i in range(8)]
-    train, held = split_by_athlete(names_)
+    train, held = split_held_out(names_)
     assert len(held) == 2 and set(train) | set(held) == set(names_) and not set(train) & set(held)
-    assert split_by_athlete(list(reversed(names_))) == (train, held)
-    assert split_by_athlete(["solo"]) == (("solo",), ())
-    assert split_by_athlete(names_, held_out=("A3",))[1] == ("A3",)
+    assert split_held_out(list(reversed(names_))) == (train, held)
+    assert split_held_out(["solo"]) == (("solo",), ())
+    assert split_held_out(names_, held_out=("A3",))[1] == ("A3",)

@@ -1,11 +1,13 @@
 """Building priors from simulated fits: per-bin spaces beat the general one; representations; npz fits folder."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
+from core.errors import UserInputError
 from priors.bins import BinningConfig
 from priors.build import BuildConfig, build_prior
 from priors.errors import PriorError
@@ -113,3 +115,31 @@ def test_npz_reader_edge_cases(tmp_path):
     np.savez(tmp_path / "short.npz", poses=np.zeros((5, 10)))
     with pytest.raises(PriorError, match=r"expected \(T, 72\)"):
         read_npz_fit(tmp_path / "short.npz")
+
+
+def test_one_athlete_is_split_by_trial(diving, toy_body):
+    """One athlete: no athlete can be held out, so the build says how to hold out trials instead; with
+    --split-by trial the named trials (and their mirrored copies) are the evaluation set and nothing else."""
+    from priors.build import _group_keys
+    from priors.bins import bin_sequences
+
+    seqs = make_synthetic_sequences(n_athletes=1, trials_per_athlete=6, frames_per_segment=30, seed=3)
+    res = build_prior(seqs, diving, BuildConfig("solo", "1.0.0"), toy_body)
+    assert "--split-by trial" in res.artifact.evaluation["skipped"]
+    held = ("A00_t2", "A00_t5")
+    cfg = BuildConfig("solo", "1.0.0", split_by="trial", held_out=held, binning=BinningConfig(mirror=True))
+    ev = build_prior(seqs, diving, cfg, toy_body).artifact.evaluation
+    assert ev["split_by"] == "trial" and tuple(ev["held_out"]) == held and "held_out_athletes" not in ev
+    assert sorted(ev["train"]) == [f"A00_t{i}" for i in (0, 1, 3, 4)]
+    assert ev["spaces"][GENERAL]["n_frames"] == 2 * 2 * 4 * 30  # 2 trials x mirrored x 4 bins x 30 frames
+    assert ev["summary"]["twist"]["k_bin_for_same_error"] < ev["summary"]["twist"]["k_general"]
+    assert format_evaluation(ev).startswith("held-out trials: A00_t2, A00_t5")
+    binned, _ = bin_sequences(seqs, diving, BinningConfig(mirror=True))
+    keys = _group_keys(binned, "trial")
+    assert [k for b, k in zip(binned, keys) if b.mirrored] == [k for b, k in zip(binned, keys) if not b.mirrored]
+    twin = [dataclasses.replace(s, session_id="other") for s in seqs[:1]]  # the same trial id in two sessions
+    assert _group_keys(bin_sequences(seqs[:1] + twin, diving, BinningConfig())[0], "trial") == ["SA00/A00_t0", "other/A00_t0"]
+    with pytest.raises(UserInputError, match="held-out trial"):
+        build_prior(seqs, diving, BuildConfig("solo", "1.0.0", split_by="trial", held_out=("nope",)), toy_body)
+    with pytest.raises(UserInputError, match="--split-by"):
+        build_prior(seqs, diving, BuildConfig("solo", "1.0.0", split_by="session"), toy_body)

@@ -67,3 +67,22 @@ def test_sequences_and_build_from_the_store(store, tmp_path):
     assert out.artifact.fitter_config == {"iterations": 3}
     with Store.open(store) as st:
         assert sorted(st.prior_provenance("diving@1.0.0")) == sorted(x.fit_id for x in seqs)
+
+
+def test_sequence_from_a_slice_of_a_fit():
+    """One repetition cut out of a long trial: arrays sliced, events re-based to the slice, gate inputs kept."""
+    import dataclasses
+
+    from mocap_ingest.trial import Event
+    from priors.sources import sequence_from_fit
+
+    poses = np.random.default_rng(1).normal(0, 0.2, (40, 24, 3))
+    fit = dataclasses.replace(_fit("long", poses, "solo", "e" * 64),
+                              events=(Event("swing", "General", 3, 0.025), Event("toss", "General", 25, 0.21)))
+    s = sequence_from_fit(fit, athlete="solo", trial_id="long#2", frames=slice(20, 30))
+    assert s.num_frames == 10 and np.array_equal(s.poses, poses[20:30])
+    assert [(e.label, e.frame) for e in s.events] == [("toss", 5)]
+    assert s.body_model_digest == "e" * 64 and s.fit_id == "long#2" and len(s.content_hash) == 64
+    assert np.allclose(s.residual_mm, 4.0) and not np.isnan(s.outlier_frac).any()
+    whole = sequence_from_fit(fit, athlete="solo", trial_id="long")
+    assert whole.residual_mm[0] == 80.0 and len(whole.events) == 2
