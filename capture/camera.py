@@ -147,11 +147,13 @@ def _video_temp(path: Path) -> Path:
 
 def record(source: FrameSource, session: str | Path, *, frames: int | None = None, duration_s: float | None = None,
            codec: str = "MJPG", box: _PulseSource | None = None, pace: bool = False,
-           clock: Callable[[], float] = time.monotonic, overwrite: bool = False) -> RecordResult:
-    """Record frames from `source` into the session folder until `frames`/`duration_s`/end of input.
+           clock: Callable[[], float] = time.monotonic, overwrite: bool = False,
+           stop_when: Callable[[], bool] | None = None) -> RecordResult:
+    """Record frames from `source` into the session folder until `frames`/`duration_s`/`stop_when()`/end of input.
 
     box:  anything with `.latest_pulse` (a `SyncBox`): its last pulse is stamped on each frame.
     pace: sleep to the source's fps (for file sources standing in for a live camera).
+    stop_when: checked before each grab (e.g. "Nexus announced the capture stop").
     """
     import cv2
 
@@ -180,6 +182,8 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
             fh.flush()
             while frames is None or n < frames:
                 if duration_s is not None and clock() - t_start >= duration_s:
+                    break
+                if stop_when is not None and stop_when():
                     break
                 if pace:
                     wait = t_start + n / source.fps - clock()

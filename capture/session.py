@@ -12,7 +12,7 @@ from capture.calibration import BoardSpec, CameraModel, calibrate_intrinsics, it
 from capture.camera import OpenCVSource, record
 from capture.errors import CalibrationError, SyncBoxError
 from capture.syncbox import SyncBox
-from core.errors import MissingFileError
+from core.errors import MissingFileError, UserInputError
 
 log = logging.getLogger(__name__)
 
@@ -50,13 +50,29 @@ def probe_box(port: str, *, seconds: float = 3.0, log_path: str | Path | None = 
 
 def record_session(camera: str, session: str | Path, *, box_port: str | None = None, frames: int | None = None,
                    duration_s: float | None = None, codec: str = "MJPG", rate_hz: float | None = None,
-                   pace: bool | None = None) -> dict:
-    """Record `camera` (index or file) into `session`; with `box_port`, ARM/START the box around it."""
+                   pace: bool | None = None, vicon: str | None = None, vicon_name: str | None = None,
+                   vicon_path: str = "", follow_vicon: int | None = None, follow_timeout_s: float = 60.0) -> dict:
+    """Record `camera` (index or file) into `session`; with `box_port`, ARM/START the box around it.
+
+    vicon: 'HOST:PORT' of Nexus's remote trigger: CaptureStart (trial `vicon_name`, default the session
+    folder's name, into Nexus folder `vicon_path`) right before the first frame, CaptureStop after the last
+    (RESULT=CANCEL if the recording fails). follow_vicon: a UDP port instead: wait up to `follow_timeout_s`
+    for Nexus to announce a capture start, record until it announces the stop (or frames/seconds/end of
+    input). Either way every packet is logged to `session/vicon.jsonl`.
+    """
+    from capture.vicon_udp import ViconListener, ViconTrigger
+
+    if vicon is not None and follow_vicon is not None:
+        raise UserInputError("give --vicon (trigger Nexus) or --follow-vicon (follow Nexus), not both")
     session = Path(session)
     source = OpenCVSource(camera)
     pace = source.is_file if pace is None else pace
-    box = None
+    box = trigger = listener = None
     try:
+        if vicon is not None:
+            trigger = ViconTrigger(vicon, log_path=session / "vicon.jsonl")
+        if follow_vicon is not None:
+            listener = ViconListener(follow_vicon, log_path=session / "vicon.jsonl")
         if box_port is not None:
             box = SyncBox(box_port, log_path=session / "sync.jsonl")
             box.open()
@@ -65,9 +81,25 @@ def record_session(camera: str, session: str | Path, *, box_port: str | None = N
                 box.ping()
             box.start()
             box.wait_until(lambda b: b.latest_pulse is not None, 2.0)
-        res = record(source, session, frames=frames, duration_s=duration_s, codec=codec, box=box, pace=pace)
+        vicon_summary = None
+        if trigger is not None:
+            name = vicon_name or session.name
+            res = _record_triggered(trigger, name, vicon_path, lambda: record(
+                source, session, frames=frames, duration_s=duration_s, codec=codec, box=box, pace=pace))
+            (t0, start), (t1, stop) = trigger.sent[-2:]
+            vicon_summary = {"mode": "trigger", "to": vicon, "name": name, "start_packet_id": start.packet_id,
+                             "stop_packet_id": stop.packet_id, "start_host_s": t0, "stop_host_s": t1,
+                             "log": str(trigger.log.path)}
+        elif listener is not None:
+            res, vicon_summary = _record_following(listener, follow_timeout_s, lambda stop_when: record(
+                source, session, frames=frames, duration_s=duration_s, codec=codec, box=box, pace=pace,
+                stop_when=stop_when))
+        else:
+            res = record(source, session, frames=frames, duration_s=duration_s, codec=codec, box=box, pace=pace)
         summary = {"session": str(session), "video": str(res.video), "stamps": str(res.stamps), "frames": res.n_frames,
                    "fps": res.fps, "size": list(res.size), "codec": res.codec, "dropped": res.dropped.to_dict()}
+        if vicon_summary is not None:
+            summary["vicon"] = vicon_summary
         if box is not None:
             for _ in range(5):
                 box.ping()
@@ -79,11 +111,62 @@ def record_session(camera: str, session: str | Path, *, box_port: str | None = N
         return summary
     finally:
         source.release()
+        for end in (trigger, listener):
+            if end is not None:
+                end.close()
         if box is not None:
             try:
                 box.close()
             except SyncBoxError as exc:
                 log.warning("closing the box: %s", exc)
+
+
+def _record_triggered(trigger, name: str, path: str, run):
+    """CaptureStart, run(), CaptureStop; a failing run() cancels the Nexus trial (best effort) and re-raises."""
+    from capture.vicon_udp import ViconTriggerError
+
+    trigger.start(name, database_path=path)
+    try:
+        res = run()
+    except BaseException:
+        try:
+            trigger.stop(name, database_path=path, cancel=True)
+        except ViconTriggerError as exc:
+            log.warning("cancelling the Vicon capture: %s", exc)
+        raise
+    trigger.stop(name, database_path=path)
+    return res
+
+
+def _record_following(listener, timeout_s: float, run):
+    """Wait for Nexus's start, run(stop_when) until its stop packet; returns (result, vicon summary)."""
+    import threading
+
+    t0, start = listener.wait_for("start", timeout_s)
+    if start.delay_ms > 0:  # Nexus acts after its Delay; so do the cameras
+        time.sleep(start.delay_ms / 1000.0)
+    stopped, done, got = threading.Event(), threading.Event(), {}
+
+    def watch():
+        while not done.is_set():
+            r = listener.receive(0.1)
+            if r is not None and r[1].kind == "stop":
+                got["stop"] = r
+                stopped.set()
+                return
+
+    th = threading.Thread(target=watch, name="vicon-follow", daemon=True)
+    th.start()
+    try:
+        res = run(stopped.is_set)
+    finally:
+        done.set()
+        th.join(1.0)
+    t1, stop = got.get("stop", (None, None))
+    return res, {"mode": "follow", "port": listener.port, "name": start.name, "start_packet_id": start.packet_id,
+                 "start_host_s": t0, "stop_packet_id": stop.packet_id if stop else None, "stop_host_s": t1,
+                 "stopped_by": "vicon" if stop else "frames, seconds or end of input",
+                 "stop_result": stop.result if stop else None, "log": str(listener.log.path)}
 
 
 def read_point_pairs(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -36,9 +36,11 @@ LOG_VERSION = 1
 
 
 class EventLog:
-    """Append-only JSON-lines writer, thread-safe; every record is flushed when written."""
+    """Append-only JSON-lines writer, thread-safe; every record is flushed when written. A new file starts
+    with a header record naming its `log_format` and version."""
 
-    def __init__(self, path: str | Path, *, fsync_every_s: float = 0.5):
+    def __init__(self, path: str | Path, *, fsync_every_s: float = 0.5, log_format: str = LOG_FORMAT,
+                 log_version: int = LOG_VERSION):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fresh = not self.path.exists() or self.path.stat().st_size == 0
@@ -47,7 +49,7 @@ class EventLog:
         self._fsync_every_s = fsync_every_s
         self._last_sync = 0.0
         if fresh:
-            self.write({"dir": "host", "event": "header", "format": LOG_FORMAT, "version": LOG_VERSION})
+            self.write({"dir": "host", "event": "header", "format": log_format, "version": log_version})
 
     def write(self, record: dict, *, t: float | None = None) -> None:
         rec = {"t": time.monotonic() if t is None else t, "wall": time.time(), **record}

@@ -93,16 +93,23 @@ def record(
     codec: Annotated[str, typer.Option("--codec", help="MJPG (AVI) or mp4v (MP4).")] = "MJPG",
     rate: Annotated[Optional[float], typer.Option("--rate", help="Pulse rate to ARM the box with, Hz.")] = None,
     pace: Annotated[Optional[bool], typer.Option("--pace/--no-pace", help="Read a file at its fps (default for files).")] = None,
+    vicon: Annotated[Optional[str], typer.Option("--vicon", help="Start/stop Nexus over UDP at HOST:PORT (e.g. 255.255.255.255:30).")] = None,
+    vicon_name: Annotated[Optional[str], typer.Option("--vicon-name", help="Nexus trial name (default: the session folder's name).")] = None,
+    vicon_path: Annotated[str, typer.Option("--vicon-path", help="Nexus database folder for the trial.")] = "",
+    follow_vicon: Annotated[Optional[int], typer.Option("--follow-vicon", help="UDP port: record from Nexus's capture start to its stop.")] = None,
+    follow_timeout: Annotated[float, typer.Option("--follow-timeout", help="Seconds to wait for Nexus's start.")] = 60.0,
     as_json: JsonOption = False,
 ) -> None:
     """Record a reference camera into a session.
 
-    Writes the video and per-frame stamps; with --box, ARMs/STARTs the sync box and stamps its pulses.
+    Writes the video and per-frame stamps; with --box, ARMs/STARTs the sync box and stamps its pulses;
+    with --vicon, starts and stops the Nexus capture; with --follow-vicon, follows one started in Nexus.
     """
     from capture.session import record_session
 
     res = record_session(camera, session, box_port=box, frames=frames, duration_s=seconds, codec=codec,
-                         rate_hz=rate, pace=pace)
+                         rate_hz=rate, pace=pace, vicon=vicon, vicon_name=vicon_name, vicon_path=vicon_path,
+                         follow_vicon=follow_vicon, follow_timeout_s=follow_timeout)
     if as_json:
         typer.echo(json.dumps(res, indent=2))
         return
@@ -111,6 +118,14 @@ def record(
     if res.get("box"):
         b = res["box"]
         typer.echo(f"box: {b['pulses']} pulses, drift {b['drift_ppm']:.1f} ppm, faults {b['faults'] or 'none'}")
+    if res.get("vicon"):
+        v = res["vicon"]
+        if v["mode"] == "trigger":
+            typer.echo(f"vicon: sent start/stop of trial {v['name']!r} to {v['to']} (packets {v['start_packet_id']}, "
+                       f"{v['stop_packet_id']}); log {v['log']}")
+        else:
+            typer.echo(f"vicon: followed trial {v['name']!r} from port {v['port']}; stopped by {v['stopped_by']}; "
+                       f"log {v['log']}")
 
 
 @app.command("calibrate")
@@ -232,6 +247,65 @@ def export_pairs(
                          overwrite=overwrite)
     typer.echo(f"wrote {res.n_pairs} pairs to {res.path} ({res.n_outside_capture} frames outside the capture, "
                f"{res.n_without_fit} without a fit; {100 * res.visible_fraction:.0f}% of keypoints visible)")
+
+
+@app.command("vicon")
+def vicon(
+    action: Annotated[str, typer.Argument(help="start or stop.")],
+    name: Annotated[str, typer.Option("--name", help="Nexus trial name.")],
+    to: Annotated[str, typer.Option("--to", help="HOST:PORT Nexus listens on.")] = "255.255.255.255:30",
+    path: Annotated[str, typer.Option("--path", help="Nexus database folder for the trial.")] = "",
+    delay_ms: Annotated[int, typer.Option("--delay-ms", help="Nexus acts after this delay.")] = 0,
+    cancel: Annotated[bool, typer.Option("--cancel", help="stop: discard the trial (RESULT=CANCEL).")] = False,
+    log: Annotated[Optional[Path], typer.Option("--log", help="JSON-lines log to append the packet to.")] = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Start or stop a Vicon Nexus capture over UDP (its remote trigger)."""
+    from capture.vicon_udp import ViconTrigger
+    from core.errors import UserInputError
+
+    if action not in ("start", "stop"):
+        raise UserInputError(f"action must be 'start' or 'stop', got {action!r}")
+    with ViconTrigger(to, log_path=log) as trig:
+        pkt = trig.start(name, database_path=path, delay_ms=delay_ms) if action == "start" else \
+            trig.stop(name, database_path=path, delay_ms=delay_ms, cancel=cancel)
+    if as_json:
+        typer.echo(json.dumps({"to": to, **pkt.to_dict()}, indent=2))
+        return
+    typer.echo(f"sent {action} of trial {name!r} to {to} (packet id {pkt.packet_id})")
+
+
+@app.command("vicon-listen")
+def vicon_listen(
+    port: Annotated[int, typer.Option("--port", help="UDP port Nexus sends its announcements to.")] = 30,
+    seconds: Annotated[float, typer.Option("--seconds", help="Listen this long.")] = 30.0,
+    count: Annotated[Optional[int], typer.Option("--count", help="Stop after N packets.")] = None,
+    log: Annotated[Optional[Path], typer.Option("--log", help="JSON-lines log to append the packets to.")] = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Print the capture start/stop packets Nexus (or anything else) sends; checks the network path."""
+    import time
+
+    from capture.vicon_udp import ViconListener
+
+    got = []
+    with ViconListener(port, log_path=log) as lis:
+        end = time.monotonic() + seconds
+        while (count is None or len(got) < count) and (left := end - time.monotonic()) > 0:
+            r = lis.receive(left)
+            if r is None:
+                break
+            got.append(r[1].to_dict())
+            if not as_json:
+                p = r[1]
+                typer.echo(f"{p.kind:<5} trial {p.name!r} packet {p.packet_id} delay {p.delay_ms} ms"
+                           + (f" result {p.result}" if p.kind == "stop" else "")
+                           + (f" from {p.host_name}" if p.host_name else ""))
+        rejected = lis.rejected
+    if as_json:
+        typer.echo(json.dumps({"port": port, "packets": got, "rejected": rejected}, indent=2))
+    elif not got:
+        typer.echo(f"no trigger packet on UDP port {port} in {seconds:g} s ({rejected} malformed)")
 
 
 def register(root: typer.Typer, name: str) -> None:
