@@ -200,8 +200,8 @@ def split_held_out(groups, held_out: tuple[str, ...] | None = None, fraction: fl
     if held_out is not None:
         missing = sorted(set(held_out) - set(names))
         if missing:
-            raise UserInputError(f"held-out {what}(s) {', '.join(missing)} not in the data "
-                                 f"({what}s: {', '.join(names)})")
+            listed = ", ".join(names[:12]) + (f" and {len(names) - 12} more" if len(names) > 12 else "")
+            raise UserInputError(f"held-out {what}(s) {', '.join(missing)} not in the data ({what}s: {listed})")
         held = tuple(sorted(set(held_out)))
     else:
         if not 0.0 <= fraction < 1.0:

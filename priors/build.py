@@ -3,8 +3,8 @@
 Passes over the data (each vectorized per trial, memory bounded by one trial's frames):
 1. rotation representations only: per space, the quaternion mean of every joint (the continuity reference,
    from every REFERENCE_STRIDE-th frame);
-2. per space and athlete, streaming moments of the (continuous) feature vectors;
-3. evaluation: the held-out athletes' (or trials', `split_by`) frames (at most `eval_max_frames` per space, evenly strided).
+2. per space and athlete (or trial, `split_by`), streaming moments of the (continuous) feature vectors;
+3. evaluation: the held-out athletes' (trials') frames (at most `eval_max_frames` per space, evenly strided).
 The published spaces are fit on all athletes; the evaluation spaces on the training athletes (trials) only.
 """
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Held-out evaluation of embedding spaces (athletes, or trials for a one-athlete lab): reconstruction error vs K, per-bin vs general at equal K.
+"""Held-out evaluation of embedding spaces (athletes, or trials for a one-athlete lab): reconstruction error
+vs K, per-bin vs general at equal K.
 
 Errors are means over frames and joints: degrees of geodesic angle for rotation representations (plus mm
 of root-relative joints through the body model when one is given), mm for joints3d, normalized units for
