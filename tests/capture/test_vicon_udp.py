@@ -99,7 +99,7 @@ def test_record_triggers_nexus(tmp_path, capsys):
         assert cli.main(["capture", "record", "--camera", str(video), "--session", str(tmp_path / "Dive07"),
                          "--vicon", f"127.0.0.1:{lis.port}", "--vicon-path", "D:/S1", "--json"]) == 0
         res = json.loads(capsys.readouterr().out)
-        (t0, start), (t1, stop) = lis.receive(1.0), lis.receive(1.0)
+        (_, start), (_, stop) = lis.receive(1.0), lis.receive(1.0)
     v = res["vicon"]
     assert res["frames"] == 10 and (start.kind, stop.kind) == ("start", "stop") and start.name == "Dive07"
     assert (v["start_packet_id"], v["stop_packet_id"]) == (start.packet_id, stop.packet_id)
