@@ -182,6 +182,8 @@ class ViconTrigger(_UdpEnd):
         self.sent: list[tuple[float, TriggerPacket]] = []   # (host monotonic s of the first copy, packet)
 
     def _send(self, packet: TriggerPacket) -> TriggerPacket:
+        if not packet.name.strip():
+            raise UserInputError("the Nexus trial name must not be empty")
         data = encode_packet(packet)
         t0 = None
         for i in range(self._repeats):
@@ -219,6 +221,8 @@ class ViconListener(_UdpEnd):
     malformed datagrams logged and skipped. `port=0` binds a free port (see `.port`)."""
 
     def __init__(self, port: int = 30, *, host: str = "", log_path: str | Path | None = None):
+        if not 0 <= int(port) < 65536:
+            raise UserInputError(f"UDP port {port} is outside 1..65535")
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:

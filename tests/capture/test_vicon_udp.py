@@ -58,6 +58,10 @@ def test_addresses():
             parse_address(bad)
     with pytest.raises(ViconTriggerError, match="cannot be resolved"):
         ViconTrigger("no-such-host.invalid:30")
+    with pytest.raises(UserInputError, match="outside"):
+        ViconListener(99999)
+    with ViconTrigger("127.0.0.1:9") as trig, pytest.raises(UserInputError, match="must not be empty"):
+        trig.start(" ")
 
 
 def test_trigger_to_listener_over_loopback(tmp_path):
