@@ -30,6 +30,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from capture.errors import AlignmentError, CameraError
+from capture.interrupt import interrupt_flag
 from capture.realtime import hold_gc, release_gc
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError, UserInputError
@@ -132,6 +133,7 @@ class RecordResult:
     codec: str
     dropped: DroppedFrames
     box_faults: tuple[dict, ...]
+    interrupted: bool = False   # ended by Ctrl-C (the take is complete up to there)
 
 
 class _PulseSource(Protocol):
@@ -154,6 +156,7 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
     box:  anything with `.latest_pulse` (a `SyncBox`): its last pulse is stamped on each frame.
     pace: sleep to the source's fps (for file sources standing in for a live camera).
     stop_when: checked before each grab (e.g. "Nexus announced the capture stop").
+    The first Ctrl-C (in the main thread) also ends the take normally (`interrupted`); a second one aborts.
     """
     import cv2
 
@@ -174,9 +177,10 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
     n = 0
     times: list[float] = []
     hold_gc()   # a full collection mid-capture would stall grabs and stamps by tens of ms (it collects now)
+    interrupted = False
     try:
         t_start = clock()   # after the collection: it must not eat into the pacing or the duration
-        with open(partial, "w", encoding="utf-8", newline="") as fh:
+        with open(partial, "w", encoding="utf-8", newline="") as fh, interrupt_flag() as ctrl_c:
             out = csv.writer(fh)
             out.writerow(STAMP_COLUMNS)
             fh.flush()
@@ -184,6 +188,9 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
                 if duration_s is not None and clock() - t_start >= duration_s:
                     break
                 if stop_when is not None and stop_when():
+                    break
+                if ctrl_c.is_set():  # the first Ctrl-C ends the take; what was recorded is kept
+                    interrupted = True
                     break
                 if pace:
                     wait = t_start + n / source.fps - clock()
@@ -235,9 +242,9 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
     atomic_write_text(summary, json.dumps({
         "format": "sportscap.record", "version": 1, "source": getattr(source, "spec", type(source).__name__),
         "video": video.name, "stamps": stamps.name, "frames": n, "fps": float(source.fps), "size": list(size),
-        "codec": codec, "dropped": dropped.to_dict(), "box_faults": list(faults),
+        "codec": codec, "dropped": dropped.to_dict(), "box_faults": list(faults), "interrupted": interrupted,
     }, indent=2))
-    return RecordResult(video, stamps, summary, n, float(source.fps), size, codec, dropped, faults)
+    return RecordResult(video, stamps, summary, n, float(source.fps), size, codec, dropped, faults, interrupted)
 
 
 @dataclass(frozen=True)

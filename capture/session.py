@@ -97,7 +97,8 @@ def record_session(camera: str, session: str | Path, *, box_port: str | None = N
         else:
             res = record(source, session, frames=frames, duration_s=duration_s, codec=codec, box=box, pace=pace)
         summary = {"session": str(session), "video": str(res.video), "stamps": str(res.stamps), "frames": res.n_frames,
-                   "fps": res.fps, "size": list(res.size), "codec": res.codec, "dropped": res.dropped.to_dict()}
+                   "fps": res.fps, "size": list(res.size), "codec": res.codec, "dropped": res.dropped.to_dict(),
+                   "interrupted": res.interrupted}
         if vicon_summary is not None:
             summary["vicon"] = vicon_summary
         if box is not None:

@@ -104,6 +104,7 @@ def record(
 
     Writes the video and per-frame stamps; with --box, ARMs/STARTs the sync box and stamps its pulses;
     with --vicon, starts and stops the Nexus capture; with --follow-vicon, follows one started in Nexus.
+    Without --frames/--seconds a live camera records until Ctrl-C (the take is kept; twice aborts).
     """
     from capture.session import record_session
 
@@ -113,7 +114,8 @@ def record(
     if as_json:
         typer.echo(json.dumps(res, indent=2))
         return
-    typer.echo(f"recorded {res['frames']} frames to {res['video']} ({res['fps']:g} fps)")
+    typer.echo(f"recorded {res['frames']} frames to {res['video']} ({res['fps']:g} fps)"
+               + (", stopped with Ctrl-C" if res.get("interrupted") else ""))
     typer.echo(f"dropped frames: {res['dropped']['n_dropped']} in {len(res['dropped']['gaps'])} gap(s)")
     if res.get("box"):
         b = res["box"]

@@ -1,6 +1,11 @@
 """Recording: video + per-frame stamps written safely; dropped frames detected from the stamps."""
 from __future__ import annotations
 
+import os
+import signal
+import threading
+import time
+
 import numpy as np
 import pytest
 
@@ -88,3 +93,36 @@ def test_record_from_file_and_errors(tmp_path):
         OpenCVSource(str(bad))
     with pytest.raises(UserInputError, match="codec"):
         record(FakeCamera(clock, 3, set()), tmp_path / "c", codec="H264")
+
+
+def _sigint_after(seconds: float) -> threading.Timer:
+    t = threading.Timer(seconds, lambda: os.kill(os.getpid(), signal.SIGINT))
+    t.start()
+    return t
+
+
+def test_ctrl_c_ends_the_take_and_keeps_it(tmp_path):
+    """A live camera with no --frames/--seconds is stopped with Ctrl-C: the take is closed, not thrown away."""
+    from capture.testing import PacedBlankCamera
+
+    timer = _sigint_after(0.4)
+    res = record(PacedBlankCamera(1000, fps=100.0), tmp_path / "s")
+    timer.join()
+    assert res.interrupted and 5 < res.n_frames < 1000
+    assert res.video.is_file() and len(load_stamps(res.stamps).frame) == res.n_frames
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the usual Ctrl-C is back
+
+
+def test_second_ctrl_c_aborts():
+    from capture.interrupt import interrupt_flag
+
+    with pytest.raises(KeyboardInterrupt):
+        with interrupt_flag() as flag:
+            os.kill(os.getpid(), signal.SIGINT)
+            deadline = time.monotonic() + 2.0
+            while not flag.is_set() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert flag.is_set()
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(2.0)  # the handler raises here
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
