@@ -93,8 +93,9 @@ def show(spec: SpecArg, registry: RegistryOption = None, as_json: JsonOption = F
     for key in ("name", "version", "digest", "schema_version", "representation", "units", "origin",
                 "body_model_id", "body_model_digest", "taxonomy", "code_version", "created_utc", "parent_version"):
         typer.echo(f"{key:<18} {d[key]}")
+    width = max([18] + [len(m) + 7 for m in d["spaces"]])  # a long sub-motion name keeps the columns
     for m, s in d["spaces"].items():
-        typer.echo(f"{'space ' + m:<18} K={s['k']} frames={s['n_frames']} eigenvalues={s['eigenvalue_kind']}")
+        typer.echo(f"{'space ' + m:<{width}} K={s['k']:<3} frames={s['n_frames']:<8} eigenvalues={s['eigenvalue_kind']}")
     typer.echo(format_evaluation(d["evaluation"]))
 
 
