@@ -131,7 +131,8 @@ def calibrate_subject(
     pts, _, _ = geometry(betas, anchors, tang, normals)
     rig = build_rig(shape, betas, anchors, pts)
     tracks, subs = [], []
-    quick = dataclasses.replace(cfg, key_stride=8, refine_iters=0)
+    # the quick track only picks and seeds calibration frames on the template body: no restarts there
+    quick = dataclasses.replace(cfg, key_stride=8, refine_iters=0, restart_out_of_range=False)
     for inp in inputs:
         step = max(1, int(np.ceil(len(inp.times) / 300)))
         idx = np.arange(0, len(inp.times), step)

@@ -35,6 +35,7 @@ class FitConfig:
     key_stride: int = 8                 # frames between the sequentially tracked key frames
     segment_keys: int = 32              # keys per independently started segment (segments run side by side)
     lost_mm: float = 20.0               # a key whose robust RMS residual exceeds this is re-initialized cold
+    restart_out_of_range: bool = True   # a key with a joint far past its limits is re-solved from the last pose
     chain_iters: int = 5                # iterations per key frame (warm start, constant velocity)
     level_iters: int = 2                # iterations per in-between frame (warm start, interpolation)
     cold_iters: int = 25                # iterations for the first frame of a trial (rigid init)

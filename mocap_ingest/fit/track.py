@@ -7,7 +7,9 @@ Order of work inside a chunk of frames (all frames with enough markers; the othe
    alignment, four heading hypotheses, `cold_iters`), except the first segment of a later chunk, which
    continues from the previous chunk's last two frames (`Carry`: this is what makes a resumed fit equal to
    an uninterrupted one); a key whose robust residual says the track was lost is re-initialized cold and
-   the better solution kept;
+   the better solution kept; a key with a joint far outside its limits (`restart_out_of_range`) is re-solved
+   from the previous key's pose without the temporal term and the restart kept where it is in range and
+   costs less;
 2. the frames between solved ones are filled in by bisection: every midpoint of every gap is solved in one
    batch, started from and pulled toward the geodesic interpolation of its two solved neighbours; on the
    last levels (gaps <= `interp_max_gap`) a midpoint whose interpolated pose already fits its markers as
@@ -128,6 +130,27 @@ def _robust_cost(rig, R, trans, obs, vis) -> np.ndarray:
     res = np.nan_to_num(marker_residuals(rig, R, trans, obs, vis), nan=0.0)
     n = np.maximum(vis.sum(axis=1), 1)
     return (np.minimum(res, 0.05) ** 2 * vis).sum(axis=1) / n
+
+
+OUT_OF_RANGE_RAD = 0.3  # past a joint's soft limit by this much: a wrong basin, not a body
+
+
+def _limit_excess(R: np.ndarray, prior: PosePrior) -> np.ndarray:
+    """(B, J, 3) rad by which each rotation-vector component lies outside the prior's limits (0 inside)."""
+    theta = rotmat_to_rotvec(R)
+    return np.nan_to_num(np.maximum(theta - prior.hi, 0.0) + np.maximum(prior.lo - theta, 0.0), nan=0.0)
+
+
+def out_of_range(R: np.ndarray, prior: PosePrior) -> np.ndarray:
+    """(B,) frames with a joint more than OUT_OF_RANGE_RAD outside its limits; R (B, J, 3, 3)."""
+    return _limit_excess(R, prior).max(axis=(1, 2)) > OUT_OF_RANGE_RAD
+
+
+def _limited_cost(rig, R, trans, obs, vis, prior: PosePrior, cfg: FitConfig) -> np.ndarray:
+    """(B,) robust marker cost in units of data_sigma_m, summed over visible markers, plus the limit term."""
+    data = _robust_cost(rig, R, trans, obs, vis) * np.maximum(vis.sum(axis=1), 1) / cfg.data_sigma_m ** 2
+    over = _limit_excess(R, prior)
+    return data + cfg.limit_weight * np.einsum("bji,bji->b", over, over)
 
 
 def _threads() -> int:
@@ -292,6 +315,20 @@ def track_frames(
             better = cc < cost[lost]
             lp = pos[lost][better]
             R_v[lp], t_v[lp] = Rc[better], Tc[better]
+        # A joint far past its limits is a basin the temporal term would hold on to (a fast forearm twist
+        # at a tennis contact wound the elbow through 180 deg, which then reads as hyperextended): re-solve
+        # those keys from the last key's pose with no temporal pull; keep it where it is in range and costs
+        # less (markers plus limits).
+        if cfg.restart_out_of_range:
+            bad = out_of_range(R_v[pos], prior) & (last >= 0)
+            if np.any(bad):
+                pb = pos[bad]
+                R_keep, t_keep = R_v[pb].copy(), t_v[pb].copy()
+                c_keep = _limited_cost(rig, R_keep, t_keep, obs_v[pb], vis_v[pb], prior, cfg)
+                solve_at(pb, R_v[last[bad]], t_v[last[bad]], None, cfg.cold_iters)
+                worse = out_of_range(R_v[pb], prior) | (
+                    _limited_cost(rig, R_v[pb], t_v[pb], obs_v[pb], vis_v[pb], prior, cfg) > c_keep)
+                R_v[pb[worse]], t_v[pb[worse]] = R_keep[worse], t_keep[worse]
         for i, p in todo:
             hist[i].append(p)
 
