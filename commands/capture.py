@@ -1,4 +1,5 @@
-"""`sportscap capture`: Acquisition: sync/trigger box, reference cameras, ChArUco calibration, paired export."""
+"""`sportscap capture`: Acquisition: sync/trigger box, Vicon UDP trigger, reference cameras, ChArUco calibration,
+paired export."""
 from __future__ import annotations
 
 import json
@@ -9,7 +10,7 @@ import typer
 
 from commands._common import BodyModelOption, JsonOption, StoreOption, group
 
-HELP = "Sync box, cameras, calibration, paired export."
+HELP = "Sync box, Vicon trigger, cameras, calibration, paired export."
 app = group(HELP)
 
 
@@ -262,7 +263,10 @@ def vicon(
     log: Annotated[Optional[Path], typer.Option("--log", help="JSON-lines log to append the packet to.")] = None,
     as_json: JsonOption = False,
 ) -> None:
-    """Start or stop a Vicon Nexus capture over UDP (its remote trigger)."""
+    """Start or stop a Vicon Nexus capture.
+
+    Sends Nexus's UDP remote-trigger packet (CaptureStart / CaptureStop).
+    """
     from capture.vicon_udp import ViconTrigger
     from core.errors import UserInputError
 
@@ -285,7 +289,10 @@ def vicon_listen(
     log: Annotated[Optional[Path], typer.Option("--log", help="JSON-lines log to append the packets to.")] = None,
     as_json: JsonOption = False,
 ) -> None:
-    """Print the capture start/stop packets Nexus (or anything else) sends; checks the network path."""
+    """Print the capture packets Nexus sends.
+
+    Shows each start/stop packet that arrives on the port: a check of Nexus's settings and the network path.
+    """
     import time
 
     from capture.vicon_udp import ViconListener
