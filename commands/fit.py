@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -47,12 +48,17 @@ def run(
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[fps]} frames/s"), TimeRemainingColumn(), disable=as_json,
                   transient=False) as bar:
+        first: dict[str, tuple[float, int]] = {}   # trial -> (time, frames done) of its first report
+
         def progress(trial_id: str, done: int, total: int) -> None:
+            now = time.monotonic()
             if trial_id not in tasks:
                 tasks[trial_id] = bar.add_task(f"fit {trial_id}", total=total, fps="-")
-            task = bar.tasks[tasks[trial_id]]
-            fps = done / task.elapsed if task.elapsed else 0.0
-            bar.update(tasks[trial_id], completed=done, fps=f"{fps:,.0f}")
+                first[trial_id] = (now, done)
+            t0, d0 = first[trial_id]
+            # the rate since the first report (the first may come after a whole chunk: no rate from it alone)
+            fps = f"{(done - d0) / (now - t0):,.0f}" if done > d0 and now > t0 else "-"
+            bar.update(tasks[trial_id], completed=done, fps=fps)
 
         outcomes = fit_store(store, target, body_model=body_model, layout=layout, cfg=cfg, progress=progress)
     if as_json:

@@ -60,8 +60,9 @@ def build(
         return _echo_json(res.to_dict())
     d = res.to_dict()
     typer.echo(f"{d['name']}@{d['version']} {d['status']}: {d['path']} ({d['digest'][:19]}...)")
+    width = max([12] + [len(m) for m in d["spaces"]])
     for m, s in d["spaces"].items():
-        typer.echo(f"  {m:>12}: K={s['k']:<3} frames={s['n_frames']:<8} explained={s['explained']:.3f}")
+        typer.echo(f"  {m:>{width}}: K={s['k']:<3} frames={s['n_frames']:<8} explained={s['explained']:.3f}")
     typer.echo(f"  dropped frames: {d['binning']['dropped']}")
     typer.echo(format_evaluation(res.artifact.evaluation))
     for w in res.warnings:

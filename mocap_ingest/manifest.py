@@ -214,13 +214,18 @@ def write_manifest(manifest: SessionManifest, path: str | Path, *, overwrite: bo
     return path
 
 
+# annotation files `session init` attaches to a C3D `<stem>.c3d`, in this order
+ANNOTATION_SUFFIXES = (("submotions", ("csv", "json", "toml")), ("labels", ("csv", "json")))
+
+
 def scan_session_folder(folder: str | Path, *, session_id: str | None = None, date: str | None = None,
                         athlete: str, sex: str, sport: str, marker_set: str,
                         up_axis: str | None = None) -> SessionManifest:
     """Build a manifest from the .c3d files in `folder` (not recursive): one trial per file.
 
     A file whose name contains 'static' or 'cal' is a static trial. An annotation file beside a C3D
-    (`<stem>.submotions.csv|json|toml`) is attached to its trial.
+    (`<stem>.submotions.csv|json|toml`, else `<stem>.labels.csv|json`, the name the priors stage uses beside
+    an .npz fit) is attached to its trial.
     """
     from core.errors import MissingFileError
 
@@ -240,8 +245,8 @@ def scan_session_folder(folder: str | Path, *, session_id: str | None = None, da
         used.add(name)
         low = p.stem.lower()
         kind = "static" if ("static" in low or re.search(r"(^|[^a-z])cal", low)) else "motion"
-        ann = next((f"{p.stem}.submotions.{ext}" for ext in ("csv", "json", "toml")
-                    if (folder / f"{p.stem}.submotions.{ext}").is_file()), None)
+        ann = next((f"{p.stem}.{kind_}.{ext}" for kind_, exts in ANNOTATION_SUFFIXES for ext in exts
+                    if (folder / f"{p.stem}.{kind_}.{ext}").is_file()), None)
         trials.append(ManifestTrial(name=name, files=(p.name,), kind=kind, annotation=ann))
     sid = session_id or re.sub(r"[^A-Za-z0-9._-]+", "-", folder.resolve().name).strip("-.") or "session"
     m = SessionManifest(session_id=sid, date=date or _dt.date.today().isoformat(), athlete=athlete, sex=sex,

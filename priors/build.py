@@ -196,7 +196,8 @@ def _build(sequences, taxonomy, config, body_model, created_utc) -> BuildResult:
     held_binned = [b for b, g in zip(binned, groups) if g in held_set]
     evaluation = evaluate_spaces(held_binned, taxonomy, rep, train_pca, spaces, refs, jm, config) if held else {
         "skipped": f"fewer than two {config.split_by}s: no held-out evaluation"
-                   + (" (one athlete: --split-by trial holds out trials instead)" if config.split_by == "athlete" else "")}
+                   + (" (one athlete: --split-by trial holds out trials instead)"
+                      if config.split_by == "athlete" and len({b.seq.trial_id for b in binned}) >= 2 else "")}
     evaluation.update({"split_by": config.split_by, "train": list(train), "held_out": list(held)})
     if config.split_by == "athlete":  # the keys schema-2 artifacts have always carried
         evaluation.update({"train_athletes": list(train), "held_out_athletes": list(held)})

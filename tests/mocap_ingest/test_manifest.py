@@ -65,12 +65,15 @@ def test_reading_bad_manifests(tmp_path):
 
 
 def test_scan_folder(tmp_path):
-    for n in ("static_cal.c3d", "dive 01.c3d", "dive02.c3d"):
+    for n in ("static_cal.c3d", "dive 01.c3d", "dive02.c3d", "dive03.c3d"):
         write_simple(tmp_path / n, T=10)
     (tmp_path / "dive02.submotions.csv").write_text("x")
+    (tmp_path / "dive02.labels.json").write_text("[]")   # the .submotions file wins
+    (tmp_path / "dive03.labels.json").write_text("[]")   # the priors stage's name is found too
     m = scan_session_folder(tmp_path, athlete="A01", sex="male", sport="diving", marker_set="plug-in-gait-39")
     assert [(t.name, t.kind, t.annotation) for t in m.trials] == [
-        ("dive-01", "motion", None), ("dive02", "motion", "dive02.submotions.csv"), ("static_cal", "static", None)]
+        ("dive-01", "motion", None), ("dive02", "motion", "dive02.submotions.csv"),
+        ("dive03", "motion", "dive03.labels.json"), ("static_cal", "static", None)]
     assert m.session_id == tmp_path.name
 
 
