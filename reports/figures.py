@@ -64,13 +64,16 @@ def curves(
     title: str,
     hline: float | None = None,
     xmax: float | None = None,
+    styles: Mapping[str, Mapping] | None = None,
 ) -> Path:
-    """Several named (x, y) curves on one axis (explained variance vs K, error vs K); x cut at `xmax`."""
+    """Several named (x, y) curves on one axis (explained variance vs K, error vs K); x cut at `xmax`.
+    styles: per series name, matplotlib line keywords (color, linestyle, ...) that replace the defaults."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for name, (x, y) in series.items():
-        ax.plot(x, y, marker=".", label=name, linewidth=2.2 if name == "general" else 1.4,
-                linestyle="--" if name == "general" else "-")
+        kw = {"linewidth": 2.2 if name == "general" else 1.4, "linestyle": "--" if name == "general" else "-"}
+        kw.update((styles or {}).get(name, {}))
+        ax.plot(x, y, marker=".", label=name, **kw)
     if hline is not None:
         ax.axhline(hline, color="grey", linewidth=0.8, linestyle=":")
     if xmax is not None:

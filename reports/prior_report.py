@@ -164,20 +164,26 @@ def write_prior_report(space, out_dir: str | Path, body_model=None,
         units = ev.get("units", "")
         key = "bin_mm" if ev.get("mm_available") and all(c.get("bin_mm") for c in cmp.values()) else "bin"
         unit = "mm" if key == "bin_mm" else units
-        series = {}
-        for m, c in cmp.items():
+        series, styles = {}, {}
+        order = [m for m in ev.get("bins", []) if m in cmp] or list(cmp)  # taxonomy order (JSON sorts keys)
+        for i, m in enumerate(order):
+            c = cmp[m]
             series[f"{m} (own space)"] = (ks, np.asarray(c[key]))
             series[f"{m} (general)"] = (ks, np.asarray(c["general" + key[3:]]))
+            # one colour per sub-motion: its own space solid, the general space on its frames dashed
+            styles[f"{m} (own space)"] = {"color": f"C{i % 10}", "linestyle": "-"}
+            styles[f"{m} (general)"] = {"color": f"C{i % 10}", "linestyle": "--"}
         page.heading("Held-out reconstruction error vs K")
         page.paragraph(f"{held_out_line(ev)}; mean per-joint error in {unit}")
         p = figures.curves(series, out / "heldout_error.png", "number of components K", f"error ({unit})",
-                           "held-out reconstruction error")
+                           "held-out reconstruction error", styles=styles)
         images.append(p)
-        page.image(p.name, "each sub-motion's own space vs the general space at equal K")
+        page.image(p.name, "each sub-motion's own space (solid) vs the general space on its frames (dashed), equal K")
         summary = ev.get("summary", {})
         page.table(["sub-motion", "K general", "general error at its K", "K own space for same error", "K selected"],
-                   [[m, s.get("k_general"), s.get("general_error_at_k_general"), s.get("k_bin_for_same_error"),
-                     s.get("k_bin_selected")] for m, s in summary.items()])
+                   [[m, summary[m].get("k_general"), summary[m].get("general_error_at_k_general"),
+                     summary[m].get("k_bin_for_same_error"), summary[m].get("k_bin_selected")]
+                    for m in [m for m in order if m in summary] + [m for m in summary if m not in order]])
 
     counts = _frame_counts(space)
     if counts:
