@@ -26,7 +26,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def _summary_lines(evaluation: dict) -> list[str]:
     out = []
-    for m in [m for m in evaluation.get("bins", []) if m in evaluation.get("summary", {})]:
+    from priors.evaluate import in_taxonomy_order
+
+    for m in in_taxonomy_order(evaluation, evaluation.get("summary", {})):
         s = evaluation["summary"][m]
         k_bin = s["k_bin_for_same_error"]
         verdict = "fewer" if k_bin is not None and k_bin < s["k_general"] else \

@@ -81,21 +81,23 @@ def record_session(camera: str, session: str | Path, *, box_port: str | None = N
                 box.ping()
             box.start()
             box.wait_until(lambda b: b.latest_pulse is not None, 2.0)
+
+        def run(stop_when=None):
+            return record(source, session, frames=frames, duration_s=duration_s, codec=codec, box=box, pace=pace,
+                          stop_when=stop_when)
+
         vicon_summary = None
         if trigger is not None:
             name = vicon_name or session.name
-            res = _record_triggered(trigger, name, vicon_path, lambda: record(
-                source, session, frames=frames, duration_s=duration_s, codec=codec, box=box, pace=pace))
+            res = _record_triggered(trigger, name, vicon_path, run)
             (t0, start), (t1, stop) = trigger.sent[-2:]
             vicon_summary = {"mode": "trigger", "to": vicon, "name": name, "start_packet_id": start.packet_id,
                              "stop_packet_id": stop.packet_id, "start_host_s": t0, "stop_host_s": t1,
                              "log": str(trigger.log.path)}
         elif listener is not None:
-            res, vicon_summary = _record_following(listener, follow_timeout_s, lambda stop_when: record(
-                source, session, frames=frames, duration_s=duration_s, codec=codec, box=box, pace=pace,
-                stop_when=stop_when))
+            res, vicon_summary = _record_following(listener, follow_timeout_s, run)
         else:
-            res = record(source, session, frames=frames, duration_s=duration_s, codec=codec, box=box, pace=pace)
+            res = run()
         summary = {"session": str(session), "video": str(res.video), "stamps": str(res.stamps), "frames": res.n_frames,
                    "fps": res.fps, "size": list(res.size), "codec": res.codec, "dropped": res.dropped.to_dict(),
                    "interrupted": res.interrupted}

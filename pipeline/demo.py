@@ -54,6 +54,7 @@ def run_demo(out_dir: str | Path, *, athletes: int = 3, dives: int = 4, seed: in
     from mocap_ingest.store import Store
     import priors
     from priors.actions import build
+    from priors.evaluate import held_out_names
     from reports.prior_report import write_prior_report
     from reports.trial_report import write_trial_report
 
@@ -141,7 +142,7 @@ def run_demo(out_dir: str | Path, *, athletes: int = 3, dives: int = 4, seed: in
         # per sub-motion: K of its own space for the general space's held-out error at the general K
         "k_for_general_error": {m: (summary[m].get("k_bin_for_same_error"), summary[m].get("k_general"))
                                 for m in space.submotions if m in summary},
-        "held_out": list((space.evaluation or {}).get("held_out", (space.evaluation or {}).get("held_out_athletes", []))),
+        "held_out": held_out_names(space.evaluation or {}),
         "residual_median_mm": float(sum(medians) / len(medians)) if medians else None,
         "residual_p95_mm": float(max(p95s)) if p95s else None,
         "components": ks, "prior_status": built.status, "prior_digest": space.digest,

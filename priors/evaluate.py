@@ -119,7 +119,7 @@ def _interp(ks, errs, k):
 def _table(evaluation: dict, key: str, gen_key: str, units: str, max_rows: int) -> list[str]:
     ks = evaluation["k"]
     cmp = evaluation["per_bin_vs_general"]
-    bins = [m for m in evaluation.get("bins", cmp) if m in cmp]  # taxonomy order (JSON keys come back sorted)
+    bins = in_taxonomy_order(evaluation, cmp)
     gen = evaluation["spaces"].get(GENERAL, {}).get(gen_key)
     lines = [f"{held_out_line(evaluation)}; mean per-joint error in "
              f"{units} (per-bin space / general space, equal K)",
@@ -130,11 +130,21 @@ def _table(evaluation: dict, key: str, gen_key: str, units: str, max_rows: int) 
     return lines
 
 
+def in_taxonomy_order(evaluation: dict, present) -> list[str]:
+    """The sub-motions of `present` (keys of a per-bin dict) in taxonomy order: the JSON stored in an
+    artifact comes back with its keys sorted."""
+    bins = evaluation.get("bins") or list(present)
+    return [m for m in bins if m in present] + [m for m in present if m not in bins]
+
+
+def held_out_names(evaluation: dict) -> list[str]:
+    """The held-out athletes (or trials); artifacts built before `split_by` carry `held_out_athletes` only."""
+    return list(evaluation.get("held_out", evaluation.get("held_out_athletes", [])))
+
+
 def held_out_line(evaluation: dict) -> str:
-    """'held-out athletes: A, B' (or 'held-out trials: ...'); artifacts before split_by carry athletes only."""
-    what = evaluation.get("split_by", "athlete")
-    names = evaluation.get("held_out", evaluation.get("held_out_athletes", []))
-    return f"held-out {what}s: {', '.join(names) or '-'}"
+    """'held-out athletes: A, B' (or 'held-out trials: ...')."""
+    return f"held-out {evaluation.get('split_by', 'athlete')}s: {', '.join(held_out_names(evaluation)) or '-'}"
 
 
 def format_evaluation(evaluation: dict, max_rows: int = 12) -> str:
@@ -147,7 +157,7 @@ def format_evaluation(evaluation: dict, max_rows: int = 12) -> str:
     first = next(iter(evaluation["per_bin_vs_general"].values()))
     if first.get("bin_mm"):
         lines += _table(evaluation, "bin_mm", "error_mm", "mm (joints through the body model)", max_rows)
-    for m in [m for m in evaluation.get("bins", evaluation["summary"]) if m in evaluation["summary"]]:
+    for m in in_taxonomy_order(evaluation, evaluation["summary"]):
         s = evaluation["summary"][m]
         lines.append(f"{m}: general space needs K={s['k_general']} for {s['general_error_at_k_general']:.3f} {units}; "
                      f"the {m} space reaches it with K={s['k_bin_for_same_error']} "
@@ -155,4 +165,5 @@ def format_evaluation(evaluation: dict, max_rows: int = 12) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["K_GRID", "evaluate_spaces", "format_evaluation", "held_out_line"]
+__all__ = ["K_GRID", "evaluate_spaces", "format_evaluation", "held_out_line", "held_out_names",
+           "in_taxonomy_order"]

@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 
 from body.arrays import SMPL_PARENTS
-from priors.evaluate import held_out_line
+from priors.evaluate import held_out_line, in_taxonomy_order
 from reports import figures
 from reports.html import HtmlReport
 
@@ -165,8 +165,7 @@ def write_prior_report(space, out_dir: str | Path, body_model=None,
         key = "bin_mm" if ev.get("mm_available") and all(c.get("bin_mm") for c in cmp.values()) else "bin"
         unit = "mm" if key == "bin_mm" else units
         series, styles = {}, {}
-        order = [m for m in ev.get("bins", []) if m in cmp] or list(cmp)  # taxonomy order (JSON sorts keys)
-        for i, m in enumerate(order):
+        for i, m in enumerate(in_taxonomy_order(ev, cmp)):
             c = cmp[m]
             series[f"{m} (own space)"] = (ks, np.asarray(c[key]))
             series[f"{m} (general)"] = (ks, np.asarray(c["general" + key[3:]]))
@@ -183,7 +182,7 @@ def write_prior_report(space, out_dir: str | Path, body_model=None,
         page.table(["sub-motion", "K general", "general error at its K", "K own space for same error", "K selected"],
                    [[m, summary[m].get("k_general"), summary[m].get("general_error_at_k_general"),
                      summary[m].get("k_bin_for_same_error"), summary[m].get("k_bin_selected")]
-                    for m in [m for m in order if m in summary] + [m for m in summary if m not in order]])
+                    for m in in_taxonomy_order(ev, summary)])
 
     counts = _frame_counts(space)
     if counts:

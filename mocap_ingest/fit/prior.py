@@ -35,6 +35,11 @@ class PosePrior:
     def num_joints(self) -> int:
         return int(self.mean.shape[0])
 
+    def limit_violation(self, theta: np.ndarray) -> np.ndarray:
+        """(..., J, 3) rad, signed: how far each rotation-vector component of `theta` (..., J, 3) lies above
+        `hi` (+) or below `lo` (-); 0 inside the limits."""
+        return np.maximum(theta - self.hi, 0.0) + np.minimum(theta - self.lo, 0.0)
+
 
 def _default_limits(J: int) -> tuple[np.ndarray, np.ndarray]:
     lo = np.full((J, 3), -np.inf)

@@ -71,7 +71,7 @@ def _prior_terms(theta, prior: PosePrior, cfg: FitConfig, stiff):
     cost = np.einsum("bji,bji->b", d, Pd)
     g = (JrT @ Pd[..., None])[..., 0]
     H = (JrT @ prior.precision[None]) @ Jr * sw[..., None]
-    over = np.maximum(theta - prior.hi, 0.0) + np.minimum(theta - prior.lo, 0.0)
+    over = prior.limit_violation(theta)
     if np.any(over):
         lw = cfg.limit_weight
         cost = cost + lw * np.einsum("bji,bji->b", over, over)

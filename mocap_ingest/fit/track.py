@@ -137,8 +137,7 @@ OUT_OF_RANGE_RAD = 0.3  # past a joint's soft limit by this much: a wrong basin,
 
 def _limit_excess(R: np.ndarray, prior: PosePrior) -> np.ndarray:
     """(B, J, 3) rad by which each rotation-vector component lies outside the prior's limits (0 inside)."""
-    theta = rotmat_to_rotvec(R)
-    return np.nan_to_num(np.maximum(theta - prior.hi, 0.0) + np.maximum(prior.lo - theta, 0.0), nan=0.0)
+    return np.nan_to_num(np.abs(prior.limit_violation(rotmat_to_rotvec(R))), nan=0.0)
 
 
 def out_of_range(R: np.ndarray, prior: PosePrior) -> np.ndarray:
