@@ -95,15 +95,18 @@ def show(
 @app.command("export")
 def export(
     fit_id: Annotated[str, typer.Argument(help="Fit id.")],
-    out: Annotated[Path, typer.Option("--out", help="Output file (.npz for amass, .c3d for c3d).")],
-    fmt: Annotated[str, typer.Option("--format", help="amass (SMPL poses .npz) or c3d (fitted virtual markers).")] = "amass",
+    out: Annotated[Path, typer.Option("--out", help="Output file: .npz (AMASS) or .c3d (virtual markers).")],
+    fmt: Annotated[Optional[str], typer.Option(
+        "--format", help="amass or c3d (default: from the --out suffix; a mismatch is refused).")] = None,
+    pose_width: Annotated[int, typer.Option(
+        "--pose-width", help="AMASS poses: 156 (SMPL-H order, zero hands) or 72 (SMPL's 24 joints).")] = 156,
     store: StoreOption = None,
     body_model: BodyModelOption = "default",
 ) -> None:
-    """Export a fit as AMASS-style .npz or as C3D of the fitted virtual markers."""
+    """Export a fit as AMASS .npz (Z-up, SMPL-H poses) or as C3D of the fitted virtual markers."""
     from mocap_ingest.fit.cli_support import export_fit
 
-    typer.echo(f"wrote {export_fit(store, fit_id, fmt, out, body_model)}")
+    typer.echo(f"wrote {export_fit(store, fit_id, fmt, out, body_model, pose_width=pose_width)}")
 
 
 def register(root: typer.Typer, name: str) -> None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from core.errors import UserInputError
 from mocap_ingest.fit.fit_io import read_fit
 
 __all__ = ["fit_summary", "export_fit"]
@@ -32,15 +31,21 @@ def fit_summary(store_dir, fit_id: str) -> dict[str, Any]:
     return {**head, **s}
 
 
-def export_fit(store_dir, fit_id: str, fmt: str, out: str | Path, body_model: str = "default") -> Path:
-    from mocap_ingest.fit.export import export_amass, export_c3d
+def export_fit(store_dir, fit_id: str, fmt: str | None, out: str | Path, body_model: str = "default", *,
+               pose_width: int = 156) -> Path:
+    """Export a stored fit; the format is `fmt` or, when None, the one `out`'s suffix names (a mismatch is
+    refused before anything is read). AMASS: gender from the session manifest; C3D: the trial's own labels."""
+    from body.loaders import load_body_arrays
+    from mocap_ingest.fit.export import export_amass, export_c3d, export_format, trial_marker_labels
+    from mocap_ingest.store import Store
 
-    fit = read_fit(_fit_file(store_dir, fit_id))
-    fmt = fmt.strip().lower()
+    fmt = export_format(fmt, out)
+    with Store.open(store_dir, create=False) as store:
+        rec = store.fit(fit_id)
+        fit = read_fit(store.fit_path(fit_id))
+        trial_rec = store.trial(rec.trial_id, rec.revision)
+        trial = store.load_trial(rec.trial_id, rec.revision) if fmt == "c3d" else None
+    model = load_body_arrays(body_model)
     if fmt == "amass":
-        return export_amass(fit, out)
-    if fmt == "c3d":
-        from body.loaders import load_body_arrays
-
-        return export_c3d(fit, load_body_arrays(body_model), out)
-    raise UserInputError(f"unknown export format {fmt!r}", hint="use --format amass or --format c3d")
+        return export_amass(fit, model, out, gender=trial_rec.sex or "neutral", pose_width=pose_width)
+    return export_c3d(fit, model, out, labels=trial_marker_labels(fit, trial))

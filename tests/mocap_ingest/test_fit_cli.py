@@ -60,10 +60,12 @@ def test_fit_run_show_export(stored, capsys):
     shown = capsys.readouterr().out
     assert "residual_median_mm" in shown and "height_m" in shown and "flagged_markers" in shown
     amass = stored["tmp"] / "fit.npz"
-    assert cli.main(["fit", "export", fit_id, "--format", "amass", "--out", str(amass), "--store", stored["store"]]) == 0
+    assert cli.main(["fit", "export", fit_id, "--out", str(amass), "--store", stored["store"],
+                     "--body-model", stored["npz"]]) == 0
     with np.load(amass) as d:
-        assert d["poses"].shape == (90, 72) and d["trans"].shape == (90, 3)
-        assert float(d["mocap_framerate"]) == 120.0 and {"betas", "gender", "surface_model_type"} <= set(d.files)
+        assert d["poses"].shape == (90, 156) and d["trans"].shape == (90, 3)
+        assert float(d["mocap_framerate"]) == 120.0 and float(d["mocap_frame_rate"]) == 120.0
+        assert {"betas", "gender", "surface_model_type"} <= set(d.files)
     c3d = stored["tmp"] / "virtual.c3d"
     assert cli.main(["fit", "export", fit_id, "--format", "c3d", "--out", str(c3d), "--store", stored["store"],
                      "--body-model", stored["npz"]]) == 0
@@ -79,6 +81,7 @@ def test_fit_errors_are_one_line(stored, capsys):
     err = capsys.readouterr().err
     assert err.startswith("sportscap: error:") and "no-such-trial" in err and len(err.strip().splitlines()) == 1
     assert cli.main(["fit", "show", "fit-nope", "--store", stored["store"]]) == 1
-    assert cli.main(["fit", "export", "fit-nope", "--format", "bvh", "--out", "x", "--store", stored["store"]]) == 1
+    assert cli.main(["fit", "export", "fit-nope", "--out", "x.npz", "--store", stored["store"]]) == 1
+    assert cli.main(["fit", "export", "fit-nope", "--format", "bvh", "--out", "x", "--store", stored["store"]]) == 2
     assert cli.main(["fit", stored["trial"], "--store", stored["store"], "--device", "cuda",
                      "--body-model", stored["npz"], "--layout", stored["layout"]]) == 2
