@@ -3,12 +3,17 @@
 Each frame is centre-cropped to a square (the network expects a person-centred crop, as it was trained on;
 there is no person detector here) and resized to the run's input size. Outputs in OUT:
 
-- smpl.npz (AMASS-style): poses (T, 72) axis-angle with the root in the camera frame, trans (T, 3) zeros
-  (a weak-perspective camera gives no metric translation; cam holds it), betas (S,) the per-frame mean,
-  betas_per_frame (T, S), mocap_framerate, gender "neutral", surface_model_type "smpl"; plus joints2d
-  (T, 25, 2) BODY_25 in frame pixels, joints3d (T, 24, 3) pelvis-centred metres, cam (T, 3) = (s, tx, ty)
-  in normalized crop units, crop (T, 3) = (x0, y0, side) pixels, alpha (T, K) (embedding runs), submotion
-  (T,) indices into submotion_names, and the prior's and body model's identity.
+- smpl.npz, with the keys and meaning of `sportscap fit export` (AMASS's convention, `body.amass`): poses
+  (T, 156) SMPL-H order with zero hands (SMPL's hand joints in smpl_hand_pose (T, 6)), the root orientation
+  turned from the camera frame (x right, y up, z toward the camera) into a Z-up world (x stays, y -> z,
+  z -> -y: the camera looks along +Y; world_rotation (3, 3) records it); trans (T, 3) zeros (a
+  weak-perspective camera gives no metric translation; cam holds it); betas (S,) the per-frame mean,
+  betas_per_frame (T, S); mocap_framerate and mocap_frame_rate; gender "neutral" (unless the body-model file
+  names one); surface_model_type the body model the betas belong to ("smpl", "smplh", or the model id with
+  betas_note saying they are not SMPL betas), body_model_id, body_model_digest; plus joints2d (T, 25, 2)
+  BODY_25 in frame pixels, joints3d (T, 24, 3) pelvis-centred metres in the camera frame, cam (T, 3) =
+  (s, tx, ty) in normalized crop units, crop (T, 3) = (x0, y0, side) pixels, alpha (T, K) (embedding runs),
+  submotion (T,) indices into submotion_names, and the prior's identity.
 - overlay.mp4: the frames with the predicted 2D skeleton drawn on them.
 """
 from __future__ import annotations
@@ -19,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from body.amass import amass_arrays
 from core.atomic import atomic_path, atomic_write
 from trainer.checkpoint import check_identity, load_checkpoint
 from trainer.errors import MissingFileError, TrainerError, UserInputError
@@ -163,16 +169,15 @@ def infer(source: str | Path, run: str | Path, out: str | Path, *, submotion: st
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     T = len(frames)
-    arrays = {
-        "poses": p["poses"].reshape(T, 72).astype(np.float32), "trans": np.zeros((T, 3), np.float32),
-        "betas": p["betas"].mean(0).astype(np.float32), "betas_per_frame": p["betas"].astype(np.float32),
-        "mocap_framerate": np.float64(fps), "gender": np.array("neutral"), "surface_model_type": np.array("smpl"),
+    arrays = amass_arrays(p["poses"].reshape(T, 24, 3), None, p["betas"].mean(0), body_model.arrays, rate_hz=fps,
+                          from_frame="camera (x right, y up, z toward the camera)")
+    arrays.update({
+        "betas_per_frame": p["betas"].astype(np.float32),
         "joints2d": j2d.astype(np.float32), "joints3d": p["joints3d"].astype(np.float32),
         "cam": p["cam"].astype(np.float32), "crop": boxes, "submotion": p["used"].astype(np.int16),
         "submotion_names": np.array(tables.classes), "prior": np.array(f"{tables.name}@{tables.version}"),
-        "prior_digest": np.array(tables.digest), "body_model_id": np.array(ck["body_model"]["model_id"]),
-        "body_model_digest": np.array(ck["body_model"]["digest"]),
-    }
+        "prior_digest": np.array(tables.digest),
+    })
     if "alpha" in p:
         arrays["alpha"] = p["alpha"].astype(np.float32)
     npz = out / "smpl.npz"

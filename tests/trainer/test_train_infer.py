@@ -91,14 +91,29 @@ def test_a_different_body_model_is_refused(trained_run, tmp_path):
 def test_inference_writes_a_valid_npz_and_overlay(trained_run, body_model, tiny_data, tmp_path):
     import cv2
 
+    from body.model import BodyModel
+
     frames = tmp_path / "frames"
     frames.mkdir()
     for i in range(4):
         cv2.imwrite(str(frames / f"{i:02d}.png"), cv2.resize(tiny_data.images[i], (48, 40))[..., ::-1])
     res = infer(frames, trained_run, tmp_path / "out", body_model=body_model, submotion="twist")
     z = np.load(res.npz)
-    assert z["poses"].shape == (4, 72) and z["trans"].shape == (4, 3) and np.isfinite(z["poses"]).all()
-    assert z["betas"].ndim == 1 and float(z["mocap_framerate"]) == 30.0 and str(z["gender"]) == "neutral"
+    assert z["poses"].shape == (4, 156) and z["trans"].shape == (4, 3) and np.isfinite(z["poses"]).all()
+    assert not z["poses"][:, 66:].any() and not z["trans"].any()
+    assert z["betas"].ndim == 1 and float(z["mocap_framerate"]) == 30.0 and float(z["mocap_frame_rate"]) == 30.0
+    assert str(z["gender"]) == "neutral" and str(z["up_axis"]) == "Z"
+    np.testing.assert_array_equal(z["world_rotation"], [[1, 0, 0], [0, 0, -1], [0, 1, 0]])  # y up -> z up
+    # the toy model is no SMPL file: its betas are said not to be SMPL's, and which model they belong to
+    assert str(z["surface_model_type"]) == body_model.model_id and "not SMPL betas" in str(z["betas_note"])
+    assert str(z["body_model_digest"]) == body_model.digest
+    # the same meaning as `fit export`: a Z-up world; turned back, the body is the network's camera-frame one
+    pose = np.concatenate([z["poses"][:, :66], z["smpl_hand_pose"]], 1).reshape(4, 24, 3)
+    bm = BodyModel(body_model.arrays, dtype=torch.float64)
+    with torch.no_grad():
+        j = bm(torch.as_tensor(pose), torch.as_tensor(z["betas_per_frame"], dtype=torch.float64)).joints.numpy()
+    j = (j - j[:, :1]) @ z["world_rotation"]          # Z-up -> camera frame (world_rotation is orthonormal)
+    np.testing.assert_allclose(j, z["joints3d"], atol=1e-4)
     assert z["joints2d"].shape == (4, 25, 2) and z["alpha"].shape[0] == 4
     assert list(z["submotion_names"][z["submotion"]]) == ["twist"] * 4
     cap = cv2.VideoCapture(str(res.overlay))
