@@ -142,6 +142,11 @@ class BoxCore:
                 return nak("BAD_STATE")
             self.state = "IDLE"
             return ack(state="IDLE", n=self.pulses, t=t)
+        if v == "DISARM":
+            if self.state == "RUNNING":
+                return nak("BAD_STATE")
+            self.state = "IDLE"
+            return ack(state="IDLE")
         return self._emit("NAK", re=msg.seq, cmd=v, code="UNKNOWN")  # a box message sent to the box
 
     def tick(self, now: float) -> tuple[list[bytes], list[int]]:

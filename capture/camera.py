@@ -157,6 +157,7 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
     pace: sleep to the source's fps (for file sources standing in for a live camera).
     stop_when: checked before each grab (e.g. "Nexus announced the capture stop").
     The first Ctrl-C (in the main thread) also ends the take normally (`interrupted`); a second one aborts.
+    Ctrl-C counts from the call on: one before the first frame is grabbed is a `CameraError` (nothing recorded).
     """
     import cv2
 
@@ -176,75 +177,85 @@ def record(source: FrameSource, session: str | Path, *, frames: int | None = Non
     writer = None
     n = 0
     times: list[float] = []
-    hold_gc()   # a full collection mid-capture would stall grabs and stamps by tens of ms (it collects now)
-    interrupted = False
-    try:
-        t_start = clock()   # after the collection: it must not eat into the pacing or the duration
-        with open(partial, "w", encoding="utf-8", newline="") as fh, interrupt_flag() as ctrl_c:
-            out = csv.writer(fh)
-            out.writerow(STAMP_COLUMNS)
-            fh.flush()
-            while frames is None or n < frames:
-                if duration_s is not None and clock() - t_start >= duration_s:
-                    break
-                if stop_when is not None and stop_when():
-                    break
-                if ctrl_c.is_set():  # the first Ctrl-C ends the take; what was recorded is kept
-                    interrupted = True
-                    break
-                if pace:
-                    wait = t_start + n / source.fps - clock()
-                    if wait > 0:
-                        time.sleep(wait)
-                ok, img = source.read()
-                t = clock()
-                p = box.latest_pulse if box is not None else None  # at the grab, not after the write
-                if not ok or img is None:
-                    break
-                if img.ndim == 2:
-                    img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
-                if writer is None:
-                    h, w = img.shape[:2]
-                    writer = cv2.VideoWriter(str(tmp_video), cv2.VideoWriter_fourcc(*codec), float(source.fps), (w, h))
-                    if not writer.isOpened():
-                        raise CameraError(f"OpenCV cannot write {codec} video", path=video)
-                    size = (w, h)
-                elif img.shape[1::-1] != size:
-                    raise CameraError(f"frame {n} is {img.shape[1]}x{img.shape[0]}, expected {size[0]}x{size[1]}")
-                writer.write(np.ascontiguousarray(img))
-                out.writerow([n, repr(t), p.n if p else -1, repr(p.host_s) if p else "nan",
-                              repr(p.device_s) if p else "nan"])
+    # Ctrl-C means "stop" from here on, before hold_gc()'s collection (50-700 ms with the pipeline imported):
+    # a Ctrl-C during it would otherwise abort with KeyboardInterrupt.
+    with interrupt_flag() as ctrl_c:
+        interrupted = held = False
+        try:
+            hold_gc()   # a full collection mid-capture would stall grabs and stamps by tens of ms (it collects now)
+            held = True
+            t_start = clock()   # after the collection: it must not eat into the pacing or the duration
+            with open(partial, "w", encoding="utf-8", newline="") as fh:
+                out = csv.writer(fh)
+                out.writerow(STAMP_COLUMNS)
                 fh.flush()
-                times.append(t)
-                n += 1
-            os.fsync(fh.fileno())
-        if writer is None:
-            raise CameraError("no frames could be read from the source",
-                              path=getattr(source, "spec", None), hint="is the camera busy or the file empty?")
-        writer.release()
-        writer = None
-        os.replace(tmp_video, video)
-        os.replace(partial, stamps)
-    finally:
-        release_gc()
-        if writer is not None:
+                while frames is None or n < frames:
+                    if duration_s is not None and clock() - t_start >= duration_s:
+                        break
+                    if stop_when is not None and stop_when():
+                        break
+                    if ctrl_c.is_set():  # the first Ctrl-C ends the take; what was recorded is kept
+                        interrupted = True
+                        break
+                    if pace:
+                        wait = t_start + n / source.fps - clock()
+                        if wait > 0:
+                            time.sleep(wait)
+                    ok, img = source.read()
+                    t = clock()
+                    p = box.latest_pulse if box is not None else None  # at the grab, not after the write
+                    if not ok or img is None:
+                        break
+                    if img.ndim == 2:
+                        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+                    if writer is None:
+                        h, w = img.shape[:2]
+                        writer = cv2.VideoWriter(str(tmp_video), cv2.VideoWriter_fourcc(*codec), float(source.fps),
+                                                 (w, h))
+                        if not writer.isOpened():
+                            raise CameraError(f"OpenCV cannot write {codec} video", path=video)
+                        size = (w, h)
+                    elif img.shape[1::-1] != size:
+                        raise CameraError(f"frame {n} is {img.shape[1]}x{img.shape[0]}, expected {size[0]}x{size[1]}")
+                    writer.write(np.ascontiguousarray(img))
+                    out.writerow([n, repr(t), p.n if p else -1, repr(p.host_s) if p else "nan",
+                                  repr(p.device_s) if p else "nan"])
+                    fh.flush()
+                    times.append(t)
+                    n += 1
+                os.fsync(fh.fileno())
+            if writer is None and interrupted:
+                raise CameraError("recording stopped with Ctrl-C before the first frame: nothing was recorded",
+                                  path=session)
+            if writer is None:
+                raise CameraError("no frames could be read from the source",
+                                  path=getattr(source, "spec", None), hint="is the camera busy or the file empty?")
             writer.release()
-        with contextlib.suppress(FileNotFoundError):
-            tmp_video.unlink()
-        if n == 0:  # nothing recorded: leave no half-made session behind
+            writer = None
+            os.replace(tmp_video, video)
+            os.replace(partial, stamps)
+        finally:
+            if held:
+                release_gc()
+            if writer is not None:
+                writer.release()
             with contextlib.suppress(FileNotFoundError):
-                partial.unlink()
-    dropped = detect_dropped_frames(np.array(times), None if getattr(source, "is_file", False) and not pace else source.fps)
-    if dropped.n_dropped:
-        log.warning("%d frame(s) dropped in %d gap(s)", dropped.n_dropped, len(dropped.gaps))
-    faults = tuple(getattr(box, "faults", ()) or ())
-    summary = session / "record.json"
-    atomic_write_text(summary, json.dumps({
-        "format": "sportscap.record", "version": 1, "source": getattr(source, "spec", type(source).__name__),
-        "video": video.name, "stamps": stamps.name, "frames": n, "fps": float(source.fps), "size": list(size),
-        "codec": codec, "dropped": dropped.to_dict(), "box_faults": list(faults), "interrupted": interrupted,
-    }, indent=2))
-    return RecordResult(video, stamps, summary, n, float(source.fps), size, codec, dropped, faults, interrupted)
+                tmp_video.unlink()
+            if n == 0:  # nothing recorded: leave no half-made session behind
+                with contextlib.suppress(FileNotFoundError):
+                    partial.unlink()
+        nominal = None if getattr(source, "is_file", False) and not pace else source.fps
+        dropped = detect_dropped_frames(np.array(times), nominal)
+        if dropped.n_dropped:
+            log.warning("%d frame(s) dropped in %d gap(s)", dropped.n_dropped, len(dropped.gaps))
+        faults = tuple(getattr(box, "faults", ()) or ())
+        summary = session / "record.json"
+        atomic_write_text(summary, json.dumps({
+            "format": "sportscap.record", "version": 1, "source": getattr(source, "spec", type(source).__name__),
+            "video": video.name, "stamps": stamps.name, "frames": n, "fps": float(source.fps), "size": list(size),
+            "codec": codec, "dropped": dropped.to_dict(), "box_faults": list(faults), "interrupted": interrupted,
+        }, indent=2))
+        return RecordResult(video, stamps, summary, n, float(source.fps), size, codec, dropped, faults, interrupted)
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ COMMANDS: dict[str, dict[str, type]] = {
     "START": {},
     "STOP": {},
     "STATUS": {},
+    "DISARM": {},       # ARMED (or IDLE) -> IDLE; added within v1, a box without it answers ERROR,code=BAD_LINE
 }
 BOX_MESSAGES: dict[str, dict[str, type]] = {
     "ACK": {"re": int, "cmd": str},
@@ -38,6 +39,11 @@ BOX_MESSAGES: dict[str, dict[str, type]] = {
     "BOOT": {"fw": str, "t": int},      # the box (re)started: its clock and counters were reset
 }
 VERBS: dict[str, dict[str, type]] = {**COMMANDS, **BOX_MESSAGES}
+# Fields an ACK to each command must carry because the host uses them (their types: TYPED_OPTIONAL).
+ACK_FIELDS: dict[str, tuple[str, ...]] = {
+    "HELLO": ("proto",), "PING": ("t",), "STATUS": ("state", "n"), "ARM": (), "START": ("t",), "STOP": ("n",),
+    "DISARM": (),
+}
 # Fields of known meaning that must have a type when present (beyond the required ones).
 TYPED_OPTIONAL: dict[str, type] = {"t": int, "n": int, "rate": float, "report": int, "proto": int, "re": int}
 
@@ -184,12 +190,38 @@ def parse_line(raw: bytes | str) -> Message:
     return msg
 
 
+def validate_reply(msg: Message, line: str = "") -> None:
+    """Raise `ProtocolError` unless an ACK/NAK names a known command and an ACK carries that command's
+    `ACK_FIELDS` (a line can pass its checksum and the grammar and still lack what the reply must say)."""
+    if msg.verb not in ("ACK", "NAK"):
+        return
+    where = line or f"{msg.verb} message"
+    cmd = msg.fields.get("cmd")
+    if cmd not in COMMANDS:
+        raise ProtocolError(f"{msg.verb} to unknown command {cmd!r} in {where!r}")
+    if msg.verb == "ACK":
+        for key in ACK_FIELDS[cmd]:
+            if key not in msg.fields:
+                raise ProtocolError(f"ACK to {cmd} lacks required field {key!r} in {where!r}")
+
+
+_REPLY_RE = re.compile(rb"\$[0-9]{1,5},(?:ACK|NAK),(?:[^*]*,)?re=([0-9]{1,5})[,*]")
+
+
+def reply_seq_hint(raw: bytes) -> int | None:
+    """The `re=` of a line that looks like an ACK/NAK but failed to parse (bad checksum, missing field), or
+    None. Only a hint (the damage may be anywhere): use it to retry a command sooner, never to act on."""
+    m = _REPLY_RE.match(raw.rstrip(b"\r\n"))
+    return int(m.group(1)) if m else None
+
+
 def seq_gap(previous: int, current: int) -> int:
     """Lines missed between two sequence numbers of one sender (0 when consecutive), wrap-aware."""
     return (current - previous - 1) % SEQ_MODULO
 
 
 __all__ = [
+    "ACK_FIELDS",
     "BOX_MESSAGES",
     "COMMANDS",
     "MAX_LINE_BYTES",
@@ -199,6 +231,8 @@ __all__ = [
     "format_line",
     "make_message",
     "parse_line",
+    "reply_seq_hint",
     "seq_gap",
     "validate",
+    "validate_reply",
 ]

@@ -58,7 +58,8 @@ def record_session(camera: str, session: str | Path, *, box_port: str | None = N
     folder's name, into Nexus folder `vicon_path`) right before the first frame, CaptureStop after the last
     (RESULT=CANCEL if the recording fails). follow_vicon: a UDP port instead: wait up to `follow_timeout_s`
     for Nexus to announce a capture start, record until it announces the stop (or frames/seconds/end of
-    input). Either way every packet is logged to `session/vicon.jsonl`.
+    input). Either way every packet is logged to `session/vicon.jsonl`. A recording that fails or is
+    interrupted leaves the box IDLE (`SyncBox.close` STOPs and DISARMs it).
     """
     from capture.vicon_udp import ViconListener, ViconTrigger
 
@@ -104,8 +105,12 @@ def record_session(camera: str, session: str | Path, *, box_port: str | None = N
         if vicon_summary is not None:
             summary["vicon"] = vicon_summary
         if box is not None:
-            for _ in range(5):
-                box.ping()
+            for _ in range(5):  # post-roll clock anchors: nice to have, and the take is already on disk
+                try:
+                    box.ping()
+                except SyncBoxError as exc:
+                    log.warning("post-roll PING failed, the clock fit goes without it: %s", exc)
+                    break
             box.stop()
             fit = box.clock_fit()
             summary["box"] = {"port": box_port, "pulses": int(box.latest_pulse.n) if box.latest_pulse else 0,

@@ -7,6 +7,15 @@ keeps the pulse record. When the link fails (a read raises: cable pulled, box re
 (HELLO) and asks STATUS; lines lost meanwhile show up as `seq_gap`/`pulse_gap` faults. Nothing already
 logged is touched. Commands block until their ACK (or raise `SyncBoxError` on NAK/timeout).
 
+A line that fails its checksum or the grammar, or a reply that lacks a field the host needs, is logged and
+skipped (`bad_line`); the reader thread never ends on one, and if it ends for any other reason the next
+command says so. A command whose reply came back corrupt (or was lost: a gap in the box's sequence numbers
+while it waited) is sent again under a new sequence number, up to `retries` times; the new number keeps a
+late reply to the old one from being taken for the new. START and STOP are not repeatable, so a retry's
+`NAK BAD_STATE` naming the state the first one would have reached means the first one was carried out.
+A session that ARMed or STARTed the box and ends without STOP (an error, Ctrl-C) STOPs and DISARMs it in
+`close()`, so a failed recording never leaves the box RUNNING.
+
 Any pyserial URL works as `port`: a device (`/dev/ttyACM0`), a pty path from the simulator, `loop://`.
 """
 from __future__ import annotations
@@ -20,7 +29,8 @@ from typing import Callable
 
 from capture.clock import ClockFit
 from capture.errors import BoxDisconnectedError, ProtocolError, SyncBoxError
-from capture.protocol import PROTOCOL_VERSION, Message, format_line, make_message, parse_line, seq_gap
+from capture.protocol import (PROTOCOL_VERSION, Message, format_line, make_message, parse_line, reply_seq_hint,
+                              seq_gap, validate_reply)
 from capture.realtime import hold_gc, release_gc
 from capture.synclog import EventLog, SyncLog, sync_log_from_records
 from core.version import __version__
@@ -69,6 +79,17 @@ class PulseRecord:
     epoch: int
 
 
+@dataclass
+class _Wait:
+    """One sent command waiting for its reply (keyed by the host seq it went out under)."""
+
+    verb: str
+    sent_s: float
+    reply: Message | None = None
+    corrupt: str | None = None   # its reply arrived damaged (the reason)
+    suspect: str | None = None   # a line that may have been its reply was damaged or lost
+
+
 def _guard_modem_line(ser: object, name: str, value: bool) -> None:
     """Set DTR/RTS where the port has them; a pty raises OSError(ENOTTY), some adapters ValueError."""
     try:
@@ -88,10 +109,11 @@ class SyncBox:
 
     def __init__(self, port: str, *, log_path: str | Path, baudrate: int = 115200, timeout_s: float = 1.0,
                  reconnect: ReconnectPolicy = ReconnectPolicy(), clock: Callable[[], float] = time.monotonic,
-                 serial_factory: Callable = _default_factory):
+                 serial_factory: Callable = _default_factory, retries: int = 3):
         self.port = port
         self.baudrate = baudrate
         self.timeout_s = timeout_s
+        self.retries = retries   # extra tries of a command whose reply was corrupt or lost
         self.reconnect = reconnect
         self._clock = clock
         self._factory = serial_factory
@@ -101,7 +123,7 @@ class SyncBox:
         self._seq = 0
         self._write_lock = threading.Lock()
         self._cond = threading.Condition()
-        self._replies: dict[int, Message] = {}
+        self._waits: dict[int, _Wait] = {}
         self._records: list[dict] = []
         self._pulses: list[PulseRecord] = []
         self._faults: list[dict] = []
@@ -115,6 +137,8 @@ class SyncBox:
         self._internal: set[int] = set()
         self._thread: threading.Thread | None = None
         self._gc_held = False
+        self._armed = False      # this session may have left the box ARMED ...
+        self._running = False    # ... or RUNNING: close() STOPs / DISARMs it
         self.info: BoxInfo | None = None
 
     # -- connection ---------------------------------------------------------------------------------
@@ -133,21 +157,23 @@ class SyncBox:
             raise SyncBoxError(f"cannot open sync box port: {exc}", path=self.port,
                                hint="check the cable and the port name (e.g. /dev/ttyACM0)") from None
         self.log.write({"dir": "host", "event": "open", "detail": self.port})
-        # The reader thread stamps each line with the host clock: no full GC walk may stall it while open.
-        hold_gc()
-        self._gc_held = True
-        self._connected.set()
-        self._thread = threading.Thread(target=self._reader, name="syncbox-reader", daemon=True)
-        self._thread.start()
         try:
+            # The reader thread stamps each line with the host clock: no full GC walk may stall it while open.
+            hold_gc()
+            self._gc_held = True
+            self._connected.set()
+            self._thread = threading.Thread(target=self._reader, name="syncbox-reader", daemon=True)
+            self._thread.start()
             self.info = self.hello()
-        except SyncBoxError:
+        except BaseException:  # a refused HELLO, or Ctrl-C during the collection: leave nothing open
             self.close()
             raise
         return self.info
 
     def close(self) -> None:
         try:
+            if self._armed or self._running:
+                self._leave_idle()
             self._closing.set()
             if self._thread is not None:
                 self._thread.join(timeout=5)
@@ -210,6 +236,21 @@ class SyncBox:
 
     # -- the reader thread ------------------------------------------------------------------------------
     def _reader(self) -> None:
+        try:
+            self._read_loop()
+        except BaseException as exc:  # a bug or a failing log disk: say so to every command, never die silently
+            err = SyncBoxError(f"the sync box reader thread stopped: {type(exc).__name__}: {exc}", path=self.port,
+                               hint=f"the log up to here is in {self.log_path}")
+            with self._cond:
+                self._dead = err
+                self._cond.notify_all()
+            log.error("%s", err)
+            try:
+                self._record({"dir": "host", "event": "reader_died", "detail": str(err)}, self._clock())
+            except Exception:  # the log itself may be what failed
+                pass
+
+    def _read_loop(self) -> None:
         buf = b""
         while not self._closing.is_set():
             ser = self._ser
@@ -238,7 +279,7 @@ class SyncBox:
             buf += data
             while b"\n" in buf:
                 line, buf = buf.split(b"\n", 1)
-                self._on_line(line.rstrip(b"\r"), t)
+                self._handle_line(line.rstrip(b"\r"), t)
             if len(buf) > 4096:  # garbage without newlines: drop it rather than grow forever
                 self._fault("bad_line", f"{len(buf)} bytes without a line end discarded", t)
                 buf = b""
@@ -258,7 +299,7 @@ class SyncBox:
             for verb, fields in (("HELLO", {"proto": PROTOCOL_VERSION, "host": f"sportscap-{__version__}"}),
                                  ("STATUS", {})):
                 try:
-                    self._internal.add(self._send(verb, fields))
+                    self._send(verb, fields, internal=True)
                 except SyncBoxError:
                     break
             return True
@@ -270,14 +311,32 @@ class SyncBox:
             self._cond.notify_all()
         return False
 
+    def _handle_line(self, raw: bytes, t: float) -> None:
+        try:
+            self._on_line(raw, t)
+        except Exception as exc:  # whatever one line does, it is that line's fault, not the session's
+            self._bad_line(raw.decode("ascii", "backslashreplace"), f"line not handled: {type(exc).__name__}: {exc}",
+                           t, hint=None)
+
+    def _bad_line(self, text: str, reason: str, t: float, hint: int | None) -> None:
+        """Log a line we cannot use and skip it; tell a command waiting for it (by `hint`, its re=) or all."""
+        self._record({"dir": "rx", "line": text, "bad": reason}, t)
+        with self._cond:
+            self._faults.append({"t": t, "event": "bad_line", "detail": reason})
+            if hint is not None:
+                if hint in self._waits:
+                    self._waits[hint].corrupt = reason
+            else:
+                for w in self._waits.values():
+                    w.suspect = w.suspect or reason
+            self._cond.notify_all()
+
     def _on_line(self, raw: bytes, t: float) -> None:
         text = raw.decode("ascii", "backslashreplace")
         try:
             msg = parse_line(raw)
         except ProtocolError as exc:
-            self._record({"dir": "rx", "line": text, "bad": exc.message}, t)
-            with self._cond:
-                self._faults.append({"t": t, "event": "bad_line", "detail": exc.message})
+            self._bad_line(text, exc.message, t, reply_seq_hint(raw))
             return
         if msg.verb == "BOOT":
             if self._box_seq is not None:
@@ -285,8 +344,17 @@ class SyncBox:
             self._epoch += 1
             self._last_n = None
         elif self._box_seq is not None and seq_gap(self._box_seq, msg.seq):
-            self._fault("seq_gap", f"{seq_gap(self._box_seq, msg.seq)} line(s) lost before seq {msg.seq}", t)
-        self._box_seq = msg.seq
+            lost = f"{seq_gap(self._box_seq, msg.seq)} line(s) lost before seq {msg.seq}"
+            self._fault("seq_gap", lost, t)
+            with self._cond:
+                for w in self._waits.values():
+                    w.suspect = w.suspect or lost
+        self._box_seq = msg.seq   # a well-formed line counts in the sequence even if its content is refused below
+        try:
+            validate_reply(msg, text)
+        except ProtocolError as exc:
+            self._bad_line(text, exc.message, t, msg.get_int("re"))
+            return
         self._record({"dir": "rx", "line": text, "seq": msg.seq, "verb": msg.verb, "f": dict(msg.fields),
                       "epoch": self._epoch}, t)
         if msg.verb == "PULSE":
@@ -299,23 +367,27 @@ class SyncBox:
         elif msg.verb == "ERROR":
             self._fault("box_error", f"box reports {msg.get('code')}", t)
         elif msg.verb in ("ACK", "NAK"):
-            re = msg.get_int("re")
-            if msg.verb == "ACK" and msg.get("cmd") == "STATUS" and msg.get("state") == "RUNNING":
+            re, cmd = msg.get_int("re"), msg.get("cmd")
+            if msg.verb == "ACK" and cmd == "STATUS" and msg.get("state") == "RUNNING":
                 n = msg.get_int("n")
                 if self._last_n is not None and n > self._last_n:
                     self._fault("pulse_gap", f"pulses {self._last_n + 1}..{n} not received (box status n={n})", t)
                     self._last_n = n
-            if re in self._internal:
-                self._internal.discard(re)
-                if msg.verb == "NAK" or (msg.get("cmd") == "HELLO" and msg.get("proto") != str(PROTOCOL_VERSION)):
-                    self._fault("box_error", f"after reconnect the box answered {msg.verb} to {msg.get('cmd')}", t)
-                return
             with self._cond:
-                self._replies[re] = msg
-                self._cond.notify_all()
+                internal = re in self._internal
+                self._internal.discard(re)
+                w = self._waits.get(re)
+                if w is not None:
+                    if cmd == w.verb:
+                        w.reply = msg
+                    else:
+                        w.corrupt = f"reply to seq {re} is for {cmd}, it was {w.verb}"
+                    self._cond.notify_all()
+            if internal and (msg.verb == "NAK" or (cmd == "HELLO" and msg.get("proto") != str(PROTOCOL_VERSION))):
+                self._fault("box_error", f"after reconnect the box answered {msg.verb} to {cmd}", t)
 
     # -- commands -------------------------------------------------------------------------------------
-    def _send(self, verb: str, fields: dict) -> int:
+    def _send(self, verb: str, fields: dict, *, wait: bool = False, internal: bool = False) -> int:
         with self._write_lock:
             seq = self._seq
             self._seq = (self._seq + 1) % 65536
@@ -324,37 +396,98 @@ class SyncBox:
             if ser is None:
                 raise SyncBoxError(f"cannot send {verb}: the sync box is disconnected", path=self.port)
             t = self._clock()
+            with self._cond:  # registered before the write: the reply may be back before write() returns
+                if wait:
+                    self._waits[seq] = _Wait(verb, t)
+                if internal:
+                    self._internal.add(seq)
             try:
                 ser.write(line)
                 ser.flush()
             except Exception as exc:
+                with self._cond:
+                    self._waits.pop(seq, None)
                 raise SyncBoxError(f"cannot send {verb}: {exc}", path=self.port) from None
             self._record({"dir": "tx", "line": line.decode("ascii").rstrip()}, t)
         return seq
 
-    def command(self, verb: str, *, timeout_s: float | None = None, **fields: object) -> Message:
-        """Send `verb` and wait for its ACK. Raises `SyncBoxError` on NAK, timeout or a dead link."""
+    def command(self, verb: str, *, timeout_s: float | None = None, retries: int | None = None,
+                done_state: str | None = None, **fields: object) -> Message:
+        """Send `verb` and wait for its ACK. Raises `SyncBoxError` on NAK, timeout or a dead link.
+
+        A reply that comes back corrupt, or may have been lost (the box's seq jumped while waiting), is asked
+        for again (`retries`, default `self.retries`) under a new seq; a good reply to any of the tries is
+        taken. `done_state`: for a command that cannot be repeated (START, STOP), the state it leads to: a
+        retry's `NAK BAD_STATE` in that state means the first try was carried out, and that NAK is returned.
+        """
+        return self._command(verb, timeout_s, retries, done_state, fields)[0]
+
+    def _command(self, verb: str, timeout_s: float | None, retries: int | None, done_state: str | None,
+                 fields: dict) -> tuple[Message, float]:
         timeout = self.timeout_s if timeout_s is None else timeout_s
-        deadline = self._clock() + timeout
-        if self._dead is not None:
-            raise self._dead
-        if not self._connected.wait(timeout):
-            raise SyncBoxError(f"{verb}: the sync box is disconnected (waited {timeout:.1f} s)", path=self.port)
-        seq = self._send(verb, fields)
-        with self._cond:
-            while seq not in self._replies:
+        tries = 1 + max(0, self.retries if retries is None else retries)
+        seqs: list[int] = []
+        failed: list[tuple[str, str]] = []   # (corrupt_reply | lost_reply, why) of each failed try
+        try:
+            for attempt in range(1, tries + 1):
                 if self._dead is not None:
                     raise self._dead
-                left = deadline - self._clock()
-                if left <= 0:
-                    raise SyncBoxError(f"no reply to {verb} within {timeout:.1f} s", path=self.port,
+                if not self._connected.wait(timeout):
+                    if self._dead is not None:
+                        raise self._dead
+                    raise SyncBoxError(f"{verb}: the sync box is disconnected (waited {timeout:.1f} s)",
+                                       path=self.port)
+                seq = self._send(verb, fields, wait=True)
+                seqs.append(seq)
+                deadline = self._clock() + timeout
+                with self._cond:
+                    while True:
+                        got = next((s for s in seqs if self._waits[s].reply is not None), None)
+                        if got is not None:
+                            break
+                        w = self._waits[seq]
+                        if w.corrupt is not None:
+                            event, why = "corrupt_reply", w.corrupt
+                            break
+                        if self._dead is not None:
+                            raise self._dead
+                        left = deadline - self._clock()
+                        if left <= 0:
+                            event, why = "lost_reply", w.suspect
+                            break
+                        self._cond.wait(min(left, 0.05))
+                    if got is not None:
+                        reply, sent_s = self._waits[got].reply, self._waits[got].sent_s
+                        break
+                if why is None:  # silence, with nothing damaged or lost meanwhile: no box there to ask again
+                    before = (f" (after {len(failed)} tries with a corrupt or lost reply: {failed[-1][1]})"
+                              if failed else "")
+                    raise SyncBoxError(f"no reply to {verb} within {timeout:.1f} s{before}", path=self.port,
                                        hint="is the box powered and on this port?")
-                self._cond.wait(min(left, 0.05))
-            reply = self._replies.pop(seq)
+                failed.append((event, why))
+                more = "asking again" if attempt < tries else "giving up"
+                self._fault(event, f"{verb} (seq {seq}, try {attempt} of {tries}): {why}; {more}")
+            else:
+                damaged = [why for event, why in failed if event == "corrupt_reply"]
+                what = (f"corrupt reply to {verb} ({tries} tries): {damaged[-1]}" if damaged else
+                        f"reply to {verb} lost ({tries} tries; the box's lines were damaged or lost): {failed[-1][1]}")
+                raise SyncBoxError(what, path=self.port,
+                                   hint=f"the link damages lines: check the cable and the baud rate; every line "
+                                        f"received is in {self.log_path}")
+        finally:
+            with self._cond:
+                for s in seqs:
+                    self._waits.pop(s, None)
         if reply.verb == "NAK":
+            if (done_state is not None and got != seqs[0] and reply.get("code") == "BAD_STATE"
+                    and reply.get("state") == done_state):
+                self._record({"dir": "host", "event": "retry_done",
+                              "detail": f"{verb}: the box is {done_state}, so the try whose reply was lost was "
+                                        f"carried out"}, self._clock())
+                return reply, sent_s
             raise SyncBoxError(f"box refused {verb}: {reply.get('code')} (state {reply.get('state', '?')})",
                                path=self.port)
-        return reply
+        return reply, sent_s
 
     def hello(self) -> BoxInfo:
         reply = self.command("HELLO", proto=PROTOCOL_VERSION, host=f"sportscap-{__version__}")
@@ -367,8 +500,7 @@ class SyncBox:
                        reply.get("state"))
 
     def ping(self) -> PingSample:
-        t0 = self._clock()
-        reply = self.command("PING")
+        reply, t0 = self._command("PING", None, None, None, {})  # t0: when the answered try went out
         return PingSample(t0, self._clock(), reply.get_int("t") * 1e-6)
 
     def arm(self, rate_hz: float | None = None, report_every: int | None = None) -> Message:
@@ -377,25 +509,52 @@ class SyncBox:
             fields["rate"] = float(rate_hz)
         if report_every is not None:
             fields["report"] = int(report_every)
+        self._armed = True   # before the send: a lost reply may still have ARMed it
         reply = self.command("ARM", **fields)
         self._report_every = int(reply.get("report", "1"))
         return reply
 
     def start(self) -> Message:
+        """START; returns its ACK (or, when the ACK was lost and a retry found the box RUNNING, that NAK)."""
         with self._cond:
             self._last_n = 0
-        return self.command("START")
+        self._running = True
+        return self.command("START", done_state="RUNNING")
 
     def stop(self) -> Message:
-        reply = self.command("STOP")
+        """STOP; returns its ACK (state, n, t), or when that was lost the STATUS reply, which says the same."""
+        reply = self.command("STOP", done_state="IDLE")
+        self._running = self._armed = False
+        if reply.verb == "NAK":
+            reply = self.status()
         got = len([p for p in self.pulses if p.epoch == self._epoch])
-        total = int(reply.get("n", "0"))
+        total = reply.get_int("n")
         if total and got * self._report_every < total - self._report_every:
             self._fault("pulse_gap", f"box fired {total} pulses, {got} reported lines received")
         return reply
 
     def status(self) -> Message:
         return self.command("STATUS")
+
+    def disarm(self) -> Message:
+        """ARMED -> IDLE (DISARM; in IDLE a no-op)."""
+        reply = self.command("DISARM")
+        self._armed = False
+        return reply
+
+    def _leave_idle(self) -> None:
+        """On the way out of a session that ARMed/STARTed the box and did not STOP it: STOP and DISARM, best
+        effort (each failure is a warning: the session is ending with another error already)."""
+        self._record({"dir": "host", "event": "leave_idle",
+                      "detail": f"closing with the box {'RUNNING' if self._running else 'ARMED'}: STOP, DISARM"},
+                     self._clock())
+        steps = (("STOP", lambda: self.command("STOP", done_state="IDLE")),) if self._running else ()
+        for verb, step in (*steps, ("DISARM", self.disarm)):
+            try:
+                step()
+            except SyncBoxError as exc:
+                log.warning("could not %s the sync box on the way out: %s", verb, exc)
+        self._running = self._armed = False
 
     def modem_status(self) -> dict[str, bool | None]:
         """CTS/DSR/RI/CD of the port; None for lines the port cannot report (a pty raises ENOTTY)."""

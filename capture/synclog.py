@@ -10,6 +10,7 @@ Records (`t` = host monotonic seconds, `wall` = host Unix time; every record has
     {"t", "wall", "dir": "rx", "line": "...", "seq", "verb", "f": {fields}, "epoch"}
     {"t", "wall", "dir": "rx", "line": "...", "bad": "<why it was rejected>"}
     {"t", "wall", "dir": "host", "event": "open|disconnect|reconnect|reconnect_failed|seq_gap|pulse_gap|box_error|box_reboot|close", "detail"}
+    (also corrupt_reply|lost_reply|retry_done|leave_idle|reader_died: docs/sync-box-protocol.md, host behaviour)
 
 `epoch` counts BOOT messages: a box reset restarts its clock and counters, so clock fits are per epoch.
 """

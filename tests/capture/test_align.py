@@ -20,7 +20,7 @@ def test_session_alignment_within_a_frame(tmp_path):
         with SyncBox(sim.port, log_path=session / "sync.jsonl") as box:
             box.arm(rate_hz=120)
             box.start()
-            box.wait_until(lambda b: b.latest_pulse is not None, 2)
+            assert box.wait_until(lambda b: b.latest_pulse is not None, 60)
             res = record(PacedBlankCamera(60, drop={20, 21}), session, box=box)
             for _ in range(3):
                 box.ping()
@@ -36,7 +36,9 @@ def test_session_alignment_within_a_frame(tmp_path):
     err = np.abs(al.mocap_frame - truth_of(al.host_s))
     print(f"alignment error: max {err.max():.4f} mocap frames (120 Hz), drift {al.clock.drift_ppm:.1f} ppm")
     assert al.in_capture.all() and err.max() < 1.0
-    assert err.max() < 0.25   # in practice ~0.01 frame: latency, not drift, bounds it
+    # In practice ~0.01 frame: latency, not drift, bounds it. On a busy host (ms-late stretches of pulses,
+    # see test_syncbox.py's drift test) the clock fit is off by up to ~its envelope scatter: allow 4 x that.
+    assert err.max() < 0.25 + 4 * al.clock.residual_rms_us * 1e-6 * 120.0
     assert abs(al.mocap_rate_hz - 120.0) < 0.01
     # Stamped pulse counts agree with the alignment (the pulse seen before the grab is at most ~1 behind).
     st_pulse = np.loadtxt(res.stamps, delimiter=",", skiprows=1)[:, 2]

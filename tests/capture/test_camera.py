@@ -95,22 +95,64 @@ def test_record_from_file_and_errors(tmp_path):
         record(FakeCamera(clock, 3, set()), tmp_path / "c", codec="H264")
 
 
-def _sigint_after(seconds: float) -> threading.Timer:
-    t = threading.Timer(seconds, lambda: os.kill(os.getpid(), signal.SIGINT))
-    t.start()
-    return t
+class _FirstFrameCamera:
+    """A paced camera that says when frame 0 has been recorded (the loop asks for frame 1 after writing it)."""
+
+    def __init__(self, n: int, fps: float):
+        from capture.testing import PacedBlankCamera
+
+        self.cam, self.fps, self.size = PacedBlankCamera(n, fps=fps), fps, PacedBlankCamera(n).size
+        self.recorded_one, self.reads = threading.Event(), 0
+
+    def read(self):
+        self.reads += 1
+        if self.reads == 2:
+            self.recorded_one.set()
+        return self.cam.read()
+
+    def release(self):
+        pass
 
 
 def test_ctrl_c_ends_the_take_and_keeps_it(tmp_path):
-    """A live camera with no --frames/--seconds is stopped with Ctrl-C: the take is closed, not thrown away."""
-    from capture.testing import PacedBlankCamera
+    """A live camera with no --frames/--seconds is stopped with Ctrl-C: the take is closed, not thrown away.
 
-    timer = _sigint_after(0.4)
-    res = record(PacedBlankCamera(1000, fps=100.0), tmp_path / "s")
-    timer.join()
-    assert res.interrupted and 5 < res.n_frames < 1000
+    Ctrl-C comes once the first frame is recorded, however long the set-up took (not on a timer)."""
+    cam = _FirstFrameCamera(1_000_000, fps=100.0)
+
+    def ctrl_c():
+        cam.recorded_one.wait(120.0)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    th = threading.Thread(target=ctrl_c, daemon=True)
+    th.start()
+    res = record(cam, tmp_path / "s")
+    th.join()
+    assert res.interrupted and 1 <= res.n_frames < 1_000_000
     assert res.video.is_file() and len(load_stamps(res.stamps).frame) == res.n_frames
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the usual Ctrl-C is back
+
+
+def test_ctrl_c_during_the_set_up_collection_is_a_stop_not_an_abort(tmp_path, monkeypatch):
+    """Issue 15.10: Ctrl-C while hold_gc() collects (50-700 ms) is the first Ctrl-C: a clean stop, one line."""
+    import gc
+
+    import capture.camera
+    from capture.realtime import hold_gc
+
+    def slow_hold_gc():
+        hold_gc()
+        os.kill(os.getpid(), signal.SIGINT)   # delivered here, in the main thread, before hold_gc returns
+
+    monkeypatch.setattr(capture.camera, "hold_gc", slow_hold_gc)
+    try:
+        with pytest.raises(CameraError, match="Ctrl-C before the first frame"):
+            record(_FirstFrameCamera(100, fps=100.0), tmp_path / "s")
+    except KeyboardInterrupt:
+        pytest.fail("the Ctrl-C escaped as KeyboardInterrupt: the handler was not installed yet")
+    assert not any((tmp_path / "s").iterdir())          # nothing half-made left behind
+    assert gc.get_freeze_count() == 0
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_second_ctrl_c_aborts():
@@ -119,7 +161,7 @@ def test_second_ctrl_c_aborts():
     with pytest.raises(KeyboardInterrupt):
         with interrupt_flag() as flag:
             os.kill(os.getpid(), signal.SIGINT)
-            deadline = time.monotonic() + 2.0
+            deadline = time.monotonic() + 60.0
             while not flag.is_set() and time.monotonic() < deadline:
                 time.sleep(0.01)
             assert flag.is_set()

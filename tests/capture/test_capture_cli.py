@@ -52,7 +52,10 @@ def test_record_with_box_then_align(tmp_path, capsys):
     al = json.loads(capsys.readouterr().out)
     assert al["frames_in_capture"] == 30 and abs(al["pulse_rate_hz"] - 120) < 0.01
     lo, hi = al["mocap_frames"]
-    assert 50 < hi - lo < 70  # 29 frame periods at 60 fps = 0.483 s = 58 mocap frames; a late last grab adds some
+    # The span the stamps cover, in 120 Hz mocap frames of the (100 ppm fast) box: ~58 on an idle host
+    # (29 periods at 60 fps); on a busy one a late last grab adds some, so compare with the stamps, not 58.
+    host = np.loadtxt(session / "frames.csv", delimiter=",", skiprows=1)[:, 1]
+    assert abs((hi - lo) - (host[-1] - host[0]) * 120 * (1 + 100e-6)) < 0.5
     # A second recording into the same session is refused, not overwritten.
     assert cli.main(["capture", "record", "--camera", str(video), "--session", str(session)]) == 1
     assert "already recorded" in capsys.readouterr().err

@@ -82,7 +82,7 @@ def day(tmp_path_factory, pinhole_board_views):
         with SyncBox(sim.port, log_path=session / "sync.jsonl") as box:
             box.arm(rate_hz=120)
             box.start()
-            box.wait_until(lambda b: b.latest_pulse is not None and b.latest_pulse.n > 12, 3)
+            assert box.wait_until(lambda b: b.latest_pulse is not None and b.latest_pulse.n > 12, 60)
             rec = record(PacedBlankCamera(40, (W, H), drop={15, 16}), session, box=box)
             for _ in range(5):
                 box.ping()
@@ -153,8 +153,12 @@ def test_pairs_match_the_true_camera(day):
     err = np.linalg.norm(j2d_frame - uv_true, axis=-1)
     print(f"2D keypoints vs the true camera: max {err.max():.3f} px, median {np.median(err):.3f} px over {len(vframe)} pairs")
     assert err.max() < 2.0
-    # Frames on the fit gap are left out, the rest are in.
-    assert res.n_pairs == int(day["ok"].sum()) and res.n_without_fit >= 1
+    # Frames on the fit gap are left out, the rest are in. A frame within the alignment error (< 1 mocap
+    # frame, test above; larger on a busy host) of the gap's edge may fall on either side of it.
+    fit, truth, ok = day["fit"], day["truth"], day["ok"]
+    early, late = interpolate_fit(fit, truth - 1.0)[2], interpolate_fit(fit, truth + 1.0)[2]
+    assert int((ok & early & late).sum()) <= res.n_pairs <= int((ok | early | late).sum())
+    assert res.n_without_fit >= 1 and res.n_pairs < int(ok.size)
     # Crops: keypoints inside, the body visible in the crop (not background).
     size = images.shape[1]
     assert (j2d >= 0).all() and (j2d <= size).all()

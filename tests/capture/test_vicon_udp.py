@@ -115,18 +115,28 @@ def test_record_triggers_nexus(tmp_path, capsys):
     assert "not both" in capsys.readouterr().err
 
 
+def _wait_for(cond, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.01)
+
+
 def test_record_follows_nexus(tmp_path, capsys):
-    """Nexus starts, the camera (a 3 s file read at its fps) records; Nexus stops after ~0.5 s: so does it."""
-    video = _video(tmp_path / "in.avi", 90)
+    """Nexus starts, the camera (a 10 s file read at its fps) records; Nexus stops a few frames in: so does it.
+
+    "Nexus" acts on what the recording has done (listening, frames written), not on timers, so a busy host
+    cannot reorder it."""
+    video = _video(tmp_path / "in.avi", 300)
     probe = ViconListener(0, host="127.0.0.1")
     port = probe.port
     probe.close()
+    log, partial = tmp_path / "s" / "vicon.jsonl", tmp_path / "s" / "frames.csv.partial"
 
     def nexus():
         with ViconTrigger(f"127.0.0.1:{port}", first_packet_id=100) as trig:
-            time.sleep(0.5)
+            _wait_for(log.exists)          # the listener opens its log once the port is bound
             trig.start("Dive09")
-            time.sleep(0.5)
+            _wait_for(lambda: partial.exists() and partial.read_text().count("\n") >= 4)  # header + 3 frames
             trig.stop("Dive09")
 
     th = threading.Thread(target=nexus)
@@ -139,7 +149,7 @@ def test_record_follows_nexus(tmp_path, capsys):
     res = json.loads(capsys.readouterr().out)
     v = res["vicon"]
     assert v["stopped_by"] == "vicon" and v["name"] == "Dive09" and (v["start_packet_id"], v["stop_packet_id"]) == (100, 101)
-    assert 3 <= res["frames"] < 80, res["frames"]  # ~15 frames of 0.5 s; far fewer than the file's 90
+    assert 3 <= res["frames"] < 300, res["frames"]  # stopped by Nexus, not by the end of the file
     assert cli.main(["capture", "record", "--camera", str(video), "--session", str(tmp_path / "t"),
                      "--follow-vicon", str(port), "--follow-timeout", "0.3"]) == 1
     err = capsys.readouterr().err
