@@ -16,6 +16,10 @@ class SyncBoxError(CaptureError):
     """The sync box refused a command, timed out, or speaks an incompatible protocol version."""
 
 
+class BoxRefusedError(SyncBoxError):
+    """The sync box answered a command with NAK (wrong state, bad arguments): it did not carry it out."""
+
+
 class BoxDisconnectedError(SyncBoxError):
     """The serial link to the sync box went away (cable pulled, box reset) and did not come back."""
 
@@ -44,6 +48,7 @@ __all__ = [
     "AlignmentError",
     "BoardSpecError",
     "BoxDisconnectedError",
+    "BoxRefusedError",
     "CalibrationError",
     "CameraError",
     "CameraFileError",

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Callable
 
 from capture.clock import ClockFit
-from capture.errors import BoxDisconnectedError, ProtocolError, SyncBoxError
+from capture.errors import BoxDisconnectedError, BoxRefusedError, ProtocolError, SyncBoxError
 from capture.protocol import (PROTOCOL_VERSION, Message, format_line, make_message, parse_line, reply_seq_hint,
                               seq_gap, validate_reply)
 from capture.realtime import hold_gc, release_gc
@@ -413,7 +413,8 @@ class SyncBox:
 
     def command(self, verb: str, *, timeout_s: float | None = None, retries: int | None = None,
                 done_state: str | None = None, **fields: object) -> Message:
-        """Send `verb` and wait for its ACK. Raises `SyncBoxError` on NAK, timeout or a dead link.
+        """Send `verb` and wait for its ACK. Raises `BoxRefusedError` on NAK, `SyncBoxError` on a timeout,
+        corrupt replies or a dead link.
 
         A reply that comes back corrupt, or may have been lost (the box's seq jumped while waiting), is asked
         for again (`retries`, default `self.retries`) under a new seq; a good reply to any of the tries is
@@ -485,8 +486,8 @@ class SyncBox:
                               "detail": f"{verb}: the box is {done_state}, so the try whose reply was lost was "
                                         f"carried out"}, self._clock())
                 return reply, sent_s
-            raise SyncBoxError(f"box refused {verb}: {reply.get('code')} (state {reply.get('state', '?')})",
-                               path=self.port)
+            raise BoxRefusedError(f"box refused {verb}: {reply.get('code')} (state {reply.get('state', '?')})",
+                                  path=self.port)
         return reply, sent_s
 
     def hello(self) -> BoxInfo:
@@ -509,8 +510,12 @@ class SyncBox:
             fields["rate"] = float(rate_hz)
         if report_every is not None:
             fields["report"] = int(report_every)
-        self._armed = True   # before the send: a lost reply may still have ARMed it
-        reply = self.command("ARM", **fields)
+        was, self._armed = self._armed, True   # before the send: a lost reply may still have ARMed it
+        try:
+            reply = self.command("ARM", **fields)
+        except BoxRefusedError:
+            self._armed = was
+            raise
         self._report_every = int(reply.get("report", "1"))
         return reply
 
@@ -518,8 +523,12 @@ class SyncBox:
         """START; returns its ACK (or, when the ACK was lost and a retry found the box RUNNING, that NAK)."""
         with self._cond:
             self._last_n = 0
-        self._running = True
-        return self.command("START", done_state="RUNNING")
+        was, self._running = self._running, True
+        try:
+            return self.command("START", done_state="RUNNING")
+        except BoxRefusedError:
+            self._running = was
+            raise
 
     def stop(self) -> Message:
         """STOP; returns its ACK (state, n, t), or when that was lost the STATUS reply, which says the same."""

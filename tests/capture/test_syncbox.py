@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from capture.boxsim import BoxCore, FaultPlan, PtyBox
-from capture.errors import BoxDisconnectedError, SyncBoxError
+from capture.errors import BoxDisconnectedError, BoxRefusedError, SyncBoxError
 from capture.protocol import format_line, make_message, parse_line
 from capture.synclog import load_sync_log, read_records
 from capture.syncbox import ReconnectPolicy, SyncBox
@@ -287,6 +287,14 @@ def test_closing_leaves_the_box_idle(tmp_path, how):
             raise KeyboardInterrupt
     assert port.core.state == "IDLE"
     assert port.sent[-1] == "DISARM" and ("STOP" in port.sent) == (how == "running")
+
+
+def test_a_refused_start_is_not_undone_on_close(tmp_path):
+    port = ScriptedPort()
+    with _scripted(tmp_path, port) as box:
+        with pytest.raises(BoxRefusedError, match="refused START: BAD_STATE"):
+            box.start()                      # not ARMed: the box did nothing, so there is nothing to undo
+    assert port.sent == ["HELLO", "START"]
 
 
 def _record_session_on(monkeypatch, tmp_path, port: ScriptedPort, **kw) -> dict:
