@@ -51,29 +51,102 @@ def _smes_representation(D: int, path: Path) -> tuple[str, str, tuple[str, ...]]
                               "(25 2D joints)", path=path)
 
 
-def read_smes(path: str | Path, *, name: str | None = None, version: str = "1.0.0") -> PriorArtifact:
-    """An SMES v1.0 JSON file -> PriorArtifact (not yet written); see the module docstring for assumptions."""
-    path = Path(path)
+# The released files are 23-64 KB (D = 69, K = 25); even K = D = 69 is ~130 KB. Anything much larger is not
+# SMES and is refused before parsing (a 1e9-element list would otherwise take gigabytes to reject).
+MAX_SMES_BYTES = 4 << 20
+
+
+def _read_text(path: Path) -> str:
+    """The file's text, refused before parsing when it is larger than MAX_SMES_BYTES (read bounded, so a
+    device or a file that grows while read cannot exhaust memory either)."""
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_SMES_BYTES + 1)
     except FileNotFoundError:
         raise MissingFileError("SMES file not found", path=path)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except IsADirectoryError:
+        raise ArtifactFormatError("is a folder, not an SMES JSON file", path=path)
+    except OSError as exc:
+        raise MissingFileError(f"cannot read the SMES file ({exc.strerror or exc})", path=path)
+    if len(raw) > MAX_SMES_BYTES:
+        raise ArtifactFormatError(f"file is larger than {MAX_SMES_BYTES >> 20} MiB; SMES v1.0 files are under "
+                                  "1 MiB (D = 69 or 50 values per vector)", path=path)
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ArtifactFormatError(f"not valid SMES JSON: not UTF-8 text ({exc.reason} at byte {exc.start})",
+                                  path=path)
+
+
+def _refuse_constant(name: str):
+    raise ValueError(f"{name} is not a number SMES can hold")
+
+
+def _numbers(value, key: str, depth: int, path: Path) -> np.ndarray:
+    """A JSON list (depth 1) or list of equal-length lists (depth 2) of finite numbers -> float64 array.
+
+    Checked element by element: numpy would turn null into NaN, true into 1.0 and "1.5" into 1.5 silently.
+    """
+    rows = value if depth == 2 else [value]
+    if not isinstance(value, list) or (depth == 2 and not all(isinstance(r, list) for r in rows)):
+        want = "a list of numbers" if depth == 1 else "a list of lists of numbers"
+        raise ArtifactFormatError(f"SMES '{key}' must be {want}", path=path)
+    for i, row in enumerate(rows):
+        bad = next((j for j, x in enumerate(row) if type(x) not in (int, float)), None)
+        if bad is not None:
+            where = f"[{i}][{bad}]" if depth == 2 else f"[{bad}]"
+            raise ArtifactFormatError(f"SMES '{key}'{where} is {json.dumps(row[bad])[:40]}, not a number",
+                                      path=path)
+    if depth == 2 and len({len(r) for r in rows}) > 1:
+        raise ArtifactFormatError(f"SMES '{key}' rows have different lengths "
+                                  f"({', '.join(map(str, sorted({len(r) for r in rows})))})", path=path)
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except OverflowError:  # an integer beyond float64
+        raise ArtifactFormatError(f"SMES '{key}' holds an integer too large for a float", path=path)
+    if depth == 2 and arr.ndim == 1:  # [] -> (0,): no rows at all
+        arr = arr.reshape(0, 0)
+    if not np.all(np.isfinite(arr)):
+        idx = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
+        raise ArtifactFormatError(f"SMES '{key}'{list(idx)} is {arr[idx]} (numbers must be finite; 1e400 "
+                                  "overflows to inf)", path=path)
+    return arr
+
+
+def read_smes(path: str | Path, *, name: str | None = None, version: str = "1.0.0") -> PriorArtifact:
+    """An SMES v1.0 JSON file -> PriorArtifact (not yet written); see the module docstring for assumptions.
+
+    Refused (ArtifactFormatError, one line): files over MAX_SMES_BYTES, invalid or too deeply nested JSON,
+    NaN/Infinity/null/non-numbers, values that overflow to inf, inconsistent shapes, K = 0 or K > D, negative
+    or all-zero eigenvalues, a basis whose columns are not orthonormal.
+    """
+    path = Path(path)
+    text = _read_text(path)
+    try:
+        data = json.loads(text, parse_constant=_refuse_constant)
+    except RecursionError:
+        raise ArtifactFormatError("not valid SMES JSON: nested too deeply", path=path)
+    except ValueError as exc:  # JSONDecodeError, and NaN / Infinity refused by _refuse_constant
         raise ArtifactFormatError(f"not valid SMES JSON: {exc}", path=path)
     if not isinstance(data, dict) or not {"mean", "basis", "eigenv"} <= set(data):
         raise ArtifactFormatError("SMES v1.0 JSON needs the keys mean, basis and eigenv", path=path)
-    try:
-        mean = np.asarray(data["mean"], dtype=np.float64)
-        basis = np.asarray(data["basis"], dtype=np.float64)
-        eig = np.asarray(data["eigenv"], dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ArtifactFormatError(f"SMES arrays are not numeric: {exc}", path=path)
-    D = mean.shape[0] if mean.ndim == 1 else -1
-    if mean.ndim != 1 or basis.ndim != 2 or basis.shape[0] != D or eig.shape != (basis.shape[1],):
+    mean = _numbers(data["mean"], "mean", 1, path)
+    basis = _numbers(data["basis"], "basis", 2, path)
+    eig = _numbers(data["eigenv"], "eigenv", 1, path)
+    D = mean.shape[0]
+    if basis.shape[0] != D or eig.shape != (basis.shape[1],):
         raise ArtifactFormatError(f"SMES shapes mean {mean.shape}, basis {basis.shape}, eigenv {eig.shape} do not "
                                   "agree (expected (D,), (D, K), (K,))", path=path)
-    gram_err = float(np.abs(basis.T @ basis - np.eye(basis.shape[1])).max())
-    if gram_err > 1e-6:
+    K = eig.shape[0]
+    if not 1 <= K <= D:
+        raise ArtifactFormatError(f"SMES space has K = {K} components for D = {D}; it needs 1 <= K <= D", path=path)
+    if eig.min() < 0:
+        raise ArtifactFormatError(f"SMES eigenv[{int(eig.argmin())}] = {eig.min():g} is negative (eigenvalues of a "
+                                  "scatter matrix are >= 0)", path=path)
+    if not eig.max() > 0:
+        raise ArtifactFormatError("SMES eigenv are all zero: the space has no variance", path=path)
+    gram_err = float(np.abs(basis.T @ basis - np.eye(K)).max())
+    if not gram_err <= 1e-6:  # written so that NaN fails too
         raise ArtifactFormatError(f"SMES basis columns are not orthonormal (max |B^T B - I| = {gram_err:.2e})",
                                   path=path)
     rep, units, joints = _smes_representation(D, path)
@@ -115,4 +188,4 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
 
-__all__ = ["ASSUMPTIONS", "SMES_2D", "read_smes", "smes_text", "write_smes"]
+__all__ = ["ASSUMPTIONS", "MAX_SMES_BYTES", "SMES_2D", "read_smes", "smes_text", "write_smes"]
