@@ -5,8 +5,11 @@ of its stderr and the child's peak resident memory (ru_maxrss). Cases:
 - `verify` of a good artifact (the baseline: interpreter, h5py and numpy);
 - `verify` of a small artifact whose /spaces/general/mean is a gzip-compressed dataset of --elements float64
   zeros (a decompression bomb: a few hundred KB on disk, elements x 8 bytes in memory);
-- `import-smes` of a JSON whose `mean` is a list of --json-elements zeros.
-Run: python bench/priors_hostile.py [--elements 100000000] [--json-elements 20000000]
+- `import-smes` of a JSON whose `mean` is a list of --json-elements zeros;
+- --flips random single-bit flips of the good artifact, each read by `read_artifact` in a forked child:
+  how many end in a SportscapError (one line), read cleanly, raise anything else (a traceback), or kill the
+  child by a signal (the HDF5 library crashing; the CLI reads user-named files in a worker for that).
+Run: python bench/priors_hostile.py [--elements 100000000] [--json-elements 20000000] [--flips 800]
 """
 from __future__ import annotations
 
@@ -50,7 +53,7 @@ def bomb_artifact(good: Path, path: Path, elements: int) -> Path:
     import numpy as np
 
     shutil.copy(good, path)
-    chunk = 1 << 20
+    chunk = min(1 << 20, elements)
     with h5py.File(path, "r+") as f:
         g = f["spaces/general"]
         del g["mean"]
@@ -63,10 +66,50 @@ def bomb_artifact(good: Path, path: Path, elements: int) -> Path:
     return path
 
 
+def flip_outcomes(good: Path, n: int, seed: int = 0) -> dict[str, int]:
+    """Counts of what `read_artifact` does with `n` single-bit flips of `good` (each in a forked child)."""
+    import collections
+    import os
+
+    import numpy as np
+
+    from core.errors import SportscapError
+    from priors.artifact import read_artifact
+
+    raw = good.read_bytes()
+    rng = np.random.default_rng(seed)
+    counts: collections.Counter = collections.Counter()
+    path = good.with_name("flipped.h5")
+    for _ in range(n):
+        data = bytearray(raw)
+        data[int(rng.integers(0, len(raw)))] ^= 1 << int(rng.integers(0, 8))
+        path.write_bytes(bytes(data))
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:
+            os.close(r)
+            try:
+                read_artifact(path)
+                msg = "read cleanly"
+            except SportscapError:
+                msg = "one-line error"
+            except BaseException as exc:  # noqa: BLE001 - counted
+                msg = f"traceback ({type(exc).__name__})"
+            os.write(w, msg.encode())
+            os._exit(0)
+        os.close(w)
+        with os.fdopen(r, "rb") as fh:
+            msg = fh.read().decode()
+        _, status = os.waitpid(pid, 0)
+        counts[msg if not os.WIFSIGNALED(status) else f"killed by signal {os.WTERMSIG(status)}"] += 1
+    return dict(sorted(counts.items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--elements", type=int, default=100_000_000)
     ap.add_argument("--json-elements", type=int, default=20_000_000)
+    ap.add_argument("--flips", type=int, default=800)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -86,6 +129,8 @@ def main() -> None:
         for label, cli_args in cases:
             code, err, mb = peak(cli_args)
             print(f"{label:<62} exit {code}  peak RSS {mb:7.0f} MB  | {err}")
+        if args.flips:
+            print(f"{args.flips} single-bit flips of the good artifact, read_artifact: {flip_outcomes(good, args.flips)}")
 
 
 if __name__ == "__main__":

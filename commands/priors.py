@@ -117,17 +117,17 @@ def pull(spec: Annotated[str, typer.Argument(help="NAME@VERSION or NAME@latest."
 @app.command("verify")
 def verify(file: Annotated[Path, typer.Argument(help="Artifact .h5 file.")], registry: RegistryOption = None,
            as_json: JsonOption = False) -> None:
-    """Check an artifact's content digest.
+    """Check an artifact's content digest, and its bytes against the registry.
 
-    Exits 1 when the recomputed digest does not match the stored one.
+    Exits 1 when the recomputed digest does not match the stored one, or when the registry publishes the
+    same name@version with other bytes (sha256).
     """
     from priors.actions import verify as do_verify
 
     d = do_verify(file, registry)
     if as_json:
         return _echo_json(d)
-    reg = d["registry"]
-    extra = "" if reg is None else f"; registry: {'matches' if reg['matches'] else 'DIFFERS from the published one'}"
+    extra = "" if d["registry"] is None else "; registry: same bytes as the published one"
     typer.echo(f"{file}: ok, {d['name']}@{d['version']} {d['digest']}{extra}")
 
 

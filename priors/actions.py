@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import logging
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
 from core.errors import NotFoundError, UserInputError
 from priors.artifact import PriorArtifact, file_sha256, read_artifact, write_artifact
+from priors.errors import ArtifactIntegrityError
 from priors.bins import BinningConfig, GateConfig
 from priors.build import BuildConfig, build_prior
 from priors.registry import Record, Registry
@@ -82,7 +82,7 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
         art = write_artifact(result.artifact, out)
         return BuildOutcome(art, Path(out), "written", result.binning.to_dict(), warnings)
     reg = Registry(registry)
-    tmp = reg.root / ".incoming" / f"{name}@{version}.{uuid.uuid4().hex}.h5"
+    tmp = reg.incoming_path(name, version)
     art = write_artifact(result.artifact, tmp)
     try:
         pub = reg.publish(tmp)
@@ -103,7 +103,7 @@ def import_smes(path: Path, *, name: str, version: str, registry: Path | None = 
 
     art = read_smes(path, name=name, version=version)
     reg = Registry(registry)
-    tmp = reg.root / ".incoming" / f"{name}@{version}.{uuid.uuid4().hex}.h5"
+    tmp = reg.incoming_path(name, version)
     write_artifact(art, tmp)
     try:
         pub = reg.publish(tmp)
@@ -118,9 +118,21 @@ def export_smes(spec: str, out: Path, *, space: str = "general", registry: Path 
     return write_smes(open_prior(spec, registry).artifact, out, space)
 
 
-def open_prior(spec: str | Path, registry: Path | None = None) -> EmbeddingSpace:
-    import priors
+def _is_artifact_path(spec: str | Path) -> bool:
+    """Whether `priors.load` reads `spec` as an artifact file (not a registry spec, not SMES JSON)."""
+    text = str(spec)
+    suffix = Path(text).suffix.lower()
+    return suffix != ".json" and ("@" not in text or suffix in (".h5", ".hdf5"))
 
+
+def open_prior(spec: str | Path, registry: Path | None = None) -> EmbeddingSpace:
+    """`priors.load(spec)`; an artifact file the user names is first read in a capped worker process
+    (`priors.safe_read`), since damaged HDF5 metadata can crash the HDF5 library."""
+    import priors
+    from priors.safe_read import check_artifact_file
+
+    if _is_artifact_path(spec):
+        check_artifact_file(spec)
     return priors.load(spec, registry)
 
 
@@ -143,17 +155,28 @@ def show(spec: str, registry: Path | None = None) -> dict:
 
 
 def verify(path: Path, registry: Path | None = None) -> dict:
-    """Recompute the content digest of `path` (raises ArtifactIntegrityError on mismatch); compare with the
-    registry record of the same name@version when there is one."""
+    """Recompute the content digest of `path` (raises ArtifactIntegrityError on mismatch); compare its bytes
+    with the registry record of the same name@version when there is one (raises ArtifactIntegrityError when
+    they differ: a file is the published one only when its sha256 is the published sha256)."""
+    from priors.safe_read import check_artifact_file
+
+    reg = Registry(registry)
+    check_artifact_file(path)
     art = read_artifact(path, verify=True)
     out = {"path": str(path), "name": art.name, "version": art.version, "digest": art.content_digest,
            "schema_version": art.schema_version, "digest_ok": True, "registry": None}
     try:
-        rec = Registry(registry).resolve(f"{art.name}@{art.version}")
+        rec = reg.resolve(f"{art.name}@{art.version}")
     except (NotFoundError, UserInputError):
         return out
-    out["registry"] = {"published_digest": rec.content_digest, "matches": rec.content_digest == art.content_digest,
-                       "same_bytes": rec.sha256 == file_sha256(path)}
+    sha = file_sha256(path)
+    if sha != rec.sha256:
+        same = "the same" if rec.content_digest == art.content_digest else "a different"
+        raise ArtifactIntegrityError(
+            f"bytes differ from the published {rec.spec} in registry {reg.root} (sha256 {sha[:12]}, published "
+            f"{rec.sha256[:12]}); the file has {same} content digest", path=path,
+            hint=f"sportscap priors pull {rec.spec} --to DIR gets the published file")
+    out["registry"] = {"published_digest": rec.content_digest, "matches": True, "same_bytes": True}
     return out
 
 

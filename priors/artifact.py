@@ -27,6 +27,14 @@ READABLE_SCHEMAS = (1, 2)
 # Left out of the content digest: the digest itself, and the creation time (rebuilding the same data on
 # another day gives the same digest).
 DIGEST_EXCLUDED_ATTRS = ("content_digest", "created_utc")
+# Bounds a reader checks before it reads any data: an artifact is tens to hundreds of KB, but a damaged or
+# crafted file can declare a huge compressed (or never written) dataset or attribute that would take
+# gigabytes to read. D is at most 72 for the built-in representations.
+MAX_DIM = 1024
+MAX_SPACES = 1024
+MAX_DATA_BYTES = 64 << 20   # every numeric dataset together, as float64
+MAX_ATTR_BYTES = 1 << 20    # one attribute
+MAX_TEXT_BYTES = 64 << 20   # one fixed-length string dataset
 _SEMVER = re.compile(r"^(0|[1-9]\d*)\.(0|[1-9]\d*)\.(0|[1-9]\d*)(?:-([0-9A-Za-z.-]+))?$")
 _NAME = re.compile(r"^[a-z0-9][a-z0-9._-]{0,63}$")
 
@@ -337,9 +345,191 @@ def _read_v1(f, path: Path) -> PriorArtifact:
 
 _READERS = {1: _read_v1, 2: _read_v2}
 
+# Per schema, the datasets of one space group and their declared shapes; "D", "K", "J" are bound from the
+# first dataset that shows them (D from the root attribute `dim` in schema 2) and must agree everywhere.
+_SPACE_LAYOUT = {
+    1: {"mean": ("D",), "basis": ("D", "K"), "variances": ("K",)},
+    2: {"mean": ("D",), "components": ("K", "D"), "eigenvalues": ("K",), "prior_weights": ("K",),
+        "cumulative_variance_ratio": ("D",), "reference_rotvec": ("J", 3)},
+}
+_TEXT = "text"  # a scalar string dataset
+_PROVENANCE = {"sources": _TEXT, "fitter_config": _TEXT, "build_config": _TEXT, "notes": _TEXT}
+# h5py reports damaged files (flipped bytes, truncated metadata, bad filters) with any of these
+_H5_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError, IndexError, OverflowError, AttributeError,
+              SystemError)
+
+
+class _CheckedReader:
+    """Reads an open artifact into Nodes the way `load_tree` does, but only what the schema allows: hard
+    links only, no unknown members, every attribute size and every dataset's declared shape and type checked
+    against the schema before its data is read."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.data_bytes = 0
+
+    def fail(self, message: str) -> ArtifactFormatError:
+        return ArtifactFormatError(message, path=self.path)
+
+    def attrs(self, obj, where: str) -> dict:
+        out = {}
+        for key in obj.attrs:
+            aid = obj.attrs.get_id(key)
+            nbytes = math.prod(aid.shape or ()) * aid.dtype.itemsize
+            if nbytes > MAX_ATTR_BYTES:
+                raise self.fail(f"attribute '{key}' of {where} declares {aid.shape} x {aid.dtype} "
+                                f"({nbytes} bytes, at most {MAX_ATTR_BYTES} allowed)")
+            out[key] = obj.attrs[key]
+        return out
+
+    def members(self, group, where: str, layout: dict) -> dict:
+        import h5py
+
+        out = {}
+        for key in group:
+            sub = f"{where.rstrip('/')}/{key}"
+            link = group.get(key, getlink=True)
+            if isinstance(link, h5py.SoftLink):
+                raise self.fail(f"{sub} is a soft link (to {link.path}); prior artifacts hold no links")
+            if isinstance(link, h5py.ExternalLink):
+                raise self.fail(f"{sub} is an external link (to {link.filename}:{link.path}); prior artifacts "
+                                "hold no links and never read other files")
+            if not isinstance(link, h5py.HardLink):
+                raise self.fail(f"damaged HDF5 file: the link {sub} cannot be read" if link is None else
+                                f"{sub} is a {type(link).__name__}, not a group or dataset")
+            if key not in layout:
+                raise self.fail(f"{sub} is not part of the artifact schema (expected "
+                                f"{', '.join(sorted(layout)) or 'nothing'} in {where})")
+            out[key] = group[key]
+        return out
+
+    def group(self, obj, where: str, layout: dict, dims: dict | None = None) -> Node:
+        import h5py
+
+        if not isinstance(obj, h5py.Group):
+            raise self.fail(f"{where} is a dataset; the schema has a group there")
+        attrs = self.attrs(obj, where)
+        children = {}
+        members = self.members(obj, where, layout)
+        if dims is not None:  # a space group: every dataset's declared shape is checked before any is read
+            local = dict(dims)  # K is per space; D (and J) are shared by all spaces
+            for key in (k for k in layout if k in members):  # layout order binds D, K, J predictably
+                self.shape(members[key], f"{where}/{key}", layout[key], local)
+            for sym in ("D", "J"):
+                if sym in local:
+                    dims.setdefault(sym, local[sym])
+        for key, child in members.items():
+            sub = f"{where.rstrip('/')}/{key}"
+            spec = layout[key]
+            if spec == _TEXT:
+                children[key] = self.text(child, sub)
+            else:
+                children[key] = self.numeric(child, sub)
+        return Node(attrs, children)
+
+    def shape(self, ds, where: str, spec: tuple, dims: dict) -> None:
+        import h5py
+
+        if not isinstance(ds, h5py.Dataset):
+            raise self.fail(f"{where} is a group; the schema has a dataset there")
+        if ds.dtype.kind != "f" or ds.dtype.itemsize > 8:
+            raise self.fail(f"{where} has type {ds.dtype}; the schema stores float64")
+        shape = tuple(ds.shape) if ds.shape is not None else None
+        if shape is None or len(shape) != len(spec):
+            raise self.fail(f"{where} declares shape {shape}; the schema expects {_fmt(spec)}")
+        for sym, n in zip(spec, shape):
+            if isinstance(sym, str) and sym not in dims:
+                limit = dims.get("D", MAX_DIM) if sym == "K" else MAX_DIM
+                if not 1 <= n <= limit:
+                    raise self.fail(f"{where} declares shape {shape}: {sym} = {n} lies outside 1..{limit}")
+                dims[sym] = n
+                if sym == "D":
+                    dims["J"] = n // 3 if n % 3 == 0 else -1
+        want = tuple(dims.get(s, s) if isinstance(s, str) else s for s in spec)
+        if shape != want:
+            raise self.fail(f"{where} declares shape {shape}; the schema expects {_fmt(spec)} = {want}")
+
+    def numeric(self, ds, where: str) -> Node:
+        nbytes = math.prod(ds.shape) * 8
+        self.data_bytes += nbytes
+        if self.data_bytes > MAX_DATA_BYTES:
+            raise self.fail(f"the arrays declare more than {MAX_DATA_BYTES >> 20} MiB (at {where})")
+        return Node(self.attrs(ds, where), None, ds[()], ds.dtype.kind)
+
+    def text(self, ds, where: str) -> Node:
+        import h5py
+
+        if not isinstance(ds, h5py.Dataset):
+            raise self.fail(f"{where} is a group; the schema has a string dataset there")
+        info = h5py.check_string_dtype(ds.dtype)
+        if info is None or ds.shape != ():
+            raise self.fail(f"{where} declares {ds.shape} x {ds.dtype}; the schema has one string there")
+        if info.length is not None and info.length > MAX_TEXT_BYTES:
+            raise self.fail(f"{where} declares a {info.length}-byte string (at most {MAX_TEXT_BYTES})")
+        return Node(self.attrs(ds, where), None, ds[()], ds.dtype.kind)
+
+    def root(self, f, schema: int, attrs: dict) -> Node:
+        keys = _space_keys(attrs, self)
+        space = _SPACE_LAYOUT[schema]
+        dims: dict = {}
+        if schema >= 2:
+            try:
+                D = int(attrs["dim"])
+            except (KeyError, TypeError, ValueError):
+                raise self.fail("prior artifact lacks an integer root attribute dim")
+            if not 1 <= D <= MAX_DIM:
+                raise self.fail(f"root attribute dim = {D} lies outside 1..{MAX_DIM}")
+            dims = {"D": D, "J": D // 3 if D % 3 == 0 else -1}
+            layout = {"provenance": _PROVENANCE, "evaluation": _TEXT, "spaces": {k: space for k in keys}}
+        else:
+            layout = {k: space for k in keys}
+        members = self.members(f, "/", layout)
+        children = {}
+        for key, child in members.items():
+            spec = layout[key]
+            if key == "spaces" and schema >= 2:
+                children[key] = self.spaces(child, "/spaces", spec, dims)
+            elif spec == _TEXT:
+                children[key] = self.text(child, f"/{key}")
+            elif schema == 1:
+                children[key] = self.group(child, f"/{key}", spec, dims)
+            else:
+                children[key] = self.group(child, f"/{key}", spec)
+        return Node(attrs, children)
+
+    def spaces(self, obj, where: str, layout: dict, dims: dict) -> Node:
+        import h5py
+
+        if not isinstance(obj, h5py.Group):
+            raise self.fail(f"{where} is a dataset; the schema has a group there")
+        members = self.members(obj, where, layout)
+        children = {k: self.group(v, f"{where}/{k}", layout[k], dims) for k, v in members.items()}
+        return Node(self.attrs(obj, where), children)
+
+
+def _fmt(spec: tuple) -> str:
+    return "(" + ", ".join(str(s) for s in spec) + ("," if len(spec) == 1 else "") + ")"
+
+
+def _space_keys(attrs: dict, reader: _CheckedReader) -> list[str]:
+    try:
+        keys = json.loads(_str(attrs["spaces"]))
+    except KeyError:
+        raise reader.fail("prior artifact lacks the root attribute spaces")
+    except (ValueError, RecursionError, UnicodeDecodeError):
+        raise reader.fail("root attribute spaces is not a JSON list")
+    if (not isinstance(keys, list) or not all(isinstance(k, str) and k and "/" not in k for k in keys)
+            or len(set(keys)) != len(keys) or not 1 <= len(keys) <= MAX_SPACES):
+        raise reader.fail(f"root attribute spaces must list 1..{MAX_SPACES} distinct space names")
+    return keys
+
 
 def read_artifact(path: str | Path, *, verify: bool = True) -> PriorArtifact:
-    """Read a prior artifact of any known schema; with `verify` the content digest is recomputed and checked."""
+    """Read a prior artifact of any known schema; with `verify` the content digest is recomputed and checked.
+
+    The file's structure is checked against its schema before any data is read (see `_CheckedReader`); a
+    damaged or hostile file is an ArtifactFormatError, never a traceback.
+    """
     import h5py
 
     path = Path(path)
@@ -347,34 +537,46 @@ def read_artifact(path: str | Path, *, verify: bool = True) -> PriorArtifact:
         raise MissingFileError("prior artifact not found", path=path)
     try:
         f = h5py.File(path, "r")
-    except OSError as exc:
-        raise ArtifactFormatError(f"not an HDF5 file ({exc})", path=path)
-    with f:
-        if _str(f.attrs.get("format", "")) != FORMAT:
-            raise ArtifactFormatError(f"not a sportscap prior artifact (root attribute format != '{FORMAT}')",
-                                      path=path)
-        try:
-            schema = int(f.attrs["schema_version"])
-        except (KeyError, TypeError, ValueError):
-            raise ArtifactFormatError("prior artifact lacks an integer schema_version", path=path)
-        reader = _READERS.get(schema)
-        if reader is None:
-            raise ArtifactVersionError(
-                f"prior artifact schema version {schema} is unknown to sportscap "
-                f"(this one reads {', '.join(map(str, READABLE_SCHEMAS))})", path=path,
-                hint="upgrade sportscap (pip install -U sportscap) to read it")
-        tree = load_tree(f)  # one read of everything; the digest and the reader both use it
+    except _H5_ERRORS as exc:
+        raise ArtifactFormatError(f"not an HDF5 file ({_one_line(exc)})", path=path)
+    reader = _CheckedReader(path)
+    try:
+        with f:
+            attrs = reader.attrs(f, "/")
+            if _str(attrs.get("format", "")) != FORMAT:
+                raise ArtifactFormatError(f"not a sportscap prior artifact (root attribute format != '{FORMAT}')",
+                                          path=path)
+            try:
+                schema = int(attrs["schema_version"])
+            except (KeyError, TypeError, ValueError):
+                raise ArtifactFormatError("prior artifact lacks an integer schema_version", path=path)
+            read = _READERS.get(schema)
+            if read is None:
+                raise ArtifactVersionError(
+                    f"prior artifact schema version {schema} is unknown to sportscap "
+                    f"(this one reads {', '.join(map(str, READABLE_SCHEMAS))})", path=path,
+                    hint="upgrade sportscap (pip install -U sportscap) to read it")
+            tree = reader.root(f, schema, attrs)  # one read of everything; the digest and the reader use it
+    except _H5_ERRORS as exc:
+        raise ArtifactFormatError(f"damaged HDF5 file ({_one_line(exc)})", path=path)
     if verify:
         stored = _str(tree.attrs.get("content_digest", ""))
-        actual = compute_digest(tree)
+        try:
+            actual = compute_digest(tree)
+        except (TypeError, ValueError, UnicodeDecodeError, RecursionError) as exc:  # attributes no JSON can hold
+            raise ArtifactFormatError(f"damaged prior artifact: {_one_line(exc)}", path=path)
         if stored != actual:
             raise ArtifactIntegrityError(f"content digest mismatch: stored {stored[:19]}..., computed "
                                          f"{actual[:19]}...; the file was modified after it was written",
                                          path=path, hint="pull it again from the registry")
     try:
-        return reader(tree, path)
-    except (KeyError, ValueError, TypeError) as exc:
-        raise ArtifactFormatError(f"damaged prior artifact (schema {schema}): {exc}", path=path)
+        return read(tree, path)
+    except (KeyError, ValueError, TypeError, RecursionError, AttributeError) as exc:
+        raise ArtifactFormatError(f"damaged prior artifact (schema {schema}): {_one_line(exc)}", path=path)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:300] or type(exc).__name__
 
 
 def file_sha256(path: str | Path) -> str:

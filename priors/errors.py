@@ -28,6 +28,10 @@ class ArtifactIntegrityError(PriorError):
     """An artifact's bytes or content digest do not match what was published (tampered or corrupted)."""
 
 
+class RegistryRecordError(PriorError):
+    """A registry record file (`name@version.json` or its `.deprecated.json`) is damaged or inconsistent."""
+
+
 class PublishConflictError(PriorError):
     """`name@version` is already published with other content; published versions are immutable."""
 
@@ -48,6 +52,7 @@ __all__ = [
     "ArtifactVersionError",
     "ArtifactIntegrityError",
     "PublishConflictError",
+    "RegistryRecordError",
     "PriorNotFoundError",
     "IncompatibleBodyModelError",
 ]

@@ -5,6 +5,12 @@ Layout (all files written atomically):
   <root>/<name>/<name>@<version>.json             its record: sha256 of the bytes, content digest, size, time
   <root>/<name>/<name>@<version>.deprecated.json  present once deprecated (reason, time); nothing is deleted
   <root>/<name>/.lock                             filelock serializing publishes of one name
+  <root>/.incoming/                               artifacts being built, before they are published
+
+A damaged record hides only itself: listings skip it with a warning naming the file, exact lookups of it
+fail naming it, and `@latest` fails only when the damaged record could be the latest version.
+Leftovers of killed writers (files in `.incoming/`, atomic-write temp files) older than
+STALE_AFTER_S are removed at the next publish.
 
 Publishing the same name@version again is a no-op when the bytes (or the content digest) are the same and
 an error otherwise. The artifact is linked into place with `os.link` (core.atomic overwrite=False), so even
@@ -14,8 +20,12 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import logging
 import os
-from dataclasses import asdict, dataclass
+import re
+import time
+import uuid
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 from filelock import FileLock
@@ -24,7 +34,17 @@ from core.atomic import atomic_write_bytes, atomic_write_text
 from core.errors import MissingFileError, UserInputError
 from core.paths import default_registry_dir
 from priors.artifact import check_name, file_sha256, parse_semver, read_artifact
-from priors.errors import ArtifactIntegrityError, PriorNotFoundError, PublishConflictError
+from priors.errors import ArtifactIntegrityError, PriorNotFoundError, PublishConflictError, RegistryRecordError
+
+log = logging.getLogger(__name__)
+
+# A writer's temp file lives for the seconds between writing an artifact and publishing it; anything this old
+# in .incoming (or an atomic-write .tmp beside the published files) was left by a killed process.
+STALE_AFTER_S = 3600.0
+MAX_RECORD_BYTES = 1 << 20  # a record is ~300 bytes
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+_RECORD_TYPES = {"name": str, "version": str, "sha256": str, "content_digest": str, "size": int,
+                 "published_utc": str, "representation": str}
 
 
 @dataclass(frozen=True)
@@ -44,6 +64,18 @@ class Record:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class DamagedRecord:
+    """A record file that could not be read: where, why, and the version its file name claims ("" if none)."""
+
+    path: Path
+    reason: str
+    version: str
+
+    def warning(self) -> str:
+        return f"{self.path}: damaged registry record skipped ({self.reason})"
 
 
 @dataclass(frozen=True)
@@ -73,6 +105,9 @@ class Registry:
 
     def __init__(self, root: str | Path | None = None):
         self.root = Path(root) if root is not None else default_registry_dir()
+        if self.root.exists() and not self.root.is_dir():
+            raise UserInputError(f"registry {self.root} is a file, not a folder",
+                                 hint="--registry (or $SPORTSCAP_REGISTRY) names the registry folder")
 
     def _paths(self, name: str, version: str) -> tuple[Path, Path, Path]:
         folder, stem = self.root / name, f"{name}@{version}"
@@ -88,6 +123,7 @@ class Registry:
         h5.parent.mkdir(parents=True, exist_ok=True)
         record = Record(art.name, art.version, sha, art.content_digest, len(data), _now(), art.representation)
         with FileLock(str(self.root / art.name / ".lock"), timeout=60):
+            _remove_stale(h5.parent.glob(".*.tmp"))
             status = "published"
             try:
                 atomic_write_bytes(h5, data, overwrite=False)
@@ -109,33 +145,95 @@ class Registry:
                                   overwrite=False)
         return PublishResult(record, h5, status)
 
+    # ------------------------------------------------------------------ incoming
+    def incoming_path(self, name: str, version: str) -> Path:
+        """A fresh temp path in `<root>/.incoming/` for an artifact about to be published; stale leftovers
+        of killed writers are removed first. The caller unlinks it after `publish`."""
+        folder = self.root / ".incoming"
+        folder.mkdir(parents=True, exist_ok=True)
+        _remove_stale(folder.iterdir())
+        return folder / f"{name}@{version}.{uuid.uuid4().hex}.h5"
+
     # ------------------------------------------------------------------ lookup
     def _load_record(self, rec_path: Path) -> Record:
-        data = json.loads(rec_path.read_text(encoding="utf-8"))
+        """The record at `rec_path`, checked field by field; RegistryRecordError naming the file otherwise."""
+        def bad(reason: str) -> RegistryRecordError:
+            return RegistryRecordError(f"damaged registry record: {reason}", path=rec_path,
+                                       hint="restore it from a backup, or remove it and publish the artifact again")
+
+        data = _read_json(rec_path, bad)
+        if not isinstance(data, dict):
+            raise bad("not a JSON object")
         data.pop("deprecated", None)
+        missing = sorted(set(_RECORD_TYPES) - set(data))
+        extra = sorted(set(data) - {f.name for f in fields(Record)})
+        if missing or extra:
+            raise bad(f"missing {', '.join(missing)}" if missing else f"unexpected keys {', '.join(extra)}")
+        for key, kind in _RECORD_TYPES.items():
+            if type(data[key]) is not kind:
+                raise bad(f"{key} is {json.dumps(data[key])[:40]}, not a {kind.__name__}")
+        if f"{data['name']}@{data['version']}.json" != rec_path.name or data["name"] != rec_path.parent.name:
+            raise bad(f"it says {data['name']}@{data['version']}, its file name says otherwise")
+        try:
+            parse_semver(data["version"])
+        except UserInputError:
+            raise bad(f"version {data['version']!r} is not semantic") from None
+        if not _SHA256.match(data["sha256"]) or data["size"] < 0:
+            raise bad("sha256 is not 64 hex digits or size is negative")
         dep = Path(str(rec_path)[:-5] + ".deprecated.json")
-        reason = json.loads(dep.read_text(encoding="utf-8"))["reason"] if dep.exists() else None
+        reason = None
+        if dep.exists():
+            note = _read_json(dep, bad)
+            if not isinstance(note, dict) or not isinstance(note.get("reason"), str):
+                raise bad(f"{dep.name} has no reason")
+            reason = note["reason"]
         return Record(**data, deprecated=reason)
 
-    def records(self, name: str | None = None) -> list[Record]:
-        """All published records (optionally of one name), sorted by name then semantic version."""
+    def scan(self, name: str | None = None) -> tuple[list[Record], list[DamagedRecord]]:
+        """(readable records sorted by name then semantic version, damaged record files), optionally of one
+        name. A damaged record never hides the others."""
         if not self.root.is_dir():
-            return []
-        out = []
-        for rec_path in sorted(self.root.glob("*/*@*.json")):
+            return [], []
+        pattern = f"{name}/{name}@*.json" if name is not None else "*/*@*.json"
+        out, damaged = [], []
+        for rec_path in sorted(self.root.glob(pattern)):
             if rec_path.name.endswith(".deprecated.json"):
                 continue
-            rec = self._load_record(rec_path)
-            if name is None or rec.name == name:
-                out.append(rec)
-        return sorted(out, key=lambda r: (r.name, parse_semver(r.version)))
+            try:
+                out.append(self._load_record(rec_path))
+            except RegistryRecordError as exc:
+                version = rec_path.name[len(rec_path.parent.name) + 1:-5]
+                try:
+                    parse_semver(version)
+                except UserInputError:
+                    version = ""
+                damaged.append(DamagedRecord(rec_path, exc.message.removeprefix("damaged registry record: "),
+                                             version))
+        return sorted(out, key=lambda r: (r.name, parse_semver(r.version))), damaged
+
+    def records(self, name: str | None = None) -> list[Record]:
+        """All readable published records (optionally of one name), sorted by name then semantic version;
+        damaged ones are skipped with a logged warning naming the file (see `scan`)."""
+        recs, damaged = self.scan(name)
+        for d in damaged:
+            log.warning(d.warning())
+        return recs
 
     def resolve(self, spec: str) -> Record:
         """The record of 'name@version' or 'name@latest' (highest version that is not deprecated)."""
         name, version = split_spec(spec)
-        recs = self.records(name)
+        recs, damaged = self.scan(name)
         if version == "latest":
             live = [r for r in recs if r.deprecated is None]
+            best = parse_semver(live[-1].version) if live else None
+            # a damaged record of a higher (or unknown) version may be the latest: never fall back silently
+            blocking = [d for d in damaged if not d.version or best is None or parse_semver(d.version) > best]
+            if blocking:  # name the one most likely to be the latest: no readable version, else the highest
+                d = max(blocking, key=lambda b: (not b.version, parse_semver(b.version) if b.version else ()))
+                raise RegistryRecordError(f"damaged registry record ({d.reason}), so {name}@latest is unknown",
+                                          path=d.path, hint="restore the record, or ask for an exact version")
+            for d in damaged:
+                log.warning(d.warning())
             if not live:
                 raise PriorNotFoundError(f"no live version of prior '{name}' in registry {self.root}"
                                          + (" (all deprecated)" if recs else ""))
@@ -143,6 +241,9 @@ class Registry:
         for r in recs:
             if r.version == version:
                 return r
+        for d in damaged:
+            if d.version == version:
+                return self._load_record(d.path)  # raises, naming the file and why
         have = ", ".join(r.version for r in recs) or "none"
         raise PriorNotFoundError(f"prior {name}@{version} is not in registry {self.root} (versions: {have})")
 
@@ -180,4 +281,34 @@ class Registry:
         return self.resolve(rec.spec)
 
 
-__all__ = ["Record", "PublishResult", "Registry", "split_spec"]
+def _read_json(path: Path, bad):
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_RECORD_BYTES + 1)
+    except OSError as exc:
+        raise bad(f"cannot read it ({exc.strerror or exc})") from None
+    if len(raw) > MAX_RECORD_BYTES:
+        raise bad(f"larger than {MAX_RECORD_BYTES} bytes")
+    try:
+        return json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise bad("not UTF-8 text") from None
+    except RecursionError:
+        raise bad("JSON nested too deeply") from None
+    except ValueError as exc:
+        raise bad(f"not valid JSON ({exc})") from None
+
+
+def _remove_stale(paths) -> None:
+    """Remove the plain files among `paths` last modified more than STALE_AFTER_S ago."""
+    cutoff = time.time() - STALE_AFTER_S
+    for p in paths:
+        try:
+            if p.is_file() and not p.is_symlink() and p.stat().st_mtime < cutoff:
+                p.unlink()
+                log.info("removed leftover %s", p)
+        except OSError:  # another publisher removed it first, or it is not ours to remove
+            pass
+
+
+__all__ = ["Record", "DamagedRecord", "PublishResult", "Registry", "split_spec", "STALE_AFTER_S"]
