@@ -62,7 +62,8 @@ def build(
     typer.echo(f"{d['name']}@{d['version']} {d['status']}: {d['path']} ({d['digest'][:19]}...)")
     width = max([12] + [len(m) for m in d["spaces"]])
     for m, s in d["spaces"].items():
-        typer.echo(f"  {m:>{width}}: K={s['k']:<3} frames={s['n_frames']:<8} explained={s['explained']:.3f}")
+        explained = "n/a" if s["explained"] is None else f"{s['explained']:.3f}"
+        typer.echo(f"  {m:>{width}}: K={s['k']:<3} frames={s['n_frames']:<8} explained={explained}")
     typer.echo(f"  dropped frames: {d['binning']['dropped']}")
     typer.echo(format_evaluation(res.artifact.evaluation))
     for w in res.warnings:

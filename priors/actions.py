@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.errors import NotFoundError, UserInputError
-from priors.artifact import PriorArtifact, file_sha256, read_artifact, write_artifact
+from priors.artifact import PriorArtifact, check_name, file_sha256, parse_semver, read_artifact, write_artifact
 from priors.errors import ArtifactIntegrityError
 from priors.bins import BinningConfig, GateConfig
 from priors.build import BuildConfig, build_prior
@@ -60,8 +60,11 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
     """Build from a fits folder (AMASS-style .npz) or the lab store, then publish (or write to `out`)."""
     from priors.sources import sequences_from_npz_folder, sequences_from_store
 
+    check_name(name)
+    parse_semver(version)  # before the work: a version no file name can hold is refused here
     rep = get_representation(representation)
     tax = load_taxonomy(taxonomy or sport)
+    reg = Registry(registry) if out is None else None  # a registry that is a file: refused before the work
     arrays, warnings = _body_model(body_model, needed=not rep.is_rotation)
     if (fits is None) == (store is None):
         raise UserInputError("give exactly one of --fits DIR (AMASS-style .npz fits) or --store DIR")
@@ -81,7 +84,6 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
     if out is not None:
         art = write_artifact(result.artifact, out)
         return BuildOutcome(art, Path(out), "written", result.binning.to_dict(), warnings)
-    reg = Registry(registry)
     tmp = reg.incoming_path(name, version)
     art = write_artifact(result.artifact, tmp)
     try:

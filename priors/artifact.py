@@ -6,6 +6,7 @@ Schema 2 is written; schemas 1 and 2 are read (1 is upgraded in memory).
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -18,7 +19,7 @@ import numpy as np
 
 from core.atomic import atomic_path
 from core.errors import MissingFileError, UserInputError
-from priors.errors import ArtifactFormatError, ArtifactIntegrityError, ArtifactVersionError
+from priors.errors import ArtifactFormatError, ArtifactIntegrityError, ArtifactVersionError, PriorError
 from priors.pca import prior_weights
 
 FORMAT = "sportscap.prior"
@@ -35,12 +36,19 @@ MAX_SPACES = 1024
 MAX_DATA_BYTES = 64 << 20   # every numeric dataset together, as float64
 MAX_ATTR_BYTES = 1 << 20    # one attribute
 MAX_TEXT_BYTES = 64 << 20   # one fixed-length string dataset
+MAX_VERSION_CHARS = 64
 _SEMVER = re.compile(r"^(0|[1-9]\d*)\.(0|[1-9]\d*)\.(0|[1-9]\d*)(?:-([0-9A-Za-z.-]+))?$")
 _NAME = re.compile(r"^[a-z0-9][a-z0-9._-]{0,63}$")
 
 
 def parse_semver(version: str) -> tuple:
-    """'1.2.3' / '1.2.3-rc.1' -> sortable key; a release sorts after its pre-releases."""
+    """'1.2.3' / '1.2.3-rc.1' -> sortable key; a release sorts after its pre-releases.
+
+    At most MAX_VERSION_CHARS: the version is part of file names (`name@version.deprecated.json`, temp files),
+    which the file system limits to 255 bytes."""
+    if len(str(version)) > MAX_VERSION_CHARS:
+        raise UserInputError(f"version '{str(version)[:20]}...' is {len(str(version))} characters long; at most "
+                             f"{MAX_VERSION_CHARS} (MAJOR.MINOR.PATCH, e.g. 1.0.0)")
     m = _SEMVER.match(str(version))
     if not m:
         raise UserInputError(f"version '{version}' is not semantic (MAJOR.MINOR.PATCH, e.g. 1.0.0)")
@@ -265,13 +273,38 @@ def _write_into(f, art: PriorArtifact) -> str:
     return digest
 
 
+def require_file(path: str | Path, what: str) -> Path:
+    """`path` as a Path when it names an existing file; MissingFileError naming it otherwise (a name too long
+    for the file system included: `Path.is_file` raises for that)."""
+    path = Path(path)
+    try:
+        if path.is_file():
+            return path
+    except OSError as exc:
+        raise MissingFileError(f"cannot read the {what} ({exc.strerror or exc})", path=path) from None
+    raise MissingFileError(f"is a folder, not a {what}" if path.is_dir() else f"{what} not found", path=path)
+
+
+@contextlib.contextmanager
+def output_file(path: str | Path, what: str):
+    """Around writing `what` to the file `path`: a folder there, a name the file system refuses (too long),
+    a read-only folder or a full disk are one PriorError naming the path, not a traceback."""
+    path = Path(path)
+    try:
+        if path.is_dir():
+            raise UserInputError(f"is a folder; the {what} needs a file name", path=path)
+        yield path
+    except OSError as exc:
+        raise PriorError(f"cannot write the {what} ({exc.strerror or exc})", path=path) from None
+
+
 def write_artifact(art: PriorArtifact, path: str | Path) -> PriorArtifact:
     """Write `art` (schema 2) atomically to `path`; returns it with `content_digest` set."""
     import h5py
 
     check_name(art.name)
     parse_semver(art.version)
-    with atomic_path(Path(path)) as tmp:
+    with output_file(path, "prior artifact") as path, atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             digest = _write_into(f, art)
     return replace(art, content_digest=digest, schema_version=SCHEMA_VERSION)
@@ -532,9 +565,7 @@ def read_artifact(path: str | Path, *, verify: bool = True) -> PriorArtifact:
     """
     import h5py
 
-    path = Path(path)
-    if not path.is_file():
-        raise MissingFileError("prior artifact not found", path=path)
+    path = require_file(path, "prior artifact")
     try:
         f = h5py.File(path, "r")
     except _H5_ERRORS as exc:
@@ -600,6 +631,8 @@ __all__ = [
     "artifact_digest",
     "read_artifact",
     "file_sha256",
+    "output_file",
+    "require_file",
     "parse_semver",
     "check_name",
 ]

@@ -180,6 +180,9 @@ def _build(sequences, taxonomy, config, body_model, created_utc) -> BuildResult:
             skipped[key] = f"{mo.n} frames (< {max(config.min_frames, 2)})"
             continue
         pca = StreamingPCA(n_components=config.n_components, variance=config.variance).fit_moments(mo)
+        if not pca.total_variance_ > 0:  # every frame the same pose (e.g. failed fits): nothing to embed
+            skipped[key] = f"zero variance: all {mo.n} frames are the same pose"
+            continue
         spaces[key] = Subspace(
             name=key, mean=pca.mean_, components=pca.components_, eigenvalues=pca.explained_variance_,
             weights=pca.weights_, eigenvalue_kind="variance", total_variance=pca.total_variance_,
@@ -190,6 +193,9 @@ def _build(sequences, taxonomy, config, body_model, created_utc) -> BuildResult:
         if held and tr.n >= max(config.min_frames, 2):
             train_pca[key] = StreamingPCA(n_components=rep.dim, variance=None).fit_moments(tr)
     if GENERAL not in spaces:
+        if skipped.get(GENERAL, "").startswith("zero variance"):
+            raise PriorError(f"nothing to build: {skipped[GENERAL]} ({breport.frames_per_bin})",
+                             hint="check the fits (all-zero or constant poses come from failed fits)")
         raise PriorError(f"too few frames to build any space ({breport.frames_per_bin})")
 
     held_set = set(held)

@@ -33,7 +33,7 @@ from filelock import FileLock
 from core.atomic import atomic_write_bytes, atomic_write_text
 from core.errors import MissingFileError, UserInputError
 from core.paths import default_registry_dir
-from priors.artifact import check_name, file_sha256, parse_semver, read_artifact
+from priors.artifact import check_name, file_sha256, output_file, parse_semver, read_artifact
 from priors.errors import ArtifactIntegrityError, PriorNotFoundError, PublishConflictError, RegistryRecordError
 
 log = logging.getLogger(__name__)
@@ -262,13 +262,17 @@ class Registry:
     # ------------------------------------------------------------------ actions
     def pull(self, spec: str, to: str | Path) -> Path:
         """Copy the verified artifact of `spec` to folder `to` as <name>@<version>.h5; returns the new path."""
+        to = Path(to)
         h5 = self.path(spec, check=True)
         read_artifact(h5, verify=True)  # the content digest too, not just the bytes
-        dest = Path(to) / h5.name
+        dest = to / h5.name
         data = h5.read_bytes()
-        if dest.exists() and dest.read_bytes() == data:
-            return dest
-        atomic_write_bytes(dest, data)
+        with output_file(dest, "pulled artifact"):
+            if to.is_file():
+                raise UserInputError(f"--to {to} is a file; it names the folder to copy the artifact into")
+            if dest.is_file() and dest.read_bytes() == data:
+                return dest
+            atomic_write_bytes(dest, data)
         return dest
 
     def deprecate(self, spec: str, reason: str) -> Record:

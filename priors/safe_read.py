@@ -17,8 +17,9 @@ import sys
 from pathlib import Path
 
 from core import errors as core_errors
-from core.errors import MissingFileError, SportscapError
+from core.errors import SportscapError
 from priors import errors as prior_errors
+from priors.artifact import require_file
 from priors.errors import ArtifactFormatError
 
 __all__ = ["DEFAULT_TIMEOUT_S", "DEFAULT_MEMORY_MB", "check_artifact_file"]
@@ -31,9 +32,7 @@ def check_artifact_file(path: str | Path, *, timeout_s: float = DEFAULT_TIMEOUT_
                         memory_mb: int = DEFAULT_MEMORY_MB) -> None:
     """Read and verify `path` in a capped worker; raise what `read_artifact` would, or ArtifactFormatError
     when the worker crashed, ran out of memory or time. Returns None when the file reads cleanly."""
-    path = Path(path)
-    if not path.is_file():
-        raise MissingFileError("prior artifact not found", path=path)
+    path = require_file(path, "prior artifact")
     env = dict(os.environ)
     # one thread each: BLAS pools reserve address space and would eat the memory cap
     env.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")

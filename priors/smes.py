@@ -26,7 +26,7 @@ import numpy as np
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError
 from core.version import __version__
-from priors.artifact import PriorArtifact, Subspace, check_name, file_sha256, parse_semver
+from priors.artifact import PriorArtifact, Subspace, check_name, file_sha256, output_file, parse_semver
 from priors.errors import ArtifactFormatError, PriorError
 from priors.pca import prior_weights
 from priors.representations import REPRESENTATIONS
@@ -179,7 +179,9 @@ def smes_text(art: PriorArtifact, space: str = GENERAL) -> str:
 
 def write_smes(art: PriorArtifact, out: str | Path, space: str = GENERAL) -> Path:
     """Write one space of `art` as SMES v1.0 JSON (atomically)."""
-    return atomic_write_text(out, smes_text(art, space))
+    text = smes_text(art, space)
+    with output_file(out, "SMES JSON") as out:
+        return atomic_write_text(out, text)
 
 
 def _now() -> str:

@@ -82,6 +82,31 @@ def _from_mapping(data: dict, source: str) -> Taxonomy:
     return Taxonomy(name, version, subs, aliases, pairs, source)
 
 
+MAX_TAXONOMY_BYTES = 1 << 20  # a taxonomy is a few hundred bytes; never read a device or a huge file whole
+
+
+def _read_toml(path: Path) -> dict:
+    if path.is_dir():
+        raise TaxonomyError("is a folder, not a taxonomy .toml file",
+                            hint=f"give a sport ({', '.join(builtin_taxonomies())}) or a .toml file", path=path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_TAXONOMY_BYTES + 1)
+    except FileNotFoundError:
+        raise TaxonomyError("taxonomy file not found", path=path) from None
+    except OSError as exc:
+        raise TaxonomyError(f"cannot read the taxonomy file ({exc.strerror or exc})", path=path) from None
+    if len(raw) > MAX_TAXONOMY_BYTES:
+        raise TaxonomyError(f"larger than {MAX_TAXONOMY_BYTES >> 20} MiB: not a taxonomy .toml file", path=path)
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise TaxonomyError("not a taxonomy .toml file (not UTF-8 text; a program or binary file?)",
+                            path=path) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise TaxonomyError(f"taxonomy file is not valid TOML: {exc}", path=path) from None
+
+
 def builtin_taxonomies() -> tuple[str, ...]:
     """Names of the taxonomies shipped in `priors/taxonomies/`."""
     folder = resources.files("priors") / "taxonomies"
@@ -93,13 +118,7 @@ def load_taxonomy(sport_or_path: str | Path) -> Taxonomy:
     text_path = str(sport_or_path)
     if text_path.endswith(".toml") or Path(text_path).exists():
         path = Path(text_path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise TaxonomyError("taxonomy file not found", path=path)
-        except tomllib.TOMLDecodeError as exc:
-            raise TaxonomyError(f"taxonomy file is not valid TOML: {exc}", path=path)
-        return _from_mapping(data, str(path))
+        return _from_mapping(_read_toml(path), str(path))
     sport = normalize_submotion(text_path)
     res = resources.files("priors") / "taxonomies" / f"{sport}.toml"
     if not res.is_file():

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -102,3 +103,58 @@ def test_diff_of_a_prior_with_itself_has_zero_angles(built):
     a = np.eye(4)[:2]
     b = np.array([[1.0, 0, 0, 0], [0, np.cos(0.3), np.sin(0.3), 0]])
     np.testing.assert_allclose(sorted(principal_angles_deg(a, b)), [0.0, np.degrees(0.3)], atol=1e-6)
+
+
+def test_plain_user_mistakes_are_one_line_errors(capsys, tmp_path, fits_dir):
+    """Issue 15.9: each of these used to end in a traceback (file name too long, IsADirectoryError,
+    UnicodeDecodeError, NotADirectoryError)."""
+    binary = tmp_path / "prog"
+    binary.write_bytes(b"\x7fELF\x02\x01\x01\x00" + bytes(range(256)) * 4)
+    as_file = tmp_path / "registry-file"
+    as_file.write_text("")
+    long_name = "x" * 300
+    build = ["priors", "build", "--fits", str(fits_dir), "--name", "d", "--registry", str(tmp_path / "reg")]
+    cases = [
+        (build + ["--sport", "diving", "--version", "1" * 400 + ".0.0"], 2, "404 characters long; at most 64"),
+        (build + ["--sport", str(tmp_path), "--version", "1.0.0"], 2, "is a folder, not a taxonomy .toml"),
+        (build + ["--sport", str(binary), "--version", "1.0.0"], 2, "not UTF-8 text; a program or binary"),
+        (build + ["--sport", "diving", "--version", "1.0.0", "--taxonomy", str(tmp_path)], 2, "is a folder"),
+        (build + ["--sport", "diving", "--version", "1.0.0", "--registry", str(as_file)], 2,
+         f"registry {as_file} is a file, not a folder"),
+        (build + ["--sport", "diving", "--version", "1.0.0", "--out", str(tmp_path)], 2,
+         "is a folder; the prior artifact needs a file name"),
+        (build + ["--sport", "diving", "--version", "1.0.0", "--out", str(tmp_path / f"{long_name}.h5")], 1,
+         "cannot write the prior artifact (File name too long)"),
+        (["priors", "verify", str(tmp_path / f"{long_name}.h5")], 1, "cannot read the prior artifact"),
+        (["priors", "show", str(tmp_path)], 1, "is a folder, not a prior artifact"),
+    ]
+    if Path("/bin/true").is_file():
+        cases.append((build + ["--sport", "/bin/true", "--version", "1.0.0"], 2, "not a taxonomy .toml file"))
+    for args, want_code, message in cases:
+        code, out, err = run(capsys, *args)
+        assert code == want_code and message in err and len(err.strip().splitlines()) == 1, (args[-2:], err)
+    assert not (tmp_path / "reg").exists() or not list((tmp_path / "reg").glob("*/*.h5"))
+
+
+def test_zero_variance_fits_are_refused_before_publishing(capsys, tmp_path):
+    """All frames one pose (failed fits): used to publish, then crash printing explained=None."""
+    fits = tmp_path / "fits"
+    fits.mkdir()
+    for a in range(3):
+        np.savez(fits / f"A{a}_t.npz", poses=np.zeros((50, 72)), betas=np.zeros(10), mocap_framerate=120.0,
+                 submotion="twist")
+    reg = tmp_path / "reg"
+    code, out, err = run(capsys, "priors", "build", "--fits", str(fits), "--sport", "diving", "--name", "z",
+                         "--version", "1.0.0", "--registry", str(reg))
+    assert code == 1 and out == "" and len(err.strip().splitlines()) == 1
+    assert "zero variance: all 150 frames are the same pose" in err
+    assert not list(reg.glob("*/*.h5"))
+    # one constant sub-motion among varied ones is left out with a warning, the rest is built
+    rng = np.random.default_rng(0)
+    for a in range(3):
+        np.savez(fits / f"B{a}_t.npz", poses=rng.normal(0, 0.2, (50, 72)), betas=np.zeros(10),
+                 mocap_framerate=120.0, submotion="entry")
+    code, out, err = run(capsys, "priors", "build", "--fits", str(fits), "--sport", "diving", "--name", "z",
+                         "--version", "1.0.0", "--registry", str(reg))
+    assert code == 0, err
+    assert "space 'twist' not built: zero variance" in err and "explained=" in out
