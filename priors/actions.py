@@ -81,6 +81,11 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
     if arrays is not None and not any(s.body_model_digest for s in seqs):
         warnings += (f"the fits record no body model; recorded {arrays.model_id} (--body-model) as theirs",)
     warnings += tuple(f"space '{m}' not built: {why}" for m, why in result.skipped.items())
+    ignored = result.binning.ignored_events
+    if ignored:  # e.g. gait events in a jump: say so, a taxonomy rule may be missing (docs/taxonomy-format.md)
+        listed = ", ".join(f"{k or '(empty)'} x{n}" for k, n in sorted(ignored.items(), key=lambda kv: -kv[1])[:8])
+        warnings += (f"events that open or close no sub-motion of taxonomy {tax.name}@{tax.version} were "
+                     f"ignored: {listed}" + (f" and {len(ignored) - 8} more" if len(ignored) > 8 else ""),)
     if out is not None:
         art = write_artifact(result.artifact, out)
         return BuildOutcome(art, Path(out), "written", result.binning.to_dict(), warnings)

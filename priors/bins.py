@@ -4,10 +4,14 @@ Label precedence (first that applies wins, per trial): an annotation file (`Pose
 C3D events (`PoseSequence.events`) > one label for the whole trial (`PoseSequence.trial_label`, else the
 build's `default_label`). Frames no source labels are left out and counted as `unlabeled`.
 
-Events: an event whose label names a sub-motion (alias resolved) starts it; it runs up to the next
-boundary event or the trial end. A taxonomy's `event_pairs` (label -> (start, end)) make a start event
-begin `label` and an end event close it (if the end event is not itself a sub-motion, the frames after it
-are unlabeled until the next boundary). Other events (Foot Strike, ...) are ignored.
+Events map to intervals by the taxonomy's event rule (docs/taxonomy-format.md), walked in frame order:
+- an event a rule lists under `open` starts that sub-motion; otherwise an event whose label names a
+  sub-motion (alias resolved) starts it, unless the taxonomy lists it as that sub-motion's own `close`;
+- a sub-motion runs until the next event that starts one, or the next `close` event (any rule's: sub-motions
+  never overlap), after which frames are unlabeled until the next start; the last one runs to the trial end;
+- at one frame, a close comes before a start (intervals are half-open: [open, close));
+- other events (Foot Strike, ...) are ignored and counted (`FrameLabels.ignored_events`).
+A taxonomy without rules keeps the name rule alone.
 """
 from __future__ import annotations
 
@@ -28,10 +32,12 @@ UNLABELED = -1
 
 @dataclass(frozen=True)
 class FrameLabels:
-    """labels: (T,) int16 index into `taxonomy.submotions`, -1 where no source labels the frame."""
+    """labels: (T,) int16 index into `taxonomy.submotions`, -1 where no source labels the frame.
+    ignored_events: labels of the trial's events that neither open nor close a sub-motion."""
 
     labels: np.ndarray
     source: str  # "annotation" | "events" | "trial" | "none"
+    ignored_events: tuple[str, ...] = ()
 
 
 def label_frames(seq: PoseSequence, taxonomy: Taxonomy, default_label: str | None = None) -> FrameLabels:
@@ -47,33 +53,45 @@ def label_frames(seq: PoseSequence, taxonomy: Taxonomy, default_label: str | Non
                                       f"frame {T - 1}")
             labels[iv.start:iv.end + 1] = taxonomy.index(name)
         return FrameLabels(labels, "annotation")
-    boundaries = _event_boundaries(seq, taxonomy)
+    boundaries, ignored = _event_boundaries(seq, taxonomy)
     if boundaries:
         for (frame, idx), nxt in zip(boundaries, boundaries[1:] + [(T, None)]):
             labels[max(frame, 0):max(nxt[0], 0)] = idx
-        return FrameLabels(labels, "events")
+        return FrameLabels(labels, "events", ignored)
     label = seq.trial_label if seq.trial_label is not None else default_label
     if label is not None:
         labels[:] = taxonomy.index(taxonomy.require([label], where + " trial label")[0])
-        return FrameLabels(labels, "trial")
-    return FrameLabels(labels, "none")
+        return FrameLabels(labels, "trial", ignored)
+    return FrameLabels(labels, "none", ignored)
 
 
-def _event_boundaries(seq: PoseSequence, taxonomy: Taxonomy) -> list[tuple[int, int]]:
-    """Sorted (frame, label index or -1) boundaries from the trial's events."""
-    starts = {s: lab for lab, (s, _) in taxonomy.event_pairs.items()}
-    ends = {e for _, (_, e) in taxonomy.event_pairs.items()}
-    out = []
-    for ev in sorted(seq.events, key=lambda e: e.frame):
+def _event_boundaries(seq: PoseSequence, taxonomy: Taxonomy) -> tuple[list[tuple[int, int]], tuple[str, ...]]:
+    """(frame, label index or -1) boundaries from the trial's events, by the rule in the module docstring,
+    in frame order (a close before a start at the same frame); and the labels of the events ignored."""
+    rules = taxonomy.event_rules()
+    opens = {ev: lab for lab, rule in rules.items() for ev in rule.open}
+    closes: dict[str, set[str]] = {}
+    for lab, rule in rules.items():
+        for ev in rule.close:
+            closes.setdefault(ev, set()).add(lab)
+    out, ignored = [], []
+    for ev in seq.events:
+        if ev.frame >= seq.num_frames:
+            continue
         name = normalize_submotion(ev.label)
-        resolved = taxonomy.resolve(name)
-        if name in starts:
-            out.append((ev.frame, taxonomy.index(starts[name])))
-        elif resolved is not None:
-            out.append((ev.frame, taxonomy.index(resolved)))
-        elif name in ends:
+        opened = opens.get(name)
+        if opened is None:
+            resolved = taxonomy.resolve(name)
+            if resolved is not None and resolved not in closes.get(name, ()):
+                opened = resolved
+        if opened is not None:
+            out.append((ev.frame, taxonomy.index(opened)))
+        elif name in closes:
             out.append((ev.frame, UNLABELED))
-    return [(f, i) for f, i in out if f < seq.num_frames]
+        else:
+            ignored.append(ev.label)
+    out.sort(key=lambda b: (b[0], b[1] != UNLABELED))  # stable: same-frame starts keep their file order
+    return out, tuple(ignored)
 
 
 @dataclass(frozen=True)
@@ -143,11 +161,12 @@ class BinningReport:
     label_sources: dict[str, int] = field(default_factory=dict)
     frames_per_bin: dict[str, int] = field(default_factory=dict)
     mirrored: bool = False
+    ignored_events: dict[str, int] = field(default_factory=dict)  # label -> count, in event-labelled trials
 
     def to_dict(self) -> dict:
         return {"total_frames": self.total_frames, "dropped": dict(self.dropped),
                 "label_sources": dict(self.label_sources), "frames_per_bin": dict(self.frames_per_bin),
-                "mirrored": self.mirrored}
+                "mirrored": self.mirrored, "ignored_events": dict(self.ignored_events)}
 
 
 def bin_sequences(sequences: list[PoseSequence], taxonomy: Taxonomy,
@@ -159,11 +178,14 @@ def bin_sequences(sequences: list[PoseSequence], taxonomy: Taxonomy,
         taxonomy.require([config.default_label], "--default-label")
     report = BinningReport(mirrored=config.mirror)
     sources: Counter = Counter()
+    ignored: Counter = Counter()
     per_bin = np.zeros(len(taxonomy.submotions), dtype=np.int64)
     out: list[BinnedSequence] = []
     for seq in sequences:
         fl = label_frames(seq, taxonomy, config.default_label)
         sources[fl.source] += 1
+        if fl.source == "events":
+            ignored.update(fl.ignored_events)
         keep, counts = quality_gate(seq, config.gate)
         for k, v in counts.items():
             report.dropped[k] += v
@@ -183,6 +205,7 @@ def bin_sequences(sequences: list[PoseSequence], taxonomy: Taxonomy,
         if config.mirror:
             out.append(BinnedSequence(seq, frames, labels, mirrored=True))
     report.label_sources = dict(sorted(sources.items()))
+    report.ignored_events = dict(sorted(ignored.items()))
     report.frames_per_bin = {m: int(n) for m, n in zip(taxonomy.submotions, per_bin)}
     if not out:
         raise PriorError(f"no frame passed the quality gate and labeling ({report.dropped})",

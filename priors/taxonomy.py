@@ -1,8 +1,10 @@
-"""Per-sport sub-motion taxonomies: the valid labels of a sport, their aliases and event pairs, with a version.
+"""Per-sport sub-motion taxonomies: the valid labels of a sport, their aliases and event rules, with a version.
 
 Files live in `priors/taxonomies/<sport>.toml` (or any path): `name`, `version` (semver), `submotions`
-(ordered list), optional `[aliases]` (alias -> sub-motion) and `[event_pairs]` (label -> [start, end]).
-Labels are compared after `normalize_submotion` (lower case, spaces/underscores -> '-').
+(ordered list), optional `[aliases]` (alias -> sub-motion), `[event_intervals]` (sub-motion ->
+{open = events, close = events}: which C3D events open and which close it) and the older `[event_pairs]`
+(sub-motion -> [open event, close event]). The format and the event rule are specified in
+docs/taxonomy-format.md. Labels are compared after `normalize_submotion` (lower case, spaces/underscores -> '-').
 """
 from __future__ import annotations
 
@@ -23,8 +25,17 @@ def normalize_submotion(label: str) -> str:
 
 
 @dataclass(frozen=True)
+class EventRule:
+    """Which events (normalized labels) open a sub-motion and which close it."""
+
+    open: tuple[str, ...] = ()
+    close: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
 class Taxonomy:
-    """The sub-motions of one sport. `event_pairs`: label -> (start event, end event), normalized."""
+    """The sub-motions of one sport. `event_intervals`: sub-motion -> EventRule; `event_pairs` (the older
+    spelling): sub-motion -> (open event, close event). Event names normalized. See `event_rules`."""
 
     name: str
     version: str
@@ -32,6 +43,7 @@ class Taxonomy:
     aliases: dict[str, str] = field(default_factory=dict)
     event_pairs: dict[str, tuple[str, str]] = field(default_factory=dict)
     source: str = "<memory>"
+    event_intervals: dict[str, EventRule] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.submotions:
@@ -40,10 +52,25 @@ class Taxonomy:
             raise TaxonomyError(f"'{GENERAL}' is reserved for the space over all bins", path=self.source)
         if len(set(self.submotions)) != len(self.submotions):
             raise TaxonomyError("taxonomy lists a sub-motion twice", path=self.source)
-        for target in list(self.aliases.values()) + list(self.event_pairs):
+        for target in list(self.aliases.values()) + list(self.event_pairs) + list(self.event_intervals):
             if target not in self.submotions:
-                raise TaxonomyError(f"alias or event pair names '{target}', not a sub-motion "
+                raise TaxonomyError(f"alias or event rule names '{target}', not a sub-motion "
                                     f"({', '.join(self.submotions)})", path=self.source)
+        both = sorted(set(self.event_pairs) & set(self.event_intervals))
+        if both:
+            raise TaxonomyError(f"'{both[0]}' has both an event pair and an event interval rule; keep one",
+                                path=self.source)
+        opener: dict[str, str] = {}
+        for label, rule in self.event_rules().items():
+            for ev in rule.open:
+                if opener.setdefault(ev, label) != label:
+                    raise TaxonomyError(f"event '{ev}' opens both '{opener[ev]}' and '{label}'", path=self.source)
+
+    def event_rules(self) -> dict[str, EventRule]:
+        """sub-motion -> EventRule, from `[event_intervals]` and `[event_pairs]` together (taxonomy order)."""
+        rules = {k: EventRule((s,), (e,)) for k, (s, e) in self.event_pairs.items()}
+        rules.update(self.event_intervals)
+        return {m: rules[m] for m in self.submotions if m in rules}
 
     def resolve(self, label: str) -> str | None:
         """Canonical sub-motion name for `label` (alias resolved), or None when it is not one."""
@@ -73,13 +100,45 @@ def _from_mapping(data: dict, source: str) -> Taxonomy:
         subs = tuple(normalize_submotion(s) for s in data["submotions"])
     except (KeyError, TypeError) as exc:
         raise TaxonomyError(f"taxonomy file lacks {exc}; it needs name, version and submotions", path=source)
-    aliases = {normalize_submotion(k): normalize_submotion(v) for k, v in dict(data.get("aliases", {})).items()}
+    aliases = {normalize_submotion(k): normalize_submotion(v) for k, v in _table(data, "aliases", source).items()}
     pairs = {}
-    for label, pair in dict(data.get("event_pairs", {})).items():
-        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+    for label, pair in _table(data, "event_pairs", source).items():
+        if not isinstance(pair, (list, tuple)) or len(pair) != 2 or not all(isinstance(e, str) for e in pair):
             raise TaxonomyError(f"event pair for '{label}' must be [start_event, end_event]", path=source)
-        pairs[normalize_submotion(label)] = (normalize_submotion(pair[0]), normalize_submotion(pair[1]))
-    return Taxonomy(name, version, subs, aliases, pairs, source)
+        key = normalize_submotion(label)
+        pairs[aliases.get(key, key)] = (normalize_submotion(pair[0]), normalize_submotion(pair[1]))
+    intervals = {}
+    for label, rule in _table(data, "event_intervals", source).items():
+        key = normalize_submotion(label)
+        intervals[aliases.get(key, key)] = _event_rule(label, rule, source)
+    return Taxonomy(name, version, subs, aliases, pairs, source, intervals)
+
+
+def _table(data: dict, key: str, source: str) -> dict:
+    value = data.get(key, {})
+    if not isinstance(value, dict):
+        raise TaxonomyError(f"[{key}] must be a table", path=source)
+    return value
+
+
+def _event_rule(label: str, rule, source: str) -> EventRule:
+    """`{open = "start", close = ["end", "stop"]}` -> EventRule (names normalized)."""
+    where = f"event interval rule for '{label}'"
+    if not isinstance(rule, dict):
+        raise TaxonomyError(f"{where} must be a table like {{ open = \"start\", close = \"end\" }}", path=source)
+    unknown = sorted(set(rule) - {"open", "close"})
+    if unknown:
+        raise TaxonomyError(f"{where} has unknown key(s) {', '.join(unknown)} (it takes open and close)", path=source)
+    out = {}
+    for key in ("open", "close"):
+        value = rule.get(key, [])
+        events = [value] if isinstance(value, str) else value
+        if not isinstance(events, list) or not all(isinstance(e, str) and e.strip() for e in events):
+            raise TaxonomyError(f"{where}: {key} must be an event name or a list of them", path=source)
+        out[key] = tuple(normalize_submotion(e) for e in events)
+    if not out["open"] and not out["close"]:
+        raise TaxonomyError(f"{where} names no event to open or close it", path=source)
+    return EventRule(out["open"], out["close"])
 
 
 MAX_TAXONOMY_BYTES = 1 << 20  # a taxonomy is a few hundred bytes; never read a device or a huge file whole
@@ -127,4 +186,4 @@ def load_taxonomy(sport_or_path: str | Path) -> Taxonomy:
     return _from_mapping(tomllib.loads(res.read_text(encoding="utf-8")), f"priors/taxonomies/{sport}.toml")
 
 
-__all__ = ["GENERAL", "Taxonomy", "normalize_submotion", "load_taxonomy", "builtin_taxonomies"]
+__all__ = ["GENERAL", "EventRule", "Taxonomy", "normalize_submotion", "load_taxonomy", "builtin_taxonomies"]

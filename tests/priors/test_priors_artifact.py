@@ -22,7 +22,7 @@ def test_round_trip_and_plain_h5py_layout(built, tmp_path):
     for m, sp in art.spaces.items():
         np.testing.assert_array_equal(back.spaces[m].components, sp.components)
         np.testing.assert_array_equal(back.spaces[m].eigenvalues, sp.eigenvalues)
-    assert back.evaluation == art.evaluation and back.taxonomy_version == "1.0.0"
+    assert back.evaluation == art.evaluation and back.taxonomy_version == "1.1.0"
     assert [s["trial_id"] for s in back.sources] == [s["trial_id"] for s in art.sources]
     with h5py.File(tmp_path / "d.h5") as f:  # readable without sportscap
         g = f["spaces/somersault"]

@@ -44,7 +44,7 @@ def test_build_list_show_pull_verify_diff_deprecate(capsys, tmp_path, fits_dir):
     code, out, _ = run(capsys, "priors", "list", "--registry", reg, "--json")
     assert [r["version"] for r in json.loads(out)] == ["1.0.0", "1.1.0"]
     code, out, _ = run(capsys, "priors", "show", "diving@1.0.0", "--registry", reg, "--json")
-    assert json.loads(out)["digest"] == built["digest"] and json.loads(out)["taxonomy"] == "diving@1.0.0"
+    assert json.loads(out)["digest"] == built["digest"] and json.loads(out)["taxonomy"] == "diving@1.1.0"
     code, out, _ = run(capsys, "priors", "pull", "diving@latest", "--to", str(tmp_path / "p"), "--registry", reg,
                        "--json")
     pulled = json.loads(out)["path"]
