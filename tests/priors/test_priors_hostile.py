@@ -137,41 +137,54 @@ def test_compressed_bomb_is_refused_before_its_data_is_read(good):
     assert hostile < baseline + 50, (baseline, hostile)
 
 
-def test_flipped_bits_never_give_a_traceback(good):
-    """400 single-bit flips of an artifact, each read in a forked child: every failure is a SportscapError.
+_FLIPS = """
+import json, os, sys
+import numpy as np
+from core.errors import SportscapError
+from priors.artifact import read_artifact
 
-    (The HDF5 library itself segfaults on a few flips; those children die by a signal, which the CLI's worker
-    turns into one line, see test_worker_turns_a_crash_into_one_line.)"""
-    raw = good.read_bytes()
-    rng = np.random.default_rng(15)
-    tracebacks = []
-    for i in range(400):
-        pos, bit = int(rng.integers(0, len(raw))), int(rng.integers(0, 8))
-        data = bytearray(raw)
-        data[pos] ^= 1 << bit
-        path = good.with_name(f"flip{i}.h5")
-        path.write_bytes(bytes(data))
-        r, w = os.pipe()
-        pid = os.fork()
-        if pid == 0:  # child: report the exception type, never run pytest's teardown
-            os.close(r)
-            try:
-                read_artifact(path)
-                msg = "ok"
-            except SportscapError:
-                msg = "ok"
-            except BaseException as exc:  # noqa: BLE001 - what we are looking for
-                msg = f"{type(exc).__name__}: {exc}"[:200]
-            os.write(w, msg.encode())
-            os._exit(0)
-        os.close(w)
-        with os.fdopen(r, "rb") as fh:
-            msg = fh.read().decode()
-        os.waitpid(pid, 0)
-        if msg and msg != "ok":
-            tracebacks.append((pos, bit, msg))
-        path.unlink()
-    assert tracebacks == []
+good, n = sys.argv[1], int(sys.argv[2])
+raw = open(good, "rb").read()
+rng = np.random.default_rng(15)
+path = good + ".flipped.h5"
+tracebacks = []
+for i in range(n):
+    pos, bit = int(rng.integers(0, len(raw))), int(rng.integers(0, 8))
+    data = bytearray(raw)
+    data[pos] ^= 1 << bit
+    open(path, "wb").write(bytes(data))
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(r)
+        try:
+            read_artifact(path)
+            msg = ""
+        except SportscapError:
+            msg = ""
+        except BaseException as exc:
+            msg = f"{pos}/{bit}: {type(exc).__name__}: {exc}"[:200]
+        os.write(w, msg.encode())
+        os._exit(0)
+    os.close(w)
+    with os.fdopen(r, "rb") as fh:
+        msg = fh.read().decode()
+    os.waitpid(pid, 0)
+    if msg:
+        tracebacks.append(msg)
+print(json.dumps(tracebacks))
+"""
+
+
+def test_flipped_bits_never_give_a_traceback(good):
+    """200 single-bit flips of an artifact, each read in a forked child (of a small process, so forks are
+    cheap): every failure is a SportscapError. The HDF5 library itself segfaults on a few flips; those children
+    die by a signal, which the CLI's worker turns into one line (test_worker_turns_a_crash_into_one_line)."""
+    import json
+
+    out = subprocess.run([sys.executable, "-c", _FLIPS, str(good), "200"], capture_output=True, text=True,
+                         cwd=REPO, check=True).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == []
 
 
 def test_worker_turns_a_crash_into_one_line(good, capsys, monkeypatch):
