@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import logging
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
 from core.errors import NotFoundError, UserInputError
-from priors.artifact import PriorArtifact, file_sha256, read_artifact, write_artifact
+from priors.artifact import PriorArtifact, check_name, file_sha256, parse_semver, read_artifact, write_artifact
+from priors.errors import ArtifactIntegrityError
 from priors.bins import BinningConfig, GateConfig
 from priors.build import BuildConfig, build_prior
 from priors.registry import Record, Registry
@@ -60,8 +60,11 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
     """Build from a fits folder (AMASS-style .npz) or the lab store, then publish (or write to `out`)."""
     from priors.sources import sequences_from_npz_folder, sequences_from_store
 
+    check_name(name)
+    parse_semver(version)  # before the work: a version no file name can hold is refused here
     rep = get_representation(representation)
     tax = load_taxonomy(taxonomy or sport)
+    reg = Registry(registry) if out is None else None  # a registry that is a file: refused before the work
     arrays, warnings = _body_model(body_model, needed=not rep.is_rotation)
     if (fits is None) == (store is None):
         raise UserInputError("give exactly one of --fits DIR (AMASS-style .npz fits) or --store DIR")
@@ -78,11 +81,15 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
     if arrays is not None and not any(s.body_model_digest for s in seqs):
         warnings += (f"the fits record no body model; recorded {arrays.model_id} (--body-model) as theirs",)
     warnings += tuple(f"space '{m}' not built: {why}" for m, why in result.skipped.items())
+    ignored = result.binning.ignored_events
+    if ignored:  # e.g. gait events in a jump: say so, a taxonomy rule may be missing (docs/taxonomy-format.md)
+        listed = ", ".join(f"{k or '(empty)'} x{n}" for k, n in sorted(ignored.items(), key=lambda kv: -kv[1])[:8])
+        warnings += (f"events that open or close no sub-motion of taxonomy {tax.name}@{tax.version} were "
+                     f"ignored: {listed}" + (f" and {len(ignored) - 8} more" if len(ignored) > 8 else ""),)
     if out is not None:
         art = write_artifact(result.artifact, out)
         return BuildOutcome(art, Path(out), "written", result.binning.to_dict(), warnings)
-    reg = Registry(registry)
-    tmp = reg.root / ".incoming" / f"{name}@{version}.{uuid.uuid4().hex}.h5"
+    tmp = reg.incoming_path(name, version)
     art = write_artifact(result.artifact, tmp)
     try:
         pub = reg.publish(tmp)
@@ -103,7 +110,7 @@ def import_smes(path: Path, *, name: str, version: str, registry: Path | None = 
 
     art = read_smes(path, name=name, version=version)
     reg = Registry(registry)
-    tmp = reg.root / ".incoming" / f"{name}@{version}.{uuid.uuid4().hex}.h5"
+    tmp = reg.incoming_path(name, version)
     write_artifact(art, tmp)
     try:
         pub = reg.publish(tmp)
@@ -118,9 +125,21 @@ def export_smes(spec: str, out: Path, *, space: str = "general", registry: Path 
     return write_smes(open_prior(spec, registry).artifact, out, space)
 
 
-def open_prior(spec: str | Path, registry: Path | None = None) -> EmbeddingSpace:
-    import priors
+def _is_artifact_path(spec: str | Path) -> bool:
+    """Whether `priors.load` reads `spec` as an artifact file (not a registry spec, not SMES JSON)."""
+    text = str(spec)
+    suffix = Path(text).suffix.lower()
+    return suffix != ".json" and ("@" not in text or suffix in (".h5", ".hdf5"))
 
+
+def open_prior(spec: str | Path, registry: Path | None = None) -> EmbeddingSpace:
+    """`priors.load(spec)`; an artifact file the user names is first read in a capped worker process
+    (`priors.safe_read`), since damaged HDF5 metadata can crash the HDF5 library."""
+    import priors
+    from priors.safe_read import check_artifact_file
+
+    if _is_artifact_path(spec):
+        check_artifact_file(spec)
     return priors.load(spec, registry)
 
 
@@ -143,17 +162,28 @@ def show(spec: str, registry: Path | None = None) -> dict:
 
 
 def verify(path: Path, registry: Path | None = None) -> dict:
-    """Recompute the content digest of `path` (raises ArtifactIntegrityError on mismatch); compare with the
-    registry record of the same name@version when there is one."""
+    """Recompute the content digest of `path` (raises ArtifactIntegrityError on mismatch); compare its bytes
+    with the registry record of the same name@version when there is one (raises ArtifactIntegrityError when
+    they differ: a file is the published one only when its sha256 is the published sha256)."""
+    from priors.safe_read import check_artifact_file
+
+    reg = Registry(registry)
+    check_artifact_file(path)
     art = read_artifact(path, verify=True)
     out = {"path": str(path), "name": art.name, "version": art.version, "digest": art.content_digest,
            "schema_version": art.schema_version, "digest_ok": True, "registry": None}
     try:
-        rec = Registry(registry).resolve(f"{art.name}@{art.version}")
+        rec = reg.resolve(f"{art.name}@{art.version}")
     except (NotFoundError, UserInputError):
         return out
-    out["registry"] = {"published_digest": rec.content_digest, "matches": rec.content_digest == art.content_digest,
-                       "same_bytes": rec.sha256 == file_sha256(path)}
+    sha = file_sha256(path)
+    if sha != rec.sha256:
+        same = "the same" if rec.content_digest == art.content_digest else "a different"
+        raise ArtifactIntegrityError(
+            f"bytes differ from the published {rec.spec} in registry {reg.root} (sha256 {sha[:12]}, published "
+            f"{rec.sha256[:12]}); the file has {same} content digest", path=path,
+            hint=f"sportscap priors pull {rec.spec} --to DIR gets the published file")
+    out["registry"] = {"published_digest": rec.content_digest, "matches": True, "same_bytes": True}
     return out
 
 
