@@ -34,7 +34,7 @@ def run(
     target: Annotated[str, typer.Argument(help="A trial id or a session id (every trial of it).")],
     store: StoreOption = None,
     body_model: BodyModelOption = "default",
-    layout: Annotated[Optional[str], typer.Option("--layout", help="Marker layout name (default: best match).")] = None,
+    layout: Annotated[Optional[str], typer.Option("--layout", help="Marker layout: a standard name or a layout file made for the body model (default: the session's marker_set; the best match only for files ingested without a session.toml).")] = None,
     device: Annotated[str, typer.Option("--device", help="cpu (numpy) or cuda.")] = "cpu",
     as_json: JsonOption = False,
 ) -> None:
@@ -68,7 +68,8 @@ def run(
         s = o.summary
         speed = f", {o.frames_per_s:,.0f} frames/s" if o.frames_per_s else ""
         typer.echo(f"{o.trial_id}: {o.status} -> {o.fit_id} ({o.frames} frames{speed}; residual median "
-                   f"{_mm(s.get('residual_median_mm'))}, p95 {_mm(s.get('residual_p95_mm'))})")
+                   f"{_mm(s.get('residual_median_mm'))}, p95 {_mm(s.get('residual_p95_mm'))}; layout {s.get('layout')}"
+                   + (f" from {s['layout_source']})" if s.get("layout_source") else ")"))
 
 
 def _mm(v) -> str:

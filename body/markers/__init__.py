@@ -7,9 +7,11 @@ from body.markers.layouts import (
     MarkerLayout,
     available_layouts,
     best_layout_for,
+    check_marker_set,
     derive_layout,
     known_labels,
     load_layout,
+    resolve_layout,
     save_layout,
     write_derived_layout,
 )
@@ -17,7 +19,7 @@ from body.markers.rules import MARKER_SETS, MarkerRule, RuleError
 
 __all__ = [
     "ALIASES", "DEFAULT_OFFSET_M", "MARKER_SETS", "LayoutFormatError", "LayoutMismatchError", "MarkerLayout",
-    "MarkerRule", "RuleError", "available_layouts", "best_layout_for", "canonical_label", "derive_layout",
-    "is_unlabeled", "known_labels", "load_layout", "normalize_label", "save_layout", "split_subject",
-    "write_derived_layout",
+    "MarkerRule", "RuleError", "available_layouts", "best_layout_for", "canonical_label", "check_marker_set",
+    "derive_layout", "is_unlabeled", "known_labels", "load_layout", "normalize_label", "resolve_layout", "save_layout",
+    "split_subject", "write_derived_layout",
 ]

@@ -29,8 +29,8 @@ from core.errors import MissingFileError, SportscapError, UserInputError
 
 __all__ = [
     "DEFAULT_OFFSET_M", "LAYOUT_DIR", "LayoutFormatError", "LayoutMismatchError", "MarkerLayout",
-    "available_layouts", "best_layout_for", "derive_layout", "known_labels", "load_layout", "save_layout",
-    "write_derived_layout",
+    "available_layouts", "best_layout_for", "check_marker_set", "derive_layout", "known_labels", "load_layout",
+    "resolve_layout", "save_layout", "write_derived_layout",
 ]
 
 FORMAT = "sportscap-marker-layout"
@@ -93,14 +93,16 @@ class MarkerLayout:
             return vertices[..., ids_t, :] + offs_t[:, None] * normals[..., ids_t, :]
         return vertices[..., ids, :] + offs[:, None] * normals[..., ids, :]
 
-    def check_model(self, arrays: SMPLArrays, source: str = "<layout>") -> None:
-        """Raise LayoutMismatchError unless this layout was made for `arrays`."""
+    def check_model(self, arrays: SMPLArrays, source: str | Path | None = None, model_ref: str | None = None) -> None:
+        """Raise LayoutMismatchError unless this layout was made for `arrays` (same digest).
+
+        model_ref: how the user named the model (the --body-model value), for the command in the hint.
+        """
         if self.model_digest != arrays.digest():
             raise LayoutMismatchError(
-                f"layout '{self.name}' was made for body model '{self.model_id}' "
-                f"(digest {self.model_digest[:12]}), not for '{arrays.model_id}' (digest {arrays.digest()[:12]})",
-                path=source if source != "<layout>" else None,
-                hint="derive one for this model: sportscap body layout --body-model MODEL --out FILE")
+                f"layout '{self.name}' was made for body model '{self.model_id}' (digest {self.model_digest[:12]}), "
+                f"not for '{arrays.model_id}' (digest {arrays.digest()[:12]}): its vertex ids would be other points "
+                f"of this body", path=source, hint=_hint_for(self.name, model_ref))
 
 
 def available_layouts() -> tuple[str, ...]:
@@ -188,7 +190,9 @@ def _read(path: Path) -> MarkerLayout:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise LayoutFormatError(f"not a readable JSON marker layout ({exc.__class__.__name__})", path=path) from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise LayoutFormatError(f"not a marker layout (expected \"format\": \"{FORMAT}\")", path=path)
+        raise LayoutFormatError(f"not a marker layout (expected \"format\": \"{FORMAT}\")", path=path,
+                                hint="write one with 'sportscap body layout --body-model MODEL --out FILE' or "
+                                     "body.markers.save_layout")
     if doc.get("version") != VERSION:
         raise LayoutFormatError(f"marker-layout version {doc.get('version')!r} is not supported (this sportscap "
                                 f"reads version {VERSION})", path=path, hint="upgrade sportscap")
@@ -211,37 +215,99 @@ def _read(path: Path) -> MarkerLayout:
     return layout
 
 
+def _hint_for(layout_name: str, model_ref: str | None) -> str:
+    """The fix for a layout made for another model: a standard set derived on the model in use."""
+    model = model_ref or "MODEL"
+    if layout_name in MARKER_SETS:
+        return (f"derive it for this model: sportscap body layout --body-model {model} --marker-set {layout_name} "
+                f"--out FILE, or pass --layout {layout_name}")
+    return (f"use a layout made for this model, or derive a standard set on it: sportscap body layout --body-model "
+            f"{model} --marker-set {'|'.join(MARKER_SETS)} --out FILE")
+
+
+def _standard(name: str, arrays: SMPLArrays | None) -> MarkerLayout:
+    """A standard set: the shipped file for the default model (or no model), derived by the rules otherwise."""
+    if arrays is not None and arrays.model_id != DEFAULT_MODEL_ID:
+        return derive_layout(arrays, name)
+    shipped = LAYOUT_DIR / f"{name}.json"
+    if not shipped.is_file():
+        if arrays is not None:
+            return derive_layout(arrays, name)
+        raise MissingFileError(f"the shipped layout '{name}' is not installed", path=shipped,
+                               hint="run 'make default-body-model'")
+    layout = _read(shipped)
+    if arrays is None or layout.model_digest == arrays.digest():
+        return layout
+    return derive_layout(arrays, name)
+
+
+def _layout_path(name_or_path: str | Path, base_dir: str | Path | None) -> Path:
+    """The file a non-standard layout reference names (relative ones against `base_dir`), or UserInputError
+    when it is neither a standard name nor an existing file."""
+    path = Path(name_or_path).expanduser()
+    if base_dir is not None and not path.is_absolute():
+        path = Path(base_dir) / path
+    if not path.exists() and isinstance(name_or_path, str) and path.suffix == "":
+        raise UserInputError(f"unknown marker layout '{name_or_path}'",
+                             hint="use one of " + ", ".join(MARKER_SETS)
+                                  + ", or a layout file written by 'sportscap body layout ... --out FILE'")
+    return path
+
+
+def resolve_layout(name_or_path: str | Path, arrays: SMPLArrays, *, base_dir: str | Path | None = None,
+                   model_ref: str | None = None) -> MarkerLayout:
+    """The layout to place markers on `arrays`: every user of vertex ids (the fitter, the simulator) comes here.
+
+    A standard name ("plug-in-gait-39", "cmu-41") gives the shipped layout on the default model and one
+    derived by the rules on any other. A file (relative paths against `base_dir` when given) must be a
+    sportscap-marker-layout of a known version made for `arrays` (same digest) whose vertex ids exist on it:
+    LayoutFormatError / LayoutMismatchError otherwise, naming the command that writes the right one.
+    model_ref: how the user named the model (the --body-model value), for that command.
+    """
+    if isinstance(name_or_path, str) and name_or_path in MARKER_SETS:
+        return _standard(name_or_path, arrays)
+    path = _layout_path(name_or_path, base_dir)
+    layout = _read(path)
+    layout.check_model(arrays, path, model_ref)
+    if layout.vertex_ids.max() >= arrays.num_vertices:
+        raise LayoutFormatError(f"vertex id {int(layout.vertex_ids.max())} is outside the model's "
+                                f"{arrays.num_vertices} vertices", path=path)
+    return layout
+
+
 def load_layout(name_or_path: str | Path, arrays: SMPLArrays | None = None) -> MarkerLayout:
     """A marker layout by standard name ("plug-in-gait-39", "cmu-41") or file path.
 
-    A standard name gives the shipped layout when `arrays` is None or is the default model, and a layout
-    derived with the rules for any other `arrays`. A file must have been made for `arrays` when given
-    (LayoutMismatchError otherwise) and its vertex ids must exist on it.
+    With `arrays` this is `resolve_layout` (the model is always checked). Without, it is for the labels
+    only (a file's format and version are checked, not its model): never place markers with it.
     """
-    if isinstance(name_or_path, str) and name_or_path in MARKER_SETS:
-        if arrays is not None and arrays.model_id != DEFAULT_MODEL_ID:
-            return derive_layout(arrays, name_or_path)
-        shipped = LAYOUT_DIR / f"{name_or_path}.json"
-        if not shipped.is_file():
-            if arrays is not None:
-                return derive_layout(arrays, name_or_path)
-            raise MissingFileError(f"the shipped layout '{name_or_path}' is not installed", path=shipped,
-                                   hint="run 'make default-body-model'")
-        layout = _read(shipped)
-        if arrays is None or layout.model_digest == arrays.digest():
-            return layout
-        return derive_layout(arrays, name_or_path)
-    path = Path(name_or_path)
-    if not path.exists() and isinstance(name_or_path, str) and path.suffix == "":
-        raise UserInputError(f"unknown marker layout '{name_or_path}'",
-                             hint="a file path or one of: " + ", ".join(MARKER_SETS))
-    layout = _read(path)
     if arrays is not None:
-        layout.check_model(arrays, str(path))
-        if layout.vertex_ids.max() >= arrays.num_vertices:
-            raise LayoutFormatError(f"vertex id {int(layout.vertex_ids.max())} is outside the model's "
-                                    f"{arrays.num_vertices} vertices", path=path)
-    return layout
+        return resolve_layout(name_or_path, arrays)
+    if isinstance(name_or_path, str) and name_or_path in MARKER_SETS:
+        return _standard(name_or_path, None)
+    return _read(_layout_path(name_or_path, None))
+
+
+def check_marker_set(value: str, base_dir: str | Path | None = None) -> Path | None:
+    """What a session's `marker_set` may be: a standard name (returns None) or an existing layout file of a
+    known format and version (returns its path; relative ones against `base_dir`, the session folder).
+
+    The body model is chosen at fit time, so the file's model is checked there (resolve_layout).
+    """
+    if value in MARKER_SETS:
+        return None
+    if not value.strip():
+        raise UserInputError("the marker set is empty")
+    path = Path(value).expanduser()
+    if base_dir is not None and not path.is_absolute():
+        path = Path(base_dir) / path
+    if not path.is_file():
+        raise UserInputError("neither a known marker set nor an existing layout file"
+                             + (f" (no file {path})" if path.suffix else ""),
+                             hint="one of: " + ", ".join(MARKER_SETS) + "; or a layout file relative to the session "
+                                  "folder, written with 'sportscap body layout ... --out FILE'")
+    _read(path)
+    return path
 
 
 def write_derived_layout(body_model: str | Path, marker_set: str, out: str | Path,

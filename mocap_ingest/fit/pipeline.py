@@ -18,7 +18,7 @@ import numpy as np
 
 from body.arrays import SMPLArrays
 from core.atomic import atomic_path, atomic_write_bytes
-from core.errors import NotFoundError, UserInputError
+from core.errors import NotFoundError, SportscapError, UserInputError
 from core.version import __version__
 from mocap_ingest.fit.calibrate import CalibrationInput, SubjectCalibration, calibrate_subject, marker_rig
 from mocap_ingest.fit.config import FitConfig
@@ -29,7 +29,8 @@ from mocap_ingest.fit.rotations import rotmat_to_rotvec
 from mocap_ingest.fit.track import Carry, TrackResult, track_frames
 from mocap_ingest.trial import Trial
 
-__all__ = ["FITTER_VERSION", "LayoutSpec", "FitOutcome", "resolve_layout", "fit_trials", "fit_store", "trial_inputs"]
+__all__ = ["FITTER_VERSION", "LayoutSpec", "FitOutcome", "resolve_layout", "session_layout", "fit_trials", "fit_store",
+           "trial_inputs"]
 
 log = logging.getLogger(__name__)
 FITTER_VERSION = 1          # bump when the same inputs and config would give different numbers
@@ -66,36 +67,56 @@ def _as_spec(layout: Any, cfg: FitConfig) -> LayoutSpec:
     return LayoutSpec(str(getattr(layout, "name", "custom")), labels, vids, skin)
 
 
-def resolve_layout(layout: Any, trial_labels: Sequence[str], cfg: FitConfig, model: SMPLArrays | None = None) -> LayoutSpec:
-    """A layout object (labels, vertex_ids, offsets_m), a layout name, a .json file with those keys (and
-    "name"), or None = the standard layout that best matches the labels (derived for non-default models)."""
+def resolve_layout(layout: Any, trial_labels: Sequence[str], cfg: FitConfig, model: SMPLArrays, *,
+                   base_dir: str | Path | None = None, model_ref: str | None = None) -> LayoutSpec:
+    """A layout object (labels, vertex_ids, offsets_m), a standard name or a layout file, or None = the standard
+    layout that best matches the labels. Names and files go through body.markers.resolve_layout (format,
+    version and body model checked; relative files against `base_dir`); a MarkerLayout object's model is
+    checked too. model_ref: the --body-model value, for the fix in a mismatch error."""
+    from body.markers import MarkerLayout, best_layout_for
+    from body.markers import resolve_layout as _resolve
+
     if layout is not None and not isinstance(layout, (str, Path)):
+        if isinstance(layout, MarkerLayout):
+            layout.check_model(model, model_ref=model_ref)
         return _as_spec(layout, cfg)
-    if layout is not None and str(layout).lower().endswith(".json"):
-        return _layout_file(Path(layout), cfg)
-    from body.markers import layouts as _layouts
-
-    name = layout if layout is not None else _layouts.best_layout_for(list(trial_labels))[0]
-    return _as_spec(_layouts.load_layout(name, model), cfg)
+    name = layout if layout is not None else best_layout_for(list(trial_labels))[0]
+    return _as_spec(_resolve(name, model, base_dir=base_dir, model_ref=model_ref), cfg)
 
 
-def _layout_file(path: Path, cfg: FitConfig) -> LayoutSpec:
-    from core.errors import MissingFileError
+# What decided a fit's layout (the summary's "layout_source"): --layout, else the session's declared
+# marker_set, and only for files ingested without a manifest the best match for their labels.
+LAYOUT_FROM_OPTION = "--layout"
+LAYOUT_FROM_SESSION = "session marker_set"
+LAYOUT_FROM_LABELS = "best match for the labels (no session marker_set)"
 
-    if not path.is_file():
-        raise MissingFileError("layout file not found", path=path)
+
+def session_layout(layout: Any, marker_set: str | None, session_folder: Path | None, trial_labels: Sequence[str],
+                   cfg: FitConfig, model: SMPLArrays, model_ref: str | None = None) -> tuple[LayoutSpec, str]:
+    """The layout for one session's trials and what decided it (one of the LAYOUT_FROM_* texts)."""
+    if layout is not None:
+        return resolve_layout(layout, trial_labels, cfg, model, model_ref=model_ref), LAYOUT_FROM_OPTION
+    if not marker_set:
+        return resolve_layout(None, trial_labels, cfg, model, model_ref=model_ref), LAYOUT_FROM_LABELS
     try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-        labels = tuple(str(x) for x in d["labels"])
-        vids = np.asarray(d["vertex_ids"], dtype=np.int64)
-        skin = np.asarray(d.get("offsets_m", [cfg.skin_distance_m] * len(labels)), dtype=np.float64)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise UserInputError(f"not a marker layout file ({type(exc).__name__}: {exc}); expected JSON with "
-                             "labels, vertex_ids and optional offsets_m", path=path) from None
-    if len(vids) != len(labels) or skin.shape != (len(labels),):
-        raise UserInputError(f"layout has {len(labels)} labels, {len(vids)} vertex ids and {skin.shape} offsets",
-                             path=path)
-    return LayoutSpec(str(d.get("name", path.stem)), labels, vids, skin)
+        spec = resolve_layout(marker_set, trial_labels, cfg, model, base_dir=session_folder, model_ref=model_ref)
+    except SportscapError as exc:  # say that the session's declaration is what failed, and how to go on
+        raise type(exc)(f"the session's marker_set {marker_set!r}: {exc.message}", path=exc.path,
+                        hint=exc.hint or "fix marker_set in session.toml and ingest again, or pass --layout") from None
+    return spec, LAYOUT_FROM_SESSION
+
+
+def _session_folder(manifest: dict[str, Any] | None, records: Sequence[Any]) -> Path | None:
+    """The folder of an ingested session.toml (what a relative marker_set file is relative to): an ingested
+    file's source path less the path session.toml gives it."""
+    files = [Path(f) for t in (manifest or {}).get("trials", []) for f in t.get("files", [])]
+    for r in records:
+        src = Path(r.source)
+        for f in files:
+            n = len(f.parts)
+            if n and src.parts[-n:] == f.parts:
+                return src.parents[n - 1]
+    return None
 
 
 def trial_inputs(trial: Trial, layout: LayoutSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -131,7 +152,7 @@ def _save_chunk(path: Path, tr: TrackResult) -> None:
 
 def _load_chunk(path: Path) -> TrackResult | None:
     try:
-        with np.load(path) as d:
+        with np.load(path, allow_pickle=False) as d:
             return TrackResult(d["R"], d["trans"], d["valid"])
     except (OSError, ValueError, KeyError):  # a damaged chunk is recomputed
         return None
@@ -154,6 +175,7 @@ def fit_trial(
     work_dir: Path | None = None,
     progress: Progress | None = None,
     config_record: dict[str, Any] | None = None,
+    layout_source: str | None = None,
 ) -> Fit:
     """Stage 2 on one trial with a calibrated subject; finished chunks go to `work_dir` and are reused."""
     obs, vis = trial_inputs(trial, layout)
@@ -196,7 +218,7 @@ def fit_trial(
         "stage1_seconds": round(calib.seconds, 3), "stage1_residual_median_mm": calib.residual_mm,
         "stage2_seconds": round(seconds, 3),
         "stage2_frames_per_s": round(computed / seconds, 1) if computed and seconds > 0 else None,
-        "layout": layout.name, "markers_in_layout": M,
+        "layout": layout.name, "layout_source": layout_source, "markers_in_layout": M,
         "markers_never_seen": [l for l, v in zip(layout.labels, vis.any(axis=0)) if not v],
         "trial_labels_ignored": sorted(set(trial.labels) - set(layout.labels)),
     })
@@ -317,7 +339,11 @@ def fit_store(
             # The calibration uses every trial of the subject in the session, even when one trial is asked for.
             allrecs = [r for r in store.trials(session_id) if r.subject == subject]
             trials = {r.trial_id: store.load_trial(r.trial_id) for r in allrecs}
-            spec = resolve_layout(layout, next(iter(trials.values())).labels, cfg, model)
+            marker_set = recs[0].marker_set
+            folder = (_session_folder(store.session(session_id).manifest, allrecs)
+                      if marker_set and layout is None else None)
+            spec, layout_source = session_layout(layout, marker_set, folder, next(iter(trials.values())).labels, cfg,
+                                                 model, body_model)
             calib_key = hashlib.sha256(json.dumps({
                 "trials": sorted(r.sha256 + f"@{r.revision}" for r in allrecs), "model": digest,
                 "layout": spec.digest(), "cfg": cfg.identity(), "fitter": FITTER_VERSION, "prior": prior.name,
@@ -349,7 +375,8 @@ def fit_store(
                 t0 = time.perf_counter()
                 cb = (lambda d, n, _id=r.trial_id: progress(_id, d, n)) if progress else None
                 fit = fit_trial(shape, calib, trials[r.trial_id], spec, prior, cfg, trial_id=r.trial_id,
-                                work_dir=wdir, progress=cb, config_record={**record, "fit_config": cfg.to_dict()})
+                                work_dir=wdir, progress=cb, layout_source=layout_source,
+                                config_record={**record, "fit_config": cfg.to_dict(), "layout_source": layout_source})
                 out = wdir / "fit.h5"
                 from mocap_ingest.fit.fit_io import write_fit
                 write_fit(out, fit)

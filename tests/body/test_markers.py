@@ -199,3 +199,40 @@ def test_cli_body_layout_writes_a_derived_layout(tmp_path, capsys):
     assert cli.main(["body", "layout", "--marker-set", "nope", "--out", str(tmp_path / "x.json")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "nope" in err and not (tmp_path / "x.json").exists()
+
+
+def test_resolve_layout_checks_every_file_against_the_model(tmp_path, arrays):
+    """One reader for every user of vertex ids: names derive or ship, files must be made for this model."""
+    from body.markers import resolve_layout
+
+    assert resolve_layout("cmu-41", arrays).name == "cmu-41"
+    path = save_layout(derive_layout(arrays, "cmu-41"), tmp_path / "sub" / "cmu.json")
+    assert resolve_layout("cmu.json", arrays, base_dir=tmp_path / "sub").labels == load_layout("cmu-41").labels
+    other = SMPLArrays(**{**{k: getattr(arrays, k) for k in ("v_template", "shapedirs", "posedirs", "J_regressor",
+                                                              "weights", "parents", "faces", "joint_names")},
+                          "v_template": arrays.v_template * 1.01, "model_id": "scaled", "meta": {}})
+    with pytest.raises(LayoutMismatchError) as exc:
+        resolve_layout(path, other, model_ref="scaled.npz")
+    msg = str(exc.value)
+    assert "cmu.json" in msg and "default-anny-smpl24" in msg and "scaled" in msg and len(msg.splitlines()) == 1
+    assert "sportscap body layout --body-model scaled.npz --marker-set cmu-41" in msg
+    assert resolve_layout("cmu-41", other).model_digest == other.digest()  # a name derives on the other model
+    plain = tmp_path / "plain.json"  # what the fitter's second reader used to take: no format, no model
+    plain.write_text(json.dumps({"name": "x", "labels": ["LASI"], "vertex_ids": [1]}))
+    with pytest.raises(LayoutFormatError, match="not a marker layout"):
+        resolve_layout(plain, arrays)
+
+
+def test_check_marker_set(tmp_path, arrays):
+    from body.markers import check_marker_set
+
+    assert check_marker_set("plug-in-gait-39") is None
+    save_layout(derive_layout(arrays, "cmu-41"), tmp_path / "cmu.json")
+    assert check_marker_set("cmu.json", tmp_path) == tmp_path / "cmu.json"
+    with pytest.raises(UserInputError, match="neither a known marker set nor an existing layout file"):
+        check_marker_set("pig39", tmp_path)
+    with pytest.raises(UserInputError, match="no file"):
+        check_marker_set("gone.json", tmp_path)
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(LayoutFormatError, match="not a marker layout"):
+        check_marker_set("bad.json", tmp_path)

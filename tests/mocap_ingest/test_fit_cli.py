@@ -33,9 +33,13 @@ def stored(tmp_path, fast_config):
     st = make_synthetic_trial(model, frames=90, noise_m=0.001, seed=11)
     c3d = tmp_path / "walk.c3d"
     write_c3d(c3d, st.trial.markers, list(st.trial.labels), st.trial.rate_hz, subject="Synth")
-    layout = tmp_path / "toy-layout.json"
-    layout.write_text(json.dumps({"name": "toy", "labels": list(st.trial.labels),
-                                  "vertex_ids": [int(v) for v in st.vertex_ids]}))
+    from body.loaders import load_body_arrays
+    from body.markers import MarkerLayout, save_layout
+
+    arrays = load_body_arrays(str(npz))  # a layout file names the model it was made for
+    layout = save_layout(MarkerLayout("toy", tuple(st.trial.labels), np.asarray(st.vertex_ids, np.int64),
+                                      np.full(len(st.vertex_ids), 0.0095), ("",) * len(st.vertex_ids),
+                                      arrays.model_id, arrays.digest()), tmp_path / "toy-layout.json")
     store = tmp_path / "store"
     assert cli.main(["ingest", str(c3d), "--store", str(store)]) == 0
     from mocap_ingest.store import Store
