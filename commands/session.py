@@ -17,13 +17,28 @@ def _echo_json(data) -> None:
     typer.echo(json.dumps(data, indent=2, sort_keys=True, default=str))
 
 
+def _marker_set_ref(value: str, folder: Path) -> str:
+    """`--marker-set FILE` names a file from the current folder; session.toml holds it relative to the session
+    folder (when inside it, so the folder can move) or absolute."""
+    from body.markers import MARKER_SETS
+
+    path = Path(value).expanduser()
+    if value in MARKER_SETS or not path.is_file():
+        return value  # a name, or a path validation resolves against the session folder (or refuses)
+    path = path.resolve()
+    try:
+        return path.relative_to(folder.resolve()).as_posix()
+    except ValueError:
+        return str(path)
+
+
 @app.command("init")
 def init(
     folder: Annotated[Path, typer.Argument(help="Session folder holding the .c3d files.")],
     sport: Annotated[str, typer.Option("--sport", help="Sport (diving, boxing, gymnastics, ...).")],
     athlete: Annotated[str, typer.Option("--athlete", help="Pseudonymous athlete id, e.g. A01 (never a name).")],
     sex: Annotated[str, typer.Option("--sex", help="female, male or neutral (picks the body model).")],
-    marker_set: Annotated[str, typer.Option("--marker-set", help="Marker layout, e.g. plug-in-gait-39.")],
+    marker_set: Annotated[str, typer.Option("--marker-set", help="The fitter's marker layout: a standard set (e.g. plug-in-gait-39, cmu-41) or a layout file.")],
     session_id: Annotated[Optional[str], typer.Option("--id", help="Session id (default: the folder name).")] = None,
     date: Annotated[Optional[str], typer.Option("--date", help="Capture date YYYY-MM-DD (default: today).")] = None,
     up_axis: Annotated[Optional[str], typer.Option("--up-axis", help="Lab up axis (+Z, Y...) if detection should not decide.")] = None,
@@ -34,7 +49,7 @@ def init(
     from mocap_ingest.manifest import scan_session_folder, write_manifest
 
     m = scan_session_folder(folder, session_id=session_id, date=date, athlete=athlete, sex=sex, sport=sport,
-                            marker_set=marker_set, up_axis=up_axis)
+                            marker_set=_marker_set_ref(marker_set, folder), up_axis=up_axis)
     path = write_manifest(m, folder, overwrite=force)
     if as_json:
         return _echo_json({"path": str(path), **m.to_json()})

@@ -12,7 +12,7 @@ docs/store-format.md). Paths inside it are relative to the folder. Example:
     athlete = "A01"              # pseudonymous id, never a name
     sex = "female"               # female | male | neutral: picks the body model
     sport = "diving"
-    marker_set = "plug-in-gait-39"
+    marker_set = "plug-in-gait-39"  # the fitter's layout: a standard set or a layout file (relative path)
     up_axis = "+Z"               # optional: the lab's up axis, overrides detection
 
     [[trials]]
@@ -102,6 +102,7 @@ class SessionManifest:
             raise bad("session.sport is empty")
         if not self.marker_set:
             raise bad("session.marker_set is empty")
+        _check_marker_set(self.marker_set, self.folder, bad)
         if self.up_axis is not None:
             try:
                 parse_axis(self.up_axis)
@@ -144,6 +145,24 @@ class SessionManifest:
         d = self.to_toml_dict()
         d["folder"] = str(self.folder) if self.folder else None
         return d
+
+
+def _check_marker_set(value: str, folder: Path | None, bad) -> None:
+    """marker_set is the fitter's layout: a standard name, or a layout file (relative to the session folder).
+
+    Without a folder (a manifest built in memory) a relative file cannot be looked for: only an absolute
+    one is checked then.
+    """
+    from body.markers import MARKER_SETS, check_marker_set
+    from core.errors import SportscapError
+
+    if value in MARKER_SETS or (folder is None and not Path(value).is_absolute() and Path(value).suffix):
+        return
+    try:
+        check_marker_set(value, folder)
+    except SportscapError as exc:
+        where = f"{exc.path}: " if exc.path is not None and str(exc.path) != value else ""
+        raise bad(f"session.marker_set {value!r}: {where}{exc.message}", exc.hint) from None
 
 
 def _manifest_from_dict(data: dict[str, Any], where: Path) -> SessionManifest:

@@ -289,6 +289,22 @@ def _load_layout(marker_set, model):
     return load_layout(marker_set, model.arrays)
 
 
+def _declared_marker_set(layout, layout_name: str, model, folder: Path) -> str:
+    """session.toml's marker_set: a standard name as is; any other layout is saved beside the trials, so the
+    session itself says which layout the fitter must use."""
+    from body.markers import MARKER_SETS, MarkerLayout, save_layout
+
+    if layout_name in MARKER_SETS:
+        return layout_name
+    if not isinstance(layout, MarkerLayout):  # a duck-typed layout object (tests): made for this model
+        layout = MarkerLayout(name=str(layout_name), labels=tuple(layout.labels),
+                              vertex_ids=np.asarray(layout.vertex_ids, np.int64),
+                              offsets_m=np.asarray(layout.offsets_m, np.float64), rules=("",) * len(layout.labels),
+                              model_id=model.arrays.model_id, model_digest=model.arrays.digest())
+    save_layout(layout, folder / "marker-layout.json")
+    return "marker-layout.json"
+
+
 def _load_model(body_model):
     if hasattr(body_model, "forward") and hasattr(body_model, "subset"):
         return body_model
@@ -333,7 +349,8 @@ def _generate(out, sport, athletes, trials, seed, model, layout, layout_name, fa
                                          annotation=st.annotation.name))
         manifest = SessionManifest(session_id=f"sim-{sport}-{seed}-{athlete.athlete_id}", date=date,
                                    athlete=athlete.athlete_id, sex=athlete.sex, sport=sport,
-                                   marker_set=layout_name, trials=tuple(mtrials), up_axis="+Z",
+                                   marker_set=_declared_marker_set(layout, layout_name, model, folder),
+                                   trials=tuple(mtrials), up_axis="+Z",
                                    notes=f"simulated by sportscap (seed {seed}); ground truth in *.truth.npz")
         write_manifest(manifest, folder, overwrite=True)
         session_dirs.append(folder)

@@ -70,11 +70,15 @@ def _crash_point(name: str) -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
-def _layout_labels(marker_set: str | None) -> frozenset[str] | None:
-    """Canonical labels of a named marker layout, if body.markers can say; None when unknown."""
+def _layout_labels(marker_set: str | None, folder: Path | None = None) -> frozenset[str] | None:
+    """Canonical labels of a named marker layout (or a layout file, relative to the session folder), if
+    body.markers can say; None when unknown."""
     if not marker_set:
         return None
     from body import markers
+
+    if folder is not None and marker_set not in markers.MARKER_SETS:
+        marker_set = str(Path(folder) / marker_set)
 
     for fn_name in ("get_layout", "load_layout", "layout"):
         fn = getattr(markers, fn_name, None)
@@ -309,7 +313,7 @@ class Store:
                 self._commit_object(staged_ann, ann_sha)
             _crash_point("after_object")
 
-            layout = _layout_labels(manifest.marker_set if manifest else None)
+            layout = _layout_labels(manifest.marker_set if manifest else None, manifest.folder if manifest else None)
             multi = len(trials) > 1
             written = []
             for t in trials:
