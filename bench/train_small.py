@@ -69,7 +69,7 @@ def main() -> None:
         data = make_synthetic(space, body, SynthConfig(n=args.n, size=args.size, seed=0, held_out=0.15,
                                                          yaw_range=args.yaw))
         t_synth = time.perf_counter() - t0
-        ds = write_pairs(work / "data", data).parent
+        ds = write_pairs(work / "data", data, overwrite=True).parent  # a scratch folder of this bench
         print(f"synthetic: {args.n} images {args.size}x{args.size}, yaw +-{args.yaw:g} deg, in {t_synth:.1f} s "
               f"({1000 * t_synth / args.n:.1f} ms/image)")
     else:

@@ -71,17 +71,21 @@ def synth(
     pitch: Annotated[float, typer.Option("--pitch", help="Camera pitch range +-degrees.")] = 30.0,
     body_model: BodyModelOption = "default",
     registry: RegistryOption = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace a dataset already in --out.")] = False,
 ) -> None:
     """Render a synthetic paired dataset from a prior: images, 2D/3D joints, visibility, SMPL truth."""
     import priors
     from body import load_body_model
     from trainer import SynthConfig, make_synthetic, write_pairs
+    from trainer.dataset import refuse_existing_pairs
 
+    if not overwrite:  # before rendering: say it now, not after minutes of work
+        refuse_existing_pairs(out)
     space = priors.load(prior, registry=registry)
     model = load_body_model(body_model)
     data = make_synthetic(space, model, SynthConfig(n=n, size=size, seed=seed, held_out=held_out, yaw_range=yaw,
                                                            pitch_range=pitch))
-    path = write_pairs(out, data)
+    path = write_pairs(out, data, overwrite=overwrite)
     typer.echo(f"wrote {len(data)} pairs ({size}x{size}, sub-motions: {', '.join(data.submotions)}) to {path}")
 
 

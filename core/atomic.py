@@ -90,15 +90,22 @@ def atomic_temp_path(path: str | Path) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temp path beside `path`; on clean exit it is fsynced and renamed onto `path`."""
+def atomic_path(path: str | Path, *, overwrite: bool = True) -> Iterator[Path]:
+    """Yield a temp path beside `path`; on clean exit it is fsynced and renamed onto `path`.
+
+    With `overwrite=False` an existing target is never replaced (`FileExistsError`, as `atomic_write`).
+    """
     path = Path(path)
     tmp = atomic_temp_path(path)
     try:
         yield tmp
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        if overwrite:
+            os.replace(tmp, path)
+        else:
+            os.link(tmp, path)  # raises FileExistsError if the target appeared meanwhile
+            tmp.unlink()
         _fsync_dir(path.parent)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from core.atomic import atomic_path
-from trainer.errors import DatasetFormatError, MissingFileError
+from trainer.errors import DatasetFormatError, MissingFileError, UserInputError
 
 __all__ = ["ENCODING_TYPE", "ENCODING_VERSION", "PairedData", "read_pairs", "write_pairs", "dataset_file"]
 
@@ -96,14 +96,35 @@ def dataset_file(path: str | Path) -> Path:
     return p / FILENAME if p.is_dir() or p.suffix != ".h5" else p
 
 
-def write_pairs(path: str | Path, data: PairedData) -> Path:
-    """Write `data` atomically as DATASET/pairs.h5 (a folder path) or to the .h5 path given."""
-    import h5py
+def refuse_existing_pairs(path: str | Path) -> None:
+    """Raise UserInputError when `path` already holds a paired dataset (runs trained on it record its digest)."""
+    target = dataset_file(path)
+    if target.exists():
+        raise UserInputError("a paired dataset already exists here", path=target,
+                             hint="choose another --out, or pass --overwrite to replace it; a run trained on it "
+                                  "cannot resume after that")
 
+
+def write_pairs(path: str | Path, data: PairedData, *, overwrite: bool = False) -> Path:
+    """Write `data` atomically as DATASET/pairs.h5 (a folder path) or to the .h5 path given; an existing
+    dataset is only replaced with `overwrite` (else UserInputError, the old file untouched)."""
     data.validate()
     target = dataset_file(path)
+    if not overwrite:
+        refuse_existing_pairs(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(target) as tmp, h5py.File(tmp, "w") as f:
+    try:
+        _write_pairs_file(target, data, overwrite)
+    except FileExistsError:  # another writer finished first
+        refuse_existing_pairs(target)
+        raise
+    return target
+
+
+def _write_pairs_file(target: Path, data: PairedData, overwrite: bool) -> None:
+    import h5py
+
+    with atomic_path(target, overwrite=overwrite) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["encoding_type"] = ENCODING_TYPE
         f.attrs["encoding_version"] = ENCODING_VERSION
         f.attrs["joint_format"] = "BODY_25"
@@ -120,7 +141,6 @@ def write_pairs(path: str | Path, data: PairedData) -> Path:
             a = getattr(data, name)
             if a is not None:
                 f.create_dataset(name, data=a.astype(np.uint8 if name == "split" else np.float32))
-    return target
 
 
 def read_pairs(path: str | Path) -> PairedData:
