@@ -98,11 +98,21 @@ def session_layout(layout: Any, marker_set: str | None, session_folder: Path | N
         return resolve_layout(layout, trial_labels, cfg, model, model_ref=model_ref), LAYOUT_FROM_OPTION
     if not marker_set:
         return resolve_layout(None, trial_labels, cfg, model, model_ref=model_ref), LAYOUT_FROM_LABELS
+    from body.markers import LayoutMismatchError, best_layout_for, canonical_label
+
     try:
         spec = resolve_layout(marker_set, trial_labels, cfg, model, base_dir=session_folder, model_ref=model_ref)
     except SportscapError as exc:  # say that the session's declaration is what failed, and how to go on
+        hint = exc.hint if isinstance(exc, LayoutMismatchError) else (
+            "fix marker_set in session.toml and ingest the session again, or pass --layout NAME_OR_FILE")
         raise type(exc)(f"the session's marker_set {marker_set!r}: {exc.message}", path=exc.path,
-                        hint=exc.hint or "fix marker_set in session.toml and ingest again, or pass --layout") from None
+                        hint=hint) from None
+    # a declaration that covers fewer of the markers than a standard set would is worth a word, not a switch
+    best, matched, _ = best_layout_for(list(trial_labels))
+    covered = len(set(spec.labels) & {canonical_label(x) for x in trial_labels})
+    if best != spec.name and len(matched) > covered:
+        log.warning("the session declares marker_set %r, which covers %d of the trial's markers; %s would cover %d "
+                    "(fitting with the declared one; --layout overrides it)", marker_set, covered, best, len(matched))
     return spec, LAYOUT_FROM_SESSION
 
 

@@ -139,7 +139,7 @@ def test_a_declared_layout_file_gone_at_fit_time_says_so(lab, capsys):
     assert "layout-B.json" in err and "the session's marker_set" in err and "--layout" in err
 
 
-def test_best_match_only_for_files_without_a_declared_marker_set():
+def test_best_match_only_for_files_without_a_declared_marker_set(caplog):
     from mocap_ingest.fit import FitConfig
     from mocap_ingest.fit.pipeline import LAYOUT_FROM_LABELS, LAYOUT_FROM_OPTION, LAYOUT_FROM_SESSION, session_layout
 
@@ -150,5 +150,9 @@ def test_best_match_only_for_files_without_a_declared_marker_set():
     assert (spec.name, source) == ("plug-in-gait-39", LAYOUT_FROM_LABELS)
     spec, source = session_layout(None, "cmu-41", None, pig_only, cfg, model)  # declared: not the best match
     assert (spec.name, source) == ("cmu-41", LAYOUT_FROM_SESSION)
+    assert "covers 8 of the trial's markers; plug-in-gait-39 would cover 10" in caplog.text  # said, not switched
+    caplog.clear()
+    session_layout(None, "plug-in-gait-39", None, pig_only, cfg, model)
+    assert "would cover" not in caplog.text
     spec, source = session_layout("cmu-41", "plug-in-gait-39", None, pig_only, cfg, model)
     assert (spec.name, source) == ("cmu-41", LAYOUT_FROM_OPTION)
