@@ -400,6 +400,7 @@ def trials_from_parsed(parsed: dict[str, Any], source: str | Path, *, up_axis: s
         "analog_rate_hz": parsed.get("analog", {}).get("rate_hz", 0.0),
         "up_axis_method": how,
         "points_total": K,
+        "subject_names": [n.strip() for n in _str_list(params, "SUBJECTS", "NAMES") if n.strip()],  # subject id
     }
     trials = []
     for subject, idx in groups.items():

@@ -4,6 +4,9 @@
 contribute every .c3d below them, session id = their folder name), ingests each file through the safe
 reader (one capped worker process reused for the batch) and returns an `IngestReport`. A file that
 fails gives a 'failed' result with its one-line error; nothing of it is written to the store.
+
+A lab has one frame: each session's up axis is decided once, before any of its files is written
+(`session_axes`), and every trial of the session is stored in it.
 """
 from __future__ import annotations
 
@@ -12,10 +15,11 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from core.errors import SportscapError
+from mocap_ingest.axes import SessionAxis, parse_axis, session_up_axis
 from mocap_ingest.manifest import MANIFEST_NAME, SessionManifest, read_manifest
 from mocap_ingest.store.records import IngestResult
 
-__all__ = ["IngestJob", "IngestReport", "IngestRow", "collect_jobs", "ingest_paths"]
+__all__ = ["IngestJob", "IngestReport", "IngestRow", "collect_jobs", "ingest_paths", "session_axes"]
 
 
 @dataclass(frozen=True)
@@ -128,11 +132,55 @@ def _rows(res: IngestResult) -> list[IngestRow]:
         return [IngestRow(file=res.path, status="failed", error=res.error)]
     rows = []
     for rec, d in zip(res.trials, res.details or [{}] * len(res.trials)):
+        why = (f"new revision: {d['revision_reason']}",) if res.status == "new revision" and d.get("revision_reason") \
+            else ()
         rows.append(IngestRow(file=res.path, status=res.status, trial_id=rec.trial_id, frames=rec.frames,
                               rate_hz=rec.rate_hz, markers=rec.markers, matched=int(d.get("matched", 0)),
                               missing=float(rec.missing), unknown=len(d.get("unknown_labels", [])),
-                              events=int(d.get("events", 0)), warnings=tuple(d.get("warnings", ()))))
+                              events=int(d.get("events", 0)), warnings=why + tuple(d.get("warnings", ()))))
     return rows
+
+
+def session_axes(jobs: Iterable[IngestJob], store, *, up_axis: str | None = None, reader: Any = None,
+                 safe: bool = True, allow_truncated: bool = False) -> tuple[dict[str, SessionAxis], dict[Path, str]]:
+    """The up axis of every session the jobs go to, decided once per session before any of its files is
+    written: --up-axis, else session.toml's up_axis, else the evidence of the static trials (the batch's and
+    the stored ones), else of all its trials jointly (`axes.session_up_axis`).
+
+    Returns (session id -> SessionAxis, path -> error of the files that could not be read for it).
+    """
+    from mocap_ingest.store.store import default_kind, session_id_for
+
+    by_session: dict[str, list[IngestJob]] = {}
+    for j in jobs:
+        if not j.error:
+            by_session.setdefault(session_id_for(j.path, j.manifest), []).append(j)
+    given = parse_axis(up_axis) if up_axis else None
+    axes: dict[str, SessionAxis] = {}
+    errors: dict[Path, str] = {}
+    for sid, js in by_session.items():
+        m = next((j.manifest for j in js if j.manifest is not None), None)
+        if given:
+            axes[sid] = SessionAxis(given, "given (--up-axis)", source="given")
+            continue
+        if m is not None and m.up_axis:
+            axes[sid] = SessionAxis(parse_axis(m.up_axis), "session.toml up_axis", source="given")
+            continue
+        items = store.session_evidence(sid, exclude_files={j.path.name for j in js})
+        statics = [j for j in js if (j.kind or default_kind(j.path)) == "static"]
+        # the static trials first: when they show a standing body, the motion trials need not be read twice
+        for batch in (statics, [j for j in js if j not in statics]):
+            for j in batch:
+                try:
+                    ev = store.file_axis_evidence(j.path, reader=reader, safe=safe, allow_truncated=allow_truncated)
+                except SportscapError as exc:
+                    errors[j.path] = str(exc)
+                    continue
+                items.append((j.trial_name or j.path.stem, j.kind or default_kind(j.path), ev))
+            axes[sid] = session_up_axis(items)
+            if axes[sid].source == "static":
+                break
+    return axes, errors
 
 
 def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = None, allow_truncated: bool = False,
@@ -146,21 +194,26 @@ def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = No
 
     from mocap_ingest.safe_read import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S, SafeReader
 
+    from mocap_ingest.store.store import session_id_for
+
     jobs = collect_jobs(paths)
     results: list[IngestResult] = []
     t0 = time.perf_counter()
     nbytes = 0
     with SafeReader(timeout_s=timeout_s or DEFAULT_TIMEOUT_S, memory_mb=memory_mb or DEFAULT_MEMORY_MB) as reader:
+        axes, unreadable = session_axes(jobs, store, up_axis=up_axis, reader=reader, safe=safe,
+                                        allow_truncated=allow_truncated)
         for i, job in enumerate(jobs):
             if progress:
                 progress(i, len(jobs), str(job.path))
-            if job.error:
-                results.append(IngestResult(path=str(job.path), status="failed", error=job.error))
+            if job.error or job.path in unreadable:  # a file the axis pass could not read fails the same way
+                results.append(IngestResult(path=str(job.path), status="failed", error=job.error or unreadable[job.path]))
                 continue
+            session = axes[session_id_for(job.path, job.manifest)]
             try:
                 res = store.ingest_file(job.path, manifest=job.manifest, trial_name=job.trial_name, kind=job.kind,
-                                        annotation=job.annotation, up_axis=up_axis, allow_truncated=allow_truncated,
-                                        reader=reader, safe=safe)
+                                        annotation=job.annotation, up_axis=session.axis, up_axis_how=session.how,
+                                        allow_truncated=allow_truncated, reader=reader, safe=safe)
                 nbytes += job.path.stat().st_size
             except SportscapError as exc:
                 res = IngestResult(path=str(job.path), status="failed", error=str(exc))

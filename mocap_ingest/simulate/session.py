@@ -231,11 +231,12 @@ def _csv(submotions: Sequence[tuple[str, int, int]]) -> str:
 def simulate_trial(folder: Path, name: str, model, rig: MarkerRig, athlete: Athlete, move: Move, *,
                    rate_hz: float, faults: F.FaultConfig, seed_seq: np.random.SeedSequence, still: bool,
                    layout_name: str, layout_vertex_ids: np.ndarray, rest_markers: np.ndarray, sport: str,
-                   seed: int) -> SimulatedTrial:
+                   seed: int, up_axis: str = "+Z") -> SimulatedTrial:
     """Realize one move for one athlete and write its C3D, annotation CSV and ground truth into `folder`.
 
     The motion and the faults draw from separate streams of `seed_seq`, so changing the fault settings
-    leaves the motion (and the ground-truth poses) unchanged."""
+    leaves the motion (and the ground-truth poses) unchanged. `up_axis`: the lab frame the C3D is written in
+    (the ground truth stays in the project's Y-up frame)."""
     from mocap_ingest.c3d_write import write_c3d
     from mocap_ingest.trial import Event
 
@@ -251,7 +252,7 @@ def simulate_trial(folder: Path, name: str, model, rig: MarkerRig, athlete: Athl
     c3d = folder / f"{name}.c3d"
     residuals = np.abs(rng.normal(0.0, 0.4e-3, size=(T, len(rig.labels)))) + 0.2e-3
     write_c3d(c3d, obs, rig.labels, rate_hz, subject=athlete.athlete_id, events=events, unlabeled=ghosts,
-              residuals=residuals, marker_set=layout_name, is_static=still,
+              residuals=residuals, marker_set=layout_name, is_static=still, up_axis=up_axis,
               unlabeled_labels=[f"*{i}" for i in range(ghosts.shape[1])])
     ann = folder / f"{name}.submotions.csv"
     atomic_write_text(ann, _csv(submotions))
@@ -298,7 +299,7 @@ def _load_model(body_model):
 
 
 def _generate(out, sport, athletes, trials, seed, model, layout, layout_name, faults, rate_hz, static,
-              placement_jitter_m, date, height_fn):
+              placement_jitter_m, date, height_fn, moves=None, up_axis="+Z"):
     """Athletes, rigs and trials of `simulate_session` (arguments as there, already checked and loaded)."""
     root = np.random.SeedSequence(seed)
     s_people, *s_each = root.spawn(1 + athletes)
@@ -319,7 +320,8 @@ def _generate(out, sport, athletes, trials, seed, model, layout, layout_name, fa
         folder = out / f"{sport}-{athlete.athlete_id}"
         folder.mkdir(parents=True, exist_ok=True)
         plan = ([("Static01", static_move(), True)] if static else [])
-        plan += [(f"{_TRIAL_WORD[sport]}{i + 1:02d}", trial_move(sport, i, rng), False) for i in range(trials)]
+        plan += [(f"{_TRIAL_WORD[sport]}{i + 1:02d}", moves[i % len(moves)] if moves else trial_move(sport, i, rng),
+                  False) for i in range(trials)]
         mtrials = []
         for (short, move, still), s_trial in zip(plan, s_trials):
             name = f"{athlete.athlete_id}_{short}"
@@ -327,13 +329,13 @@ def _generate(out, sport, athletes, trials, seed, model, layout, layout_name, fa
                                 faults=faults if not still else dataclasses.replace(faults, swap_rate=0.0),
                                 seed_seq=s_trial, still=still, layout_name=layout_name,
                                 layout_vertex_ids=np.asarray(layout.vertex_ids), rest_markers=rest, sport=sport,
-                                seed=seed)
+                                seed=seed, up_axis=up_axis)
             all_trials.append(st)
             mtrials.append(ManifestTrial(name=name, files=(st.c3d.name,), kind=st.kind,
                                          annotation=st.annotation.name))
         manifest = SessionManifest(session_id=f"sim-{sport}-{seed}-{athlete.athlete_id}", date=date,
                                    athlete=athlete.athlete_id, sex=athlete.sex, sport=sport,
-                                   marker_set=layout_name, trials=tuple(mtrials), up_axis="+Z",
+                                   marker_set=layout_name, trials=tuple(mtrials), up_axis=up_axis,
                                    notes=f"simulated by sportscap (seed {seed}); ground truth in *.truth.npz")
         write_manifest(manifest, folder, overwrite=True)
         session_dirs.append(folder)
@@ -344,12 +346,16 @@ def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int =
                      *, marker_set: Any = "plug-in-gait-39", faults: F.FaultConfig | None = None,
                      body_model: Any = "default", rate_hz: float = 120.0, static: bool = True,
                      placement_jitter_m: float = 0.01, date: str | None = None,
-                     overwrite: bool = False) -> SimulatedSession:
+                     overwrite: bool = False, moves: Sequence[Move] | None = None,
+                     up_axis: str = "+Z") -> SimulatedSession:
     """Simulate `athletes` athletes x (`static` calibration + `trials` motion trials) of `sport`.
 
     Deterministic for a given seed (and body model, layout). `faults=None` means the default FaultConfig;
     pass `FaultConfig.clean()` for perfect data. `marker_set` and `body_model` take names (or loaded
     objects, for tests). Refuses to write into a folder that already holds a simulation unless `overwrite`.
+    `moves`: the motion trials cycle through these instead of the sport's programme (e.g.
+    `library.gymnastics.multi_somersault(2)`). `up_axis`: the lab's up axis the C3D files are written in
+    (and the manifest states); the ground truth stays Y-up.
     """
     t_start = time.perf_counter()
     check_sport(sport)
@@ -360,6 +366,9 @@ def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int =
     if not 30 <= rate_hz <= 1000:
         raise UserInputError(f"rate_hz must be in 30..1000, got {rate_hz}")
     faults = (F.FaultConfig() if faults is None else faults).validate()
+    from mocap_ingest.axes import parse_axis
+
+    up_axis = parse_axis(up_axis)
     out = Path(out_dir)
     index = out / "simulation.json"
     if index.exists() and not overwrite:
@@ -379,13 +388,14 @@ def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int =
     torch.set_num_threads(1)
     try:
         people, all_trials, session_dirs = _generate(out, sport, athletes, trials, seed, model, layout, layout_name,
-                                                     faults, rate_hz, static, placement_jitter_m, date, height_fn)
+                                                     faults, rate_hz, static, placement_jitter_m, date, height_fn,
+                                                     moves=tuple(moves) if moves else None, up_axis=up_axis)
     finally:
         torch.set_num_threads(threads)
     seconds = time.perf_counter() - t_start
     atomic_write_text(index, json.dumps({
         "format": "sportscap.simulation", "version": 1, "sport": sport, "seed": seed, "marker_set": layout_name,
-        "rate_hz": rate_hz, "faults": dataclasses.asdict(faults), "body_model": model.model_id,
+        "rate_hz": rate_hz, "up_axis": up_axis, "faults": dataclasses.asdict(faults), "body_model": model.model_id,
         "body_model_digest": model.digest, "submotions": list(SUBMOTIONS[sport]),
         "sessions": [str(p.relative_to(out)) for p in session_dirs],
         "trials": [{"trial": t.trial, "athlete": t.athlete, "kind": t.kind, "move": t.move, "frames": t.num_frames,

@@ -32,6 +32,8 @@ from typing import Any, Iterable, Iterator
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError, NotFoundError, SportscapError, UserInputError
 from core.paths import default_store_dir
+from mocap_ingest.axes import (AxisEvidence, SessionAxis, in_session_frame, parse_axis, session_up_axis,
+                               trial_axis_evidence)
 from mocap_ingest.errors import StoreError, StoreVersionError
 from mocap_ingest.manifest import SessionManifest
 from mocap_ingest.store import arrays as _arrays
@@ -40,7 +42,8 @@ from mocap_ingest.store.objects import ObjectStore, sha256_file
 from mocap_ingest.store.records import FitRecord, IngestResult, SessionRecord, TrialRecord, VerifyReport
 from mocap_ingest.trial import Trial
 
-__all__ = ["Store", "STORE_FORMAT", "STORE_VERSION", "READER_VERSION", "config_hash"]
+__all__ = ["Store", "STORE_FORMAT", "STORE_VERSION", "READER_VERSION", "config_hash", "default_kind", "session_id_for",
+           "subject_identity"]
 
 STORE_FORMAT = "sportscap.store"
 STORE_VERSION = 1
@@ -60,6 +63,45 @@ def config_hash(config: dict[str, Any]) -> str:
     """16 hex digits identifying a fit configuration (canonical JSON, sorted keys)."""
     blob = json.dumps(config, sort_keys=True, separators=(",", ":"), default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def session_id_for(path: str | Path, manifest: SessionManifest | None = None, session_id: str | None = None) -> str:
+    """The session a file goes to: `session_id`, else the manifest's id, else its folder's name."""
+    return session_id or (manifest.session_id if manifest else _slug(Path(path).resolve().parent.name))
+
+
+def default_kind(path: str | Path) -> str:
+    """A trial's kind when nothing says: 'static' when the file name says so."""
+    return "static" if "static" in Path(path).stem.lower() else "motion"
+
+
+# A file name's leading token names the person when it holds a digit ("41_01", "A01_walk", "Athlete01_Dive01"),
+# unless it is a date; movement words ("walk_fast", "static_1") name no one.
+_STEM_SUBJECT = re.compile(r"^([^_\s]*\d[^_\s]*)[_\s]+\S")
+_DATE = re.compile(r"^\d{4}-?\d{2}-?\d{2}")
+
+
+def subject_identity(trial: Trial, src: Path, manifest: SessionManifest | None, multi: bool) -> tuple[str | None, str]:
+    """Who a trial's body is, and what says so: the manifest's athlete (a session is one athlete; files with
+    several subjects go by their prefixes), the label prefix, the C3D SUBJECTS group, a subject token in the
+    file name; (None, 'none') for a loose file none of these name (the fitter then pools it with another
+    trial only when their bodies measure the same)."""
+    if manifest is not None and not multi:
+        return manifest.athlete, "session manifest athlete"
+    if trial.subject:
+        return trial.subject, "label prefix"
+    names = [str(n) for n in trial.meta.get("subject_names", []) if str(n).strip()]
+    if len(names) == 1 and not multi:
+        return names[0], "C3D SUBJECTS:NAMES"
+    m = _STEM_SUBJECT.match(src.stem)
+    if m and not _DATE.match(m.group(1)):
+        return m.group(1), "file name"
+    return None, "none"
+
+
+def _summary_evidence(summary: dict[str, Any]) -> AxisEvidence | None:
+    d = summary.get("details", {}).get("axis_evidence")
+    return AxisEvidence.from_json(d) if isinstance(d, dict) else None
 
 
 def _crash_point(name: str) -> None:
@@ -251,53 +293,169 @@ class Store:
             "WHERE t.session_id = ? AND t.name = ? AND r.revision = "
             "(SELECT MAX(revision) FROM revisions WHERE trial_id = r.trial_id)", (session_id, name)).fetchall()
 
+    def _trial_name(self, sid: str, src: Path) -> str:
+        """An ad-hoc file's trial name: its slugged stem, unless another recording (another file name) holds
+        that name in the session already; then the stem with -2, -3, ... (as `session init` de-duplicates).
+        So `a b.c3d` and `a-b.c3d` are two trials, and a revision is only ever a newer copy of one file name."""
+        base = _slug(src.stem)
+        name, n = base, 2
+        while True:
+            row = self._con.execute(
+                "SELECT r.source_path FROM revisions r JOIN trials t ON t.trial_id = r.trial_id "
+                "WHERE t.session_id = ? AND t.name = ? ORDER BY r.revision DESC LIMIT 1", (sid, name)).fetchone()
+            if row is None or Path(row["source_path"]).name == src.resolve().name:
+                return name
+            name, n = f"{base}-{n}", n + 1
+
+    # ---------------------------------------------------------------- the session's up axis
+    def _stored_evidence(self, sha: str) -> AxisEvidence | None:
+        """Up-axis evidence of stored bytes (every subject of them): from the newest ingest's summaries, else
+        (revisions made before the evidence was kept) from its arrays. None when these bytes are not stored."""
+        rows = self._con.execute("SELECT array_path, summary FROM revisions WHERE sha256 = ? ORDER BY rowid DESC",
+                                 (sha,)).fetchall()
+        if not rows:
+            return None
+        newest = json.loads(rows[0]["summary"]).get("options")
+        evs, seen = [], set()
+        for r in rows:
+            summary = json.loads(r["summary"])
+            if summary.get("options") != newest or r["array_path"] in seen:
+                continue
+            seen.add(r["array_path"])
+            ev = _summary_evidence(summary)
+            if ev is None:
+                try:
+                    ev = trial_axis_evidence(_arrays.read_trial_h5(self.root / r["array_path"]))
+                except SportscapError:  # damaged arrays: the file is parsed again instead
+                    return None
+            evs.append(ev)
+        return AxisEvidence.pooled(evs)
+
+    def file_axis_evidence(self, path: str | Path, *, reader: Any = None, safe: bool = True,
+                           allow_truncated: bool = False) -> AxisEvidence:
+        """Up-axis evidence of one file (all its subjects): from the store when its bytes are stored, else
+        parsed. Raises what reading the file raises (C3DFormatError, MissingFileError...)."""
+        from mocap_ingest.c3d_read import read_trials
+        from mocap_ingest.safe_read import precheck
+
+        src = Path(path)
+        precheck(src, allow_truncated=allow_truncated)
+        ev = self._stored_evidence(sha256_file(src))
+        if ev is not None:
+            return ev
+        trials = read_trials(src, up_axis="+Y", safe=safe, reader=reader, allow_truncated=allow_truncated)
+        return AxisEvidence.pooled([trial_axis_evidence(t) for t in trials])
+
+    def session_evidence(self, session_id: str, *, exclude_files: Iterable[str] = ()) -> list[tuple[str, str, AxisEvidence]]:
+        """(trial name, kind, up-axis evidence) of each trial stored in a session (latest revisions), leaving
+        out those whose source file name is in `exclude_files` (they are being ingested again)."""
+        skip = set(exclude_files)
+        by_name: dict[str, list[TrialRecord]] = {}
+        for r in self.trials(session_id):
+            by_name.setdefault(r.name, []).append(r)
+        out = []
+        for name, recs in sorted(by_name.items()):
+            if Path(recs[0].source).name in skip:
+                continue
+            evs = []
+            for r in recs:
+                ev = _summary_evidence(r.summary)
+                if ev is None:
+                    try:
+                        ev = trial_axis_evidence(_arrays.read_trial_h5(r.array_path))
+                    except SportscapError:  # damaged arrays: `verify` reports them; no evidence from them
+                        continue
+                evs.append(ev)
+            if evs:
+                out.append((name, recs[0].kind, AxisEvidence.pooled(evs)))
+        return out
+
+    @staticmethod
+    def _same(prev: list[sqlite3.Row], sha: str, ann_sha: str | None, axis: str, allow_truncated: bool) -> bool:
+        """Whether the stored latest revisions are what ingesting these bytes with `axis` would give.
+
+        Revisions made before the session axis existed hashed the axis as given (None when detected);
+        they are the same when they were read with the same axis."""
+        hashes = {config_hash({"reader": READER_VERSION, "up_axis": a, "allow_truncated": bool(allow_truncated)})[:8]
+                  for a in (axis, axis.lstrip("+"), None)}
+        for r in prev:
+            summary = json.loads(r["summary"])
+            if (r["sha256"] != sha or r["annotation_sha256"] != ann_sha or summary.get("options") not in hashes
+                    or summary.get("details", {}).get("up_axis_found") != axis):
+                return False
+        return bool(prev)
+
+    @staticmethod
+    def _reason(prev: list[sqlite3.Row], sha: str, ann_sha: str | None, session: SessionAxis) -> str:
+        """Why a new revision of a stored trial is made, in words."""
+        r = prev[0]
+        parts = []
+        if r["sha256"] != sha:
+            parts.append("file changed")
+        if r["annotation_sha256"] != ann_sha:
+            parts.append("annotation changed")
+        old = json.loads(r["summary"]).get("details", {}).get("up_axis_found")
+        if old and old != session.axis:
+            parts.append(f"up axis {old} -> {session.axis} ({session.how})")
+        return "; ".join(parts) or "ingest options changed"
+
     def ingest_file(self, path: str | Path, session_id: str | None = None, manifest: SessionManifest | None = None,
                     *, trial_name: str | None = None, kind: str | None = None, annotation: str | Path | None = None,
-                    up_axis: str | None = None, allow_truncated: bool = False, reader: Any = None,
-                    safe: bool = True) -> IngestResult:
+                    up_axis: str | None = None, up_axis_how: str | None = None, allow_truncated: bool = False,
+                    reader: Any = None, safe: bool = True) -> IngestResult:
         """Ingest one C3D file; idempotent (same bytes under the same trial = 'unchanged', nothing written).
 
         session_id: defaults to the manifest's id, else the file's folder name. trial_name: defaults to
-        the file stem. A changed file under an existing trial name becomes a new revision. Raises
-        C3DFormatError / MissingFileError for a file that cannot be ingested; the store is then unchanged.
+        the file stem (de-duplicated: another file of the session with the same slug gets -2, -3, ...).
+        up_axis: the session's lab up axis (`up_axis_how`: how it was found); default the manifest's, else
+        decided from the session's stored trials and this file (`axes.session_up_axis`). A trial whose own
+        markers disagree gets a warning and follows the session. A changed file, or the same file in another
+        session frame, becomes a new revision with the reason. Raises C3DFormatError / MissingFileError for
+        a file that cannot be ingested; the store is then unchanged.
         """
         from mocap_ingest.c3d_read import read_trials
         from mocap_ingest.safe_read import precheck
 
         src = Path(path)
         precheck(src, allow_truncated=allow_truncated)
-        sid = session_id or (manifest.session_id if manifest else _slug(src.resolve().parent.name))
-        name = trial_name or _slug(src.stem)
-        axis = up_axis or (manifest.up_axis if manifest else None)
-        opts = {"reader": READER_VERSION, "up_axis": axis, "allow_truncated": bool(allow_truncated)}
-        opt_hash = config_hash(opts)[:8]
-        if kind is None:
-            kind = "static" if "static" in src.stem.lower() else "motion"
+        sid = session_id_for(src, manifest, session_id)
+        kind = kind or default_kind(src)
         ann_path = Path(annotation) if annotation is not None else None
         if ann_path is not None and not ann_path.is_file():
             raise MissingFileError("annotation file does not exist", path=ann_path)
+        session: SessionAxis | None = None
+        if up_axis:
+            session = SessionAxis(parse_axis(up_axis), up_axis_how or "given (--up-axis)", source="given")
+        elif manifest is not None and manifest.up_axis:
+            session = SessionAxis(parse_axis(manifest.up_axis), "session.toml up_axis", source="given")
 
-        sha = sha256_file(src)
-        ann_sha = sha256_file(ann_path) if ann_path is not None else None
-        prev = self._latest(sid, name)
-        if prev and all(r["sha256"] == sha and json.loads(r["summary"]).get("options") == opt_hash
-                        and r["annotation_sha256"] == ann_sha for r in prev):
-            if manifest is not None:
-                with self._locked(), self._transaction() as con:
-                    self._upsert_session(con, sid, manifest)
-            recs = tuple(self.trial(r["trial_id"]) for r in prev)
-            return IngestResult(path=str(src), status="unchanged", sha256=sha, trials=recs,
-                                details=tuple(r.summary.get("details", {}) for r in recs))
-
+        # Everything from the "unchanged" check to the commit under the write lock: two ingests of one file
+        # at once make one revision, and two files cannot both take one free trial name.
         with self._locked():
+            sha = sha256_file(src)
+            ann_sha = sha256_file(ann_path) if ann_path is not None else None
+            name = trial_name or self._trial_name(sid, src)
+            prev = self._latest(sid, name)
+            if session is None:
+                own = self._stored_evidence(sha)
+                if own is not None:
+                    session = self._decide_axis(sid, name, kind, own)
+            if session is not None and self._same(prev, sha, ann_sha, session.axis, allow_truncated):
+                return self._unchanged(src, sid, manifest, sha, prev)
+
             staged, staged_sha = self._stage(src)
             try:
-                try:
-                    trials = read_trials(staged, up_axis=axis, safe=safe, reader=reader,
+                try:  # in the lab frame; turned into the session's frame below
+                    trials = read_trials(staged, up_axis="+Y", safe=safe, reader=reader,
                                          allow_truncated=allow_truncated)
                 except SportscapError as exc:  # name the user's file, not the staged copy
                     raise type(exc)(exc.message, path=src, hint=exc.hint) from None
-                trials = [replace(t, source=str(src)) for t in trials]
+                own_evs = [trial_axis_evidence(t) for t in trials]
+                if session is None:
+                    session = self._decide_axis(sid, name, kind, AxisEvidence.pooled(own_evs))
+                if self._same(prev, staged_sha, ann_sha, session.axis, allow_truncated):
+                    return self._unchanged(src, sid, manifest, staged_sha, prev)
+                trials = [replace(in_session_frame(t, session), source=str(src)) for t in trials]
                 _crash_point("after_parse")
                 self._commit_object(staged, staged_sha)
             finally:
@@ -309,13 +467,26 @@ class Store:
                 self._commit_object(staged_ann, ann_sha)
             _crash_point("after_object")
 
+            opts = {"reader": READER_VERSION, "up_axis": session.axis, "allow_truncated": bool(allow_truncated)}
+            opt_hash = config_hash(opts)[:8]
+            reason = self._reason(prev, sha, ann_sha, session) if prev else None
             layout = _layout_labels(manifest.marker_set if manifest else None)
             multi = len(trials) > 1
             written = []
-            for t in trials:
+            for t, ev in zip(trials, own_evs):
                 tid = f"{sid}/{name}" + (f"/{_slug(t.subject or 'none')}" if multi else "")
                 rel = Path("arrays") / sha[:2] / sha / f"{_slug(t.subject or '_')}-{opt_hash}.h5"
+                mine = ev.guess()
+                if mine is not None and mine[0] != session.axis:
+                    t = replace(t, warnings=t.warnings + (
+                        f"up axis: this trial's own markers say {mine[0]} ({mine[1]}); the session's is "
+                        f"{session.axis} ({session.how}): following the session",))
                 details = _trial_details(t, layout)
+                subject, subject_source = subject_identity(t, src, manifest, multi)
+                details.update({"subject_id": subject, "subject_source": subject_source,
+                                "up_axis_session": session.to_json(), "axis_evidence": ev.to_json()})
+                if reason:
+                    details["revision_reason"] = reason
                 _arrays.write_trial_h5(self.root / rel, t, attrs={"sha256": sha, "trial_id": tid, "options": opts})
                 written.append((tid, t, rel, details))
             _crash_point("after_arrays")
@@ -334,8 +505,10 @@ class Store:
                     last = con.execute("SELECT MAX(revision) FROM revisions WHERE trial_id = ?", (tid,)).fetchone()[0]
                     if last:
                         status = "new revision"
-                    summary = {"options": opt_hash, "details": details, "events": [
+                    summary = {"options": opt_hash, "opts": opts, "details": details, "events": [
                         {"label": e.label, "context": e.context, "frame": e.frame, "time_s": e.time_s} for e in t.events]}
+                    if last:
+                        summary["reason"] = reason or "ingest options changed"
                     con.execute(
                         "INSERT INTO revisions (trial_id, revision, sha256, source_path, array_path, frames, rate_hz, "
                         "markers, missing, annotation_sha256, summary, ingested_at) "
@@ -343,9 +516,23 @@ class Store:
                         (tid, (last or 0) + 1, sha, str(src.resolve()), rel.as_posix(), t.num_frames, t.rate_hz,
                          t.num_markers, details["missing"], ann_sha, json.dumps(summary), now))
         recs = tuple(self.trial(tid) for tid, *_ in written)
-        warnings = tuple(w for t in trials for w in t.warnings)
+        warnings = tuple(w for _, t, _, _ in written for w in t.warnings)
         return IngestResult(path=str(src), status=status, sha256=sha, trials=recs, warnings=warnings,
                             details=tuple(d for *_, d in written))
+
+    def _decide_axis(self, sid: str, name: str, kind: str, own: AxisEvidence) -> SessionAxis:
+        """The session's up axis from its other stored trials and this one (`axes.session_up_axis`)."""
+        items = [it for it in self.session_evidence(sid) if it[0] != name]
+        return session_up_axis(items + [(name, kind, own)])
+
+    def _unchanged(self, src: Path, sid: str, manifest: SessionManifest | None, sha: str,
+                   prev: list[sqlite3.Row]) -> IngestResult:
+        if manifest is not None:
+            with self._transaction() as con:  # the caller holds the write lock
+                self._upsert_session(con, sid, manifest)
+        recs = tuple(self.trial(r["trial_id"]) for r in prev)
+        return IngestResult(path=str(src), status="unchanged", sha256=sha, trials=recs,
+                            details=tuple(r.summary.get("details", {}) for r in recs))
 
     def _upsert_session(self, con: sqlite3.Connection, sid: str, manifest: SessionManifest | None) -> None:
         now = _now()

@@ -66,3 +66,77 @@ def front_handspring(steps: int = 4) -> Move:
     z = speed * steps * step_time
     return Move("run, front handspring", "gymnastics",
                 (run(steps, step_time, speed), handspring(z), flight(z), landing(z + 1.65 + 1.2)))
+
+
+# Tucked somersault shape (as a gymnast's: hips and knees closed, hands on the shins).
+_TUCK = dict(hip_flex=125, knee=135, ankle=30, spine_flex=35, neck_flex=15, arm_elev=100, arm_fwd=80, elbow=60,
+             arm_twist=0)
+
+
+def multi_somersault(turns: int = 2, back: bool = True, jumps: int = 1, stand_s: float = 0.3,
+                     turn_s: float = 0.45, pit_s: float = 0.0) -> Move:
+    """Multiple somersaults, tucked: `jumps` jumps of `turns` somersaults each (a double back for turns=2;
+    jumps > 1 is a trampoline routine, a short bounce between jumps), landed on the spot.
+
+    Most of such a trial is in the air turning through every direction: only `stand_s` of standing before
+    the first jump, the bounces and the landing are upright. `turn_s`: flight seconds per somersault
+    (0.45 a floor gymnast, 0.7 on a trampoline). `pit_s` > 0: the last jump lands on the back in a foam pit
+    (how new multiple somersaults are learnt) and the gymnast lies there `pit_s` seconds until the capture
+    stops.
+    """
+    s = -1 if back else 1
+    air = turn_s * turns
+    segs = [Segment("run", stand_s + 0.35, (
+        Key.at(0.0, hip_flex=0, knee=0, arm_elev=10, pitch=0, px=0, py=0.93, pz=0),
+        Key.at(stand_s, hip_flex=0, knee=0, arm_elev=10, pitch=0),
+        Key.at(stand_s + 0.2, hip_flex=50, knee=70, ankle=-20, spine_flex=20, arm_elev=20, arm_fwd=-50,
+               pitch=s * -4, py=0.72),
+        Key.at(stand_s + 0.35, hip_flex=0, knee=0, ankle=30, arm_elev=170, arm_fwd=90, pitch=s * 12, py=0.98),
+    ))]
+    for j in range(jumps):
+        p0 = s * 360 * turns * j
+        z = -0.4 * s * (j + 1)        # drifts the way it rotates
+        segs.append(Segment("flight", air, (
+            Key.at(0.0, pitch=p0 + s * 20),
+            Key.at(0.15, **_TUCK, pitch=p0 + s * 80),
+            Key.at(air - 0.12, **_TUCK, pitch=p0 + s * (360 * turns - 60)),
+            Key.at(air, hip_flex=40, knee=40, ankle=10, spine_flex=10, arm_elev=150, arm_fwd=90, elbow=10,
+                   pitch=p0 + s * (360 * turns - 12)),
+        ), contact=False, airborne=True, variant="tuck"))
+        p1 = p0 + s * 360 * turns
+        if j + 1 < jumps:             # bounce: upright for a moment, straight into the next jump
+            segs.append(Segment("landing", 0.3, (
+                Key.at(0.0, pitch=p1 - s * 8, px=0, py=0.9, pz=z),
+                Key.at(0.12, hip_flex=30, knee=35, arm_elev=60, arm_fwd=-40, pitch=p1 - s * 4, py=0.8, pz=z),
+                Key.at(0.3, hip_flex=0, knee=0, ankle=30, arm_elev=170, arm_fwd=90, pitch=p1 + s * 12, py=0.98, pz=z),
+            )))
+        elif pit_s > 0:               # on the back in the pit (a back somersault lands face up)
+            lie = p1 + s * 80
+            segs.append(Segment("landing", 0.3 + pit_s, (
+                Key.at(0.0, pitch=p1 - s * 8, px=0, py=0.9, pz=z),
+                Key.at(0.3, hip_flex=30, knee=40, arm_elev=120, arm_fwd=60, pitch=lie, py=0.2, pz=z - 0.5 * s),
+                Key.at(0.3 + pit_s, hip_flex=25, knee=35, arm_elev=110, arm_fwd=60, pitch=lie, py=0.2,
+                       pz=z - 0.5 * s),
+            )))
+        else:
+            segs.append(Segment("landing", 0.45, (
+                Key.at(0.0, pitch=p1 - s * 8, px=0, py=0.9, pz=z),
+                Key.at(0.15, hip_flex=55, knee=70, ankle=-25, spine_flex=22, arm_elev=120, arm_fwd=90,
+                       pitch=p1, py=0.72, pz=z),
+                Key.at(0.45, hip_flex=5, knee=5, spine_flex=3, arm_elev=160, arm_fwd=60, pitch=p1, py=0.92, pz=z),
+            )))
+    what = (f"{turns} {'back' if back else 'front'} somersaults tuck" + (f" x{jumps} jumps" if jumps > 1 else "")
+            + (" into the pit" if pit_s > 0 else ""))
+    return Move(what, "gymnastics", tuple(segs))
+
+
+def floor_roll(rolls: int = 2, lie_s: float = 0.6) -> Move:
+    """Lying on the floor and rolling sideways `rolls` times (a body that is never upright)."""
+    roll_s = 0.9
+    keys = [Key.at(0.0, hip_flex=0, knee=0, arm_elev=175, arm_fwd=90, elbow=0, pitch=90, twist=0, px=0, py=0.12,
+                   pz=0)]
+    keys.append(Key.at(lie_s, pitch=90, twist=0, px=0))
+    for i in range(1, rolls + 1):
+        keys.append(Key.at(lie_s + i * roll_s, pitch=90, twist=360 * i, px=0.5 * i))
+    keys.append(Key.at(2 * lie_s + rolls * roll_s, pitch=90, twist=360 * rolls, px=0.5 * rolls))
+    return Move(f"floor roll x{rolls}", "gymnastics", (Segment("landing", 2 * lie_s + rolls * roll_s, tuple(keys)),))
