@@ -64,6 +64,8 @@ def run(
     if as_json:
         typer.echo(json.dumps([o.__dict__ for o in outcomes], indent=2, default=str))
         return
+    for note in dict.fromkeys(n for o in outcomes for n in o.notes):  # each once, in order
+        typer.echo(f"note: {note}")
     for o in outcomes:
         s = o.summary
         speed = f", {o.frames_per_s:,.0f} frames/s" if o.frames_per_s else ""

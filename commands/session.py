@@ -69,9 +69,19 @@ def show(session_id: Annotated[str, typer.Argument(help="Session id (see 'sessio
         return _echo_json({"session": rec.to_json(), "trials": [t.to_json() for t in trials]})
     typer.echo(f"session {rec.session_id}: date {rec.date or '-'}, athlete {rec.athlete or '-'}, sex {rec.sex or '-'}, "
                f"sport {rec.sport or '-'}, marker set {rec.marker_set or '-'}")
+    # the lab frame: one up axis per session, and how it was found (trials ingested before it was kept: '?')
+    frames = {}
     for t in trials:
+        d = t.summary.get("details", {})
+        how = (d.get("up_axis_session") or {}).get("how", "?")
+        frames.setdefault((d.get("up_axis_found", "?"), how), []).append(t.name)
+    for (axis, how), names in frames.items():
+        typer.echo(f"  up axis {axis} ({how})" + (f": {', '.join(dict.fromkeys(names))}" if len(frames) > 1 else ""))
+    for t in trials:
+        d = t.summary.get("details", {})
+        who = d.get("subject_id", t.subject)
         typer.echo(f"  {t.trial_id:<40} r{t.revision} {t.kind:<6} {t.frames:>6} frames @ {t.rate_hz:g} Hz  "
-                   f"{t.markers} markers  {100 * t.missing:.1f}% missing  sha256 {t.sha256[:12]}")
+                   f"{t.markers} markers  {100 * t.missing:.1f}% missing  subject {who or '-'}  sha256 {t.sha256[:12]}")
 
 
 def register(root: typer.Typer, name: str) -> None:

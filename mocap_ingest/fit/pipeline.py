@@ -3,6 +3,7 @@ stage 2, residuals and outlier flags, the `Fit` result. `fit_store` adds the lab
 config hash, calibration files reused by all of a subject's trials, chunks kept across a kill."""
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -20,6 +21,7 @@ from body.arrays import SMPLArrays
 from core.atomic import atomic_path, atomic_write_bytes
 from core.errors import NotFoundError, UserInputError
 from core.version import __version__
+from mocap_ingest.fit.bodies import BodyGroups, group_bodies, rigid_distances
 from mocap_ingest.fit.calibrate import CalibrationInput, SubjectCalibration, calibrate_subject, marker_rig
 from mocap_ingest.fit.config import FitConfig
 from mocap_ingest.fit.prior import PosePrior, default_pose_prior
@@ -29,7 +31,8 @@ from mocap_ingest.fit.rotations import rotmat_to_rotvec
 from mocap_ingest.fit.track import Carry, TrackResult, track_frames
 from mocap_ingest.trial import Trial
 
-__all__ = ["FITTER_VERSION", "LayoutSpec", "FitOutcome", "resolve_layout", "fit_trials", "fit_store", "trial_inputs"]
+__all__ = ["FITTER_VERSION", "LayoutSpec", "FitOutcome", "resolve_layout", "fit_trials", "fit_store", "split_bodies",
+           "subject_key", "trial_inputs"]
 
 log = logging.getLogger(__name__)
 FITTER_VERSION = 1          # bump when the same inputs and config would give different numbers
@@ -121,6 +124,8 @@ class FitOutcome:
     seconds: float
     frames_per_s: float | None
     summary: dict[str, Any]
+    calibration_group: tuple[str, ...] = ()   # the trials stage 1 calibrated this body from
+    notes: tuple[str, ...] = ()               # how the subject's trials were split into bodies, when they were
 
 
 def _save_chunk(path: Path, tr: TrackResult) -> None:
@@ -244,6 +249,33 @@ def fit_trials(model: SMPLArrays, trials: Sequence[Trial], layout: Any = None, c
             for i, t in enumerate(trials)]
 
 
+# ---------------------------------------------------------------- who is one body
+def subject_key(rec: Any) -> str | None:
+    """The subject identity a stored trial was ingested with (label prefix, SUBJECTS, manifest athlete, file
+    name; None: nothing names the person). Trials ingested before identities were recorded: the prefix."""
+    details = rec.summary.get("details", {}) if isinstance(rec.summary, dict) else {}
+    if "subject_source" in details:
+        return details.get("subject_id")
+    return rec.subject
+
+
+def split_bodies(recs: Sequence[Any], trials: dict[str, Trial], subject: str | None) -> BodyGroups:
+    """Split one subject's stored trials into bodies by their rigid marker distances (`bodies`); statics
+    first, so a body's reference is its standing trial. Unidentified trials (subject None) are pooled only
+    when the check shows one body."""
+    order = sorted(range(len(recs)), key=lambda i: (recs[i].kind != "static", recs[i].trial_id))
+    dist = [rigid_distances(trials[recs[i].trial_id].markers, trials[recs[i].trial_id].labels,
+                            trials[recs[i].trial_id].missing) for i in order]
+    split = group_bodies([recs[i].trial_id for i in order], dist, identified=subject is not None)
+    groups = tuple(tuple(order[j] for j in g) for g in split.groups)
+    notes = split.notes
+    if len(groups) > 1:
+        who = f"subject {subject}" if subject is not None else "trials without a subject id"
+        said = "; ".join("[" + ", ".join(recs[i].trial_id for i in g) + "]" for g in groups)
+        notes = (f"{who} of session {recs[0].session_id}: {len(groups)} bodies, calibrated separately: {said}",) + notes
+    return BodyGroups(groups, notes)
+
+
 # ---------------------------------------------------------------- calibration cache files
 def write_calibration(path: Path, calib: SubjectCalibration) -> None:
     with atomic_path(path) as tmp:
@@ -312,11 +344,22 @@ def fit_store(
                                     hint="'sportscap session list' shows what is stored")
         groups: dict[tuple[str, str | None], list] = {}
         for r in records:
-            groups.setdefault((r.session_id, r.subject), []).append(r)
-        for (session_id, subject), recs in groups.items():
-            # The calibration uses every trial of the subject in the session, even when one trial is asked for.
-            allrecs = [r for r in store.trials(session_id) if r.subject == subject]
-            trials = {r.trial_id: store.load_trial(r.trial_id) for r in allrecs}
+            groups.setdefault((r.session_id, subject_key(r)), []).append(r)
+        work_items = []
+        for (session_id, subject), asked in groups.items():
+            # The calibration uses every trial of the subject in the session, even when one trial is asked for,
+            # but only those that measure as one body (`bodies`): one calibration per body.
+            subject_recs = [r for r in store.trials(session_id) if subject_key(r) == subject]
+            loaded = {r.trial_id: store.load_trial(r.trial_id) for r in subject_recs}
+            split = split_bodies(subject_recs, loaded, subject)
+            for members in split.groups:
+                body = [subject_recs[i] for i in sorted(members)]   # store order, as before the split
+                ids = {r.trial_id for r in body}
+                recs = [r for r in asked if r.trial_id in ids]
+                if recs:
+                    work_items.append((body, recs, {r.trial_id: loaded[r.trial_id] for r in body}, split.notes))
+        for allrecs, recs, trials, notes in work_items:
+            group = tuple(r.trial_id for r in allrecs)
             spec = resolve_layout(layout, next(iter(trials.values())).labels, cfg, model)
             calib_key = hashlib.sha256(json.dumps({
                 "trials": sorted(r.sha256 + f"@{r.revision}" for r in allrecs), "model": digest,
@@ -331,7 +374,7 @@ def fit_store(
                 existing = store.find_fit(r.trial_id, chash)
                 if existing:
                     outcomes.append(FitOutcome(r.trial_id, existing, "unchanged", r.frames, 0.0, None,
-                                               store.fit(existing).summary))
+                                               store.fit(existing).summary, group, notes))
                 else:
                     todo.append(r)
             if not todo:
@@ -350,6 +393,8 @@ def fit_store(
                 cb = (lambda d, n, _id=r.trial_id: progress(_id, d, n)) if progress else None
                 fit = fit_trial(shape, calib, trials[r.trial_id], spec, prior, cfg, trial_id=r.trial_id,
                                 work_dir=wdir, progress=cb, config_record={**record, "fit_config": cfg.to_dict()})
+                fit = dataclasses.replace(fit, summary={**fit.summary, "calibration_group": list(group),
+                                                        "calibration_notes": list(notes)})
                 out = wdir / "fit.h5"
                 from mocap_ingest.fit.fit_io import write_fit
                 write_fit(out, fit)
@@ -357,5 +402,5 @@ def fit_store(
                 shutil.rmtree(wdir, ignore_errors=True)
                 dt = time.perf_counter() - t0
                 outcomes.append(FitOutcome(r.trial_id, fit_id, "fitted", fit.num_frames, dt,
-                                           fit.num_frames / dt if dt > 0 else None, fit.summary))
+                                           fit.num_frames / dt if dt > 0 else None, fit.summary, group, notes))
     return outcomes

@@ -9,7 +9,7 @@ the variation moves an anatomical synergy as a whole (`motions.SYNERGIES`, both 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -71,8 +71,10 @@ def _fit_height(betas: np.ndarray, target: float, height_fn: Callable[[np.ndarra
 
 
 def sample_athletes(n: int, sport: str, num_betas: int, height_fn: Callable[[np.ndarray], float],
-                    rng: np.random.Generator, shape_std: float = 0.8) -> tuple[Athlete, ...]:
-    """Draw `n` athletes: betas ~ N(0, shape_std) on up to 10 coefficients, then set to a sampled height."""
+                    rng: np.random.Generator, shape_std: float = 0.8,
+                    heights: Sequence[float] | None = None) -> tuple[Athlete, ...]:
+    """Draw `n` athletes: betas ~ N(0, shape_std) on up to 10 coefficients, then set to a sampled height
+    (or to `heights[i]` metres when given: e.g. three clearly different people)."""
     mean, std = HEIGHTS.get(sport, (1.72, 0.08))
     out = []
     for i in range(n):
@@ -82,6 +84,8 @@ def sample_athletes(n: int, sport: str, num_betas: int, height_fn: Callable[[np.
         betas[:k] = rng.normal(0.0, shape_std, size=k)
         target = float(np.clip(rng.normal(mean + (0.05 if sex == "male" else -0.05), std),
                                mean - 2.5 * std, mean + 2.5 * std))
+        if heights is not None:
+            target = float(heights[i])
         betas, height = _fit_height(betas, target, height_fn, free=k)
         g = np.clip(1.0 + coherent_normal(rng, 0.08, STYLE_INDEPENDENT), 0.8, 1.2)
         gains = {c: float(v) for c, v in zip(JOINT_CHANNELS, g)}

@@ -299,11 +299,12 @@ def _load_model(body_model):
 
 
 def _generate(out, sport, athletes, trials, seed, model, layout, layout_name, faults, rate_hz, static,
-              placement_jitter_m, date, height_fn, moves=None, up_axis="+Z"):
+              placement_jitter_m, date, height_fn, moves=None, up_axis="+Z", heights=None):
     """Athletes, rigs and trials of `simulate_session` (arguments as there, already checked and loaded)."""
     root = np.random.SeedSequence(seed)
     s_people, *s_each = root.spawn(1 + athletes)
-    people = sample_athletes(athletes, sport, model.num_betas, height_fn, np.random.default_rng(s_people))
+    people = sample_athletes(athletes, sport, model.num_betas, height_fn, np.random.default_rng(s_people),
+                             heights=heights)
     date = date or _dt.date(2026, 1, 1).isoformat()   # fixed: the same seed gives the same bytes
     all_trials: list[SimulatedTrial] = []
     session_dirs = []
@@ -347,7 +348,7 @@ def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int =
                      body_model: Any = "default", rate_hz: float = 120.0, static: bool = True,
                      placement_jitter_m: float = 0.01, date: str | None = None,
                      overwrite: bool = False, moves: Sequence[Move] | None = None,
-                     up_axis: str = "+Z") -> SimulatedSession:
+                     up_axis: str = "+Z", heights: Sequence[float] | None = None) -> SimulatedSession:
     """Simulate `athletes` athletes x (`static` calibration + `trials` motion trials) of `sport`.
 
     Deterministic for a given seed (and body model, layout). `faults=None` means the default FaultConfig;
@@ -355,7 +356,8 @@ def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int =
     objects, for tests). Refuses to write into a folder that already holds a simulation unless `overwrite`.
     `moves`: the motion trials cycle through these instead of the sport's programme (e.g.
     `library.gymnastics.multi_somersault(2)`). `up_axis`: the lab's up axis the C3D files are written in
-    (and the manifest states); the ground truth stays Y-up.
+    (and the manifest states); the ground truth stays Y-up. `heights`: each athlete's standing height, metres
+    (default: drawn for the sport).
     """
     t_start = time.perf_counter()
     check_sport(sport)
@@ -365,6 +367,8 @@ def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int =
         raise UserInputError(f"trials must be in 0..99, got {trials}")
     if not 30 <= rate_hz <= 1000:
         raise UserInputError(f"rate_hz must be in 30..1000, got {rate_hz}")
+    if heights is not None and (len(heights) != athletes or not all(1.0 <= float(h) <= 2.3 for h in heights)):
+        raise UserInputError(f"heights must give {athletes} heights in 1.0..2.3 m, got {list(heights)}")
     faults = (F.FaultConfig() if faults is None else faults).validate()
     from mocap_ingest.axes import parse_axis
 
@@ -389,7 +393,8 @@ def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int =
     try:
         people, all_trials, session_dirs = _generate(out, sport, athletes, trials, seed, model, layout, layout_name,
                                                      faults, rate_hz, static, placement_jitter_m, date, height_fn,
-                                                     moves=tuple(moves) if moves else None, up_axis=up_axis)
+                                                     moves=tuple(moves) if moves else None, up_axis=up_axis,
+                                                     heights=heights)
     finally:
         torch.set_num_threads(threads)
     seconds = time.perf_counter() - t_start
