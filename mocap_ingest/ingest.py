@@ -212,7 +212,7 @@ def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = No
             session = axes[session_id_for(job.path, job.manifest)]
             try:
                 res = store.ingest_file(job.path, manifest=job.manifest, trial_name=job.trial_name, kind=job.kind,
-                                        annotation=job.annotation, up_axis=session.axis, up_axis_how=session.how,
+                                        annotation=job.annotation, up_axis=session,
                                         allow_truncated=allow_truncated, reader=reader, safe=safe)
                 nbytes += job.path.stat().st_size
             except SportscapError as exc:

@@ -401,13 +401,14 @@ class Store:
 
     def ingest_file(self, path: str | Path, session_id: str | None = None, manifest: SessionManifest | None = None,
                     *, trial_name: str | None = None, kind: str | None = None, annotation: str | Path | None = None,
-                    up_axis: str | None = None, up_axis_how: str | None = None, allow_truncated: bool = False,
+                    up_axis: str | SessionAxis | None = None, up_axis_how: str | None = None, allow_truncated: bool = False,
                     reader: Any = None, safe: bool = True) -> IngestResult:
         """Ingest one C3D file; idempotent (same bytes under the same trial = 'unchanged', nothing written).
 
         session_id: defaults to the manifest's id, else the file's folder name. trial_name: defaults to
         the file stem (de-duplicated: another file of the session with the same slug gets -2, -3, ...).
-        up_axis: the session's lab up axis (`up_axis_how`: how it was found); default the manifest's, else
+        up_axis: the session's lab up axis ('+Z', with `up_axis_how` saying how it was found, or a SessionAxis);
+        default the manifest's, else
         decided from the session's stored trials and this file (`axes.session_up_axis`). A trial whose own
         markers disagree gets a warning and follows the session. A changed file, or the same file in another
         session frame, becomes a new revision with the reason. Raises C3DFormatError / MissingFileError for
@@ -424,7 +425,9 @@ class Store:
         if ann_path is not None and not ann_path.is_file():
             raise MissingFileError("annotation file does not exist", path=ann_path)
         session: SessionAxis | None = None
-        if up_axis:
+        if isinstance(up_axis, SessionAxis):   # decided for the whole session by the caller (`ingest.session_axes`)
+            session = up_axis
+        elif up_axis:
             session = SessionAxis(parse_axis(up_axis), up_axis_how or "given (--up-axis)", source="given")
         elif manifest is not None and manifest.up_axis:
             session = SessionAxis(parse_axis(manifest.up_axis), "session.toml up_axis", source="given")
@@ -478,8 +481,9 @@ class Store:
                 rel = Path("arrays") / sha[:2] / sha / f"{_slug(t.subject or '_')}-{opt_hash}.h5"
                 mine = ev.guess()
                 if mine is not None and mine[0] != session.axis:
+                    who = name + (f" [{t.subject}]" if multi else "")
                     t = replace(t, warnings=t.warnings + (
-                        f"up axis: this trial's own markers say {mine[0]} ({mine[1]}); the session's is "
+                        f"up axis: trial {who}'s own markers say {mine[0]} ({mine[1]}); the session's is "
                         f"{session.axis} ({session.how}): following the session",))
                 details = _trial_details(t, layout)
                 subject, subject_source = subject_identity(t, src, manifest, multi)
