@@ -267,7 +267,7 @@ def split_bodies(recs: Sequence[Any], trials: dict[str, Trial], subject: str | N
     dist = [rigid_distances(trials[recs[i].trial_id].markers, trials[recs[i].trial_id].labels,
                             trials[recs[i].trial_id].missing) for i in order]
     split = group_bodies([recs[i].trial_id for i in order], dist, identified=subject is not None)
-    groups = tuple(tuple(order[j] for j in g) for g in split.groups)
+    groups = tuple(tuple(sorted(order[j] for j in g)) for g in split.groups)   # members in store order
     notes = split.notes
     if len(groups) > 1:
         who = f"subject {subject}" if subject is not None else "trials without a subject id"
@@ -353,7 +353,7 @@ def fit_store(
             loaded = {r.trial_id: store.load_trial(r.trial_id) for r in subject_recs}
             split = split_bodies(subject_recs, loaded, subject)
             for members in split.groups:
-                body = [subject_recs[i] for i in sorted(members)]   # store order, as before the split
+                body = [subject_recs[i] for i in members]   # store order, as before the split
                 ids = {r.trial_id for r in body}
                 recs = [r for r in asked if r.trial_id in ids]
                 if recs:

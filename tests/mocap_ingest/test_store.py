@@ -234,3 +234,65 @@ def test_reads_the_kept_version_1_trial_file():
     assert t.events[0].label == "take-off" and t.events[0].frame == 3
     assert t.model_outputs["LKneeAngles"].shape == (5, 3) and t.unlabeled_labels == ("*0",)
     assert t.conversions[0] == "mm -> m" and t.meta == {"manufacturer": "Vicon"}
+
+
+def test_different_files_never_share_a_trial_id(tmp_path, capsys):
+    # `a b.c3d` and `a-b.c3d` slug to the same name: two trials (a-b, a-b-2), as `session init` names them,
+    # whether they come in one batch or one at a time; a revision is only a newer copy of one file name.
+    from cli import main
+
+    raw = tmp_path / "raw"
+    a, b = write_simple(raw / "a b.c3d", T=30), write_simple(raw / "a-b.c3d", T=35)
+    assert main(["ingest", str(raw), "--store", str(tmp_path / "s1")]) == 0
+    with Store.open(tmp_path / "s1") as st:
+        assert {t.trial_id: t.frames for t in st.trials()} == {"raw/a-b": 30, "raw/a-b-2": 35}
+        assert {t.trial_id: Path(t.source).name for t in st.trials()} == {"raw/a-b": "a b.c3d", "raw/a-b-2": "a-b.c3d"}
+        write_simple(b, T=38)  # a-b.c3d re-exported: a new revision of its own trial, the other untouched
+        r = st.ingest_file(b)
+        assert r.status == "new revision" and r.trials[0].trial_id == "raw/a-b-2"
+        assert st.ingest_file(a).status == "unchanged"
+        assert [(t.trial_id, t.revision) for t in st.trials(all_revisions=True)] == \
+            [("raw/a-b", 1), ("raw/a-b-2", 1), ("raw/a-b-2", 2)]
+    with Store.open(tmp_path / "s2") as st:  # one at a time, the other order
+        assert st.ingest_file(b).trials[0].trial_id == "raw/a-b"
+        assert st.ingest_file(a).trials[0].trial_id == "raw/a-b-2"
+        assert st.ingest_file(b).status == "unchanged" and st.ingest_file(a).status == "unchanged"
+        assert len(st.trials(all_revisions=True)) == 2
+
+
+def test_two_ingests_of_one_file_at_once_make_one_revision(tmp_path, monkeypatch):
+    # Both ingests are held just after their "is it unchanged?" query until the other has made its own (or
+    # a generous timeout says the other is waiting for the write lock): the query must run under the lock.
+    import threading
+
+    src = write_simple(tmp_path / "walk.c3d", T=40)
+    Store.open(tmp_path / "store").close()
+    barrier = threading.Barrier(2)
+    original = Store._latest
+
+    def latest_then_wait(self, *args):
+        rows = original(self, *args)
+        try:
+            barrier.wait(timeout=3.0)
+        except threading.BrokenBarrierError:  # the other one is blocked on the lock: as it should be
+            pass
+        return rows
+
+    monkeypatch.setattr(Store, "_latest", latest_then_wait)
+    results, errors = [], []
+
+    def ingest():
+        try:
+            with Store.open(tmp_path / "store") as st:
+                results.append(st.ingest_file(src, session_id="S").status)
+        except BaseException as exc:  # noqa: BLE001 - reported by the assertion below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=ingest) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert not errors and sorted(results) == ["ingested", "unchanged"]
+    with Store.open(tmp_path / "store") as st:
+        assert [(t.trial_id, t.revision) for t in st.trials(all_revisions=True)] == [("S/walk", 1)]
