@@ -141,13 +141,19 @@ def _rows(res: IngestResult) -> list[IngestRow]:
     return rows
 
 
+# Parses kept from the up-axis pass for the ingest pass (they are not read twice), up to this many bytes.
+KEEP_PARSED_BYTES = 512 * 1024 * 1024
+
+
 def session_axes(jobs: Iterable[IngestJob], store, *, up_axis: str | None = None, reader: Any = None,
-                 safe: bool = True, allow_truncated: bool = False) -> tuple[dict[str, SessionAxis], dict[Path, str]]:
+                 safe: bool = True, allow_truncated: bool = False, keep: dict[Path, Any] | None = None,
+                 ) -> tuple[dict[str, SessionAxis], dict[Path, str]]:
     """The up axis of every session the jobs go to, decided once per session before any of its files is
     written: --up-axis, else session.toml's up_axis, else the evidence of the static trials (the batch's and
     the stored ones), else of all its trials jointly (`axes.session_up_axis`).
 
-    Returns (session id -> SessionAxis, path -> error of the files that could not be read for it).
+    Returns (session id -> SessionAxis, path -> error of the files that could not be read for it). Files
+    parsed for their evidence go into `keep` (path -> ParsedFile, up to KEEP_PARSED_BYTES in all).
     """
     from mocap_ingest.store.store import default_kind, session_id_for
 
@@ -172,10 +178,14 @@ def session_axes(jobs: Iterable[IngestJob], store, *, up_axis: str | None = None
         for batch in (statics, [j for j in js if j not in statics]):
             for j in batch:
                 try:
-                    ev = store.file_axis_evidence(j.path, reader=reader, safe=safe, allow_truncated=allow_truncated)
+                    ev, parsed = store.file_axis_evidence(j.path, reader=reader, safe=safe,
+                                                          allow_truncated=allow_truncated)
                 except SportscapError as exc:
                     errors[j.path] = str(exc)
                     continue
+                if keep is not None and parsed is not None \
+                        and sum(p.nbytes for p in keep.values()) + parsed.nbytes <= KEEP_PARSED_BYTES:
+                    keep[j.path] = parsed
                 items.append((j.trial_name or j.path.stem, j.kind or default_kind(j.path), ev))
             axes[sid] = session_up_axis(items)
             if axes[sid].source == "static":
@@ -201,8 +211,9 @@ def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = No
     t0 = time.perf_counter()
     nbytes = 0
     with SafeReader(timeout_s=timeout_s or DEFAULT_TIMEOUT_S, memory_mb=memory_mb or DEFAULT_MEMORY_MB) as reader:
+        parsed: dict[Path, Any] = {}
         axes, unreadable = session_axes(jobs, store, up_axis=up_axis, reader=reader, safe=safe,
-                                        allow_truncated=allow_truncated)
+                                        allow_truncated=allow_truncated, keep=parsed)
         for i, job in enumerate(jobs):
             if progress:
                 progress(i, len(jobs), str(job.path))
@@ -213,7 +224,8 @@ def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = No
             try:
                 res = store.ingest_file(job.path, manifest=job.manifest, trial_name=job.trial_name, kind=job.kind,
                                         annotation=job.annotation, up_axis=session,
-                                        allow_truncated=allow_truncated, reader=reader, safe=safe)
+                                        allow_truncated=allow_truncated, reader=reader, safe=safe,
+                                        parsed=parsed.pop(job.path, None))
                 nbytes += job.path.stat().st_size
             except SportscapError as exc:
                 res = IngestResult(path=str(job.path), status="failed", error=str(exc))

@@ -25,7 +25,7 @@ import re
 import shutil
 import sqlite3
 import tempfile
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
@@ -97,6 +97,19 @@ def subject_identity(trial: Trial, src: Path, manifest: SessionManifest | None, 
     if m and not _DATE.match(m.group(1)):
         return m.group(1), "file name"
     return None, "none"
+
+
+@dataclass(frozen=True)
+class ParsedFile:
+    """Trials read (lab frame, up axis '+Y') from the bytes with this sha256, kept to be ingested unread."""
+
+    sha256: str
+    trials: tuple[Trial, ...]
+    allow_truncated: bool
+
+    @property
+    def nbytes(self) -> int:
+        return sum(t.markers.nbytes + t.unlabeled.nbytes + t.residuals.nbytes for t in self.trials)
 
 
 def _summary_evidence(summary: dict[str, Any]) -> AxisEvidence | None:
@@ -332,19 +345,23 @@ class Store:
         return AxisEvidence.pooled(evs)
 
     def file_axis_evidence(self, path: str | Path, *, reader: Any = None, safe: bool = True,
-                           allow_truncated: bool = False) -> AxisEvidence:
+                           allow_truncated: bool = False) -> tuple[AxisEvidence, ParsedFile | None]:
         """Up-axis evidence of one file (all its subjects): from the store when its bytes are stored, else
-        parsed. Raises what reading the file raises (C3DFormatError, MissingFileError...)."""
+        parsed; then the parse comes back too, for `ingest_file(parsed=...)` not to read the file twice.
+        Raises what reading the file raises (C3DFormatError, MissingFileError...)."""
         from mocap_ingest.c3d_read import read_trials
         from mocap_ingest.safe_read import precheck
 
         src = Path(path)
         precheck(src, allow_truncated=allow_truncated)
-        ev = self._stored_evidence(sha256_file(src))
+        sha = sha256_file(src)
+        ev = self._stored_evidence(sha)
         if ev is not None:
-            return ev
+            return ev, None
         trials = read_trials(src, up_axis="+Y", safe=safe, reader=reader, allow_truncated=allow_truncated)
-        return AxisEvidence.pooled([trial_axis_evidence(t) for t in trials])
+        ev = AxisEvidence.pooled([trial_axis_evidence(t) for t in trials])
+        # the bytes parsed are the bytes hashed only if the file did not change meanwhile
+        return ev, (ParsedFile(sha, tuple(trials), bool(allow_truncated)) if sha256_file(src) == sha else None)
 
     def session_evidence(self, session_id: str, *, exclude_files: Iterable[str] = ()) -> list[tuple[str, str, AxisEvidence]]:
         """(trial name, kind, up-axis evidence) of each trial stored in a session (latest revisions), leaving
@@ -402,11 +419,12 @@ class Store:
     def ingest_file(self, path: str | Path, session_id: str | None = None, manifest: SessionManifest | None = None,
                     *, trial_name: str | None = None, kind: str | None = None, annotation: str | Path | None = None,
                     up_axis: str | SessionAxis | None = None, up_axis_how: str | None = None, allow_truncated: bool = False,
-                    reader: Any = None, safe: bool = True) -> IngestResult:
+                    reader: Any = None, safe: bool = True, parsed: ParsedFile | None = None) -> IngestResult:
         """Ingest one C3D file; idempotent (same bytes under the same trial = 'unchanged', nothing written).
 
         session_id: defaults to the manifest's id, else the file's folder name. trial_name: defaults to
         the file stem (de-duplicated: another file of the session with the same slug gets -2, -3, ...).
+        parsed: what `file_axis_evidence` read from this file; used when the bytes are still the same.
         up_axis: the session's lab up axis ('+Z', with `up_axis_how` saying how it was found, or a SessionAxis);
         default the manifest's, else
         decided from the session's stored trials and this file (`axes.session_up_axis`). A trial whose own
@@ -448,11 +466,14 @@ class Store:
 
             staged, staged_sha = self._stage(src)
             try:
-                try:  # in the lab frame; turned into the session's frame below
-                    trials = read_trials(staged, up_axis="+Y", safe=safe, reader=reader,
-                                         allow_truncated=allow_truncated)
-                except SportscapError as exc:  # name the user's file, not the staged copy
-                    raise type(exc)(exc.message, path=src, hint=exc.hint) from None
+                if parsed is not None and parsed.sha256 == staged_sha and parsed.allow_truncated == allow_truncated:
+                    trials = list(parsed.trials)  # read from these very bytes already (`file_axis_evidence`)
+                else:
+                    try:  # in the lab frame; turned into the session's frame below
+                        trials = read_trials(staged, up_axis="+Y", safe=safe, reader=reader,
+                                             allow_truncated=allow_truncated)
+                    except SportscapError as exc:  # name the user's file, not the staged copy
+                        raise type(exc)(exc.message, path=src, hint=exc.hint) from None
                 own_evs = [trial_axis_evidence(t) for t in trials]
                 if session is None:
                     session = self._decide_axis(sid, name, kind, AxisEvidence.pooled(own_evs))

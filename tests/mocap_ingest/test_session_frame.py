@@ -208,3 +208,22 @@ def test_axis_evidence_counts_only_upright_frames():
 
     ev = axis_evidence(pts, labels, rate)
     assert ev.axis == "+Z" and abs(ev.votes["+Z"] - 0.5) < 0.1 and set(ev.votes) == {"+Z", "-Y"}
+
+
+def test_each_file_is_read_once(tmp_path, monkeypatch):
+    # The up-axis pass reads the files of a session without a stated axis; the ingest pass reuses that parse.
+    import mocap_ingest.c3d_read as reader
+    from c3d_cases import write_simple
+
+    files = [write_simple(tmp_path / "raw" / f"t{i}.c3d", T=40 + i) for i in range(3)]
+    calls = []
+    original = reader.read_trials
+    monkeypatch.setattr(reader, "read_trials", lambda path, **kw: calls.append(path) or original(path, **kw))
+    with Store.open(tmp_path / "store") as st:
+        assert ingest_paths([tmp_path / "raw"], st).ok
+        assert len(calls) == 3 and len(st.trials()) == 3
+        write_simple(files[0], T=50)  # a changed file is read once more; the others are known to the store
+        calls.clear()
+        assert [r.status for r in ingest_paths([tmp_path / "raw"], st).rows] == ["new revision", "unchanged",
+                                                                                  "unchanged"]
+        assert len(calls) == 1
