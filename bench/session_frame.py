@@ -6,7 +6,9 @@
 1. Up axis: gymnastics sessions (a standing static trial, multiple somersaults of 2 and 3 turns landing in
    a pit, a floor roll) and diving sessions without a static trial, each in labs with +Z, +Y and -Z up,
    their session.toml stating no up_axis. Per session: trials stored in a frame other than the lab's.
-2. One body: three simulated people of clearly different heights (1.50, 1.70, 1.90 m), a static and a
+2. Rigid marker pair mismatch (`fit.bodies`) within one person and between people: the figures behind
+   its tolerance.
+3. One body: three simulated people of clearly different heights (1.50, 1.70, 1.90 m), a static and a
    handspring trial each, written unprefixed and loose into one folder (`ingest raw/`), then `fit` of the
    folder's session: per trial the residual p95 (mm) and how many trials stage 1 calibrated it with.
 
@@ -120,6 +122,43 @@ def bodies(data: Path) -> tuple[list[list[str]], float]:
     return rows, seconds
 
 
+def mismatch(data: Path) -> list[list[str]]:
+    """Rigid-pair mismatch (fit.bodies) between trials of one person and of different people: simulated
+    athletes of three sports (drawn heights) and the shared pycgm static/movement pair of one real person."""
+    import itertools
+
+    import torch
+
+    from mocap_ingest.c3d_read import read_trial
+    from mocap_ingest.fit.bodies import body_mismatch, rigid_distances
+    from mocap_ingest.simulate import FaultConfig, simulate_session
+
+    torch.set_num_threads(1)
+    rows = []
+    for sport, ms in (("gymnastics", "plug-in-gait-39"), ("diving", "cmu-41"), ("boxing", "plug-in-gait-39")):
+        out = data / f"mismatch-{sport}"
+        if (out / "simulation.json").is_file():
+            from mocap_ingest.simulate import load_truth
+
+            trials = sorted(out.glob("*/*.c3d"))
+            who = [load_truth(p.with_suffix(".truth.npz")).athlete for p in trials]
+        else:
+            sim = simulate_session(out, sport, athletes=4, trials=2, seed=5, faults=FaultConfig(), marker_set=ms)
+            trials, who = [t.c3d for t in sim.trials], [t.athlete for t in sim.trials]
+        ds = [rigid_distances(tr.markers, tr.labels, tr.missing) for tr in (read_trial(p) for p in trials)]
+        same, diff = [], []
+        for (a, da), (b, db) in itertools.combinations(zip(who, ds), 2):
+            (same if a == b else diff).append(body_mismatch(da, db)[0])
+        rows.append([f"sim {sport} 4 athletes x 3 trials", f"{100 * max(same):.1f}", f"{100 * min(diff):.1f}",
+                     f"{100 * float(np.median(diff)):.1f}"])
+    shared = REPO.parent / "shared" / "data" / "c3d" / "pycgm"
+    if shared.is_dir():
+        a, b = (read_trial(shared / f) for f in ("Static_trial.c3d", "Movement_trial.c3d"))
+        m = body_mismatch(rigid_distances(a.markers, a.labels, a.missing), rigid_distances(b.markers, b.labels, b.missing))
+        rows.append(["real pycgm static vs movement (one person)", f"{100 * m[0]:.1f}", "-", "-"])
+    return rows
+
+
 def _table(rows, head) -> str:
     w = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
     out = ["| " + " | ".join(h.ljust(w[i]) for i, h in enumerate(head)) + " |", "|" + "|".join("-" * (x + 2) for x in w) + "|"]
@@ -145,6 +184,8 @@ def main() -> None:
         return
     print(_table(up_axes(args.data), ["sessions (2 per row, cmu-41)", "lab up", "trials", "wrong frame",
                                       "stored up axes"]))
+    print("\nrigid marker pair mismatch (median relative difference, %; fit.bodies.TOLERANCE = 3 %)")
+    print(_table(mismatch(args.data), ["trials", "same person max", "different people min", "different median"]))
     if not args.skip_fit:
         rows, seconds = bodies(args.data)
         print(f"\nthree people {', '.join(f'{h:.2f}' for h in HEIGHTS)} m, loose and unprefixed in raw/ "

@@ -23,10 +23,10 @@ RIGID_PAIRS: tuple[tuple[str, str], ...] = (
     ("LSHO", "LELB"), ("RSHO", "RELB"), ("LELB", "LWRA"), ("RELB", "RWRA"), ("LWRA", "LWRB"), ("RWRA", "RWRB"),
     ("C7", "CLAV"), ("CLAV", "STRN"),
 )
-# Median over the shared pairs of the relative difference. Measured (bench/session_frame.py, explore
-# figures in the commit): one simulated athlete's trials agree within 0.8 %, a real static vs movement
-# trial of one person (pycgm) 1.9 %; different simulated athletes differ by 2.8-9 % (median 6 %), people of
-# clearly different heights by 10 % and more.
+# Median over the shared pairs of the relative difference. Measured (`python bench/session_frame.py`): one
+# simulated athlete's trials agree within 0.8 %, a real static vs movement trial of one person (pycgm) to
+# 1.9 %; different simulated athletes differ by 2.8 % and more (median 5-6 %), people of clearly different
+# heights by 10 % and more. Two similar people may be pooled; one person is not split.
 TOLERANCE = 0.03
 MIN_PAIRS = 3        # fewer shared pairs: the check cannot be made
 MIN_FRAMES = 10      # frames where both markers of a pair are seen

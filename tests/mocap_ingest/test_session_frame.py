@@ -95,7 +95,9 @@ def test_floor_roll_follows_the_session_and_is_warned(tmp_path, model):
 
 
 @pytest.mark.parametrize("axis", ["+Y", "-Z"])
-def test_dives_without_a_static_are_decided_jointly(tmp_path, model, axis):
+def test_dives_without_a_static_are_decided_jointly(tmp_path, model, axis, capsys):
+    from cli import main
+
     sim, folder = _session(tmp_path / "sim", model, axis, sport="diving", trials=3, static=False)
     with Store.open(tmp_path / "store") as st:
         assert ingest_paths([folder], st).ok
@@ -106,6 +108,12 @@ def test_dives_without_a_static_are_decided_jointly(tmp_path, model, axis):
             assert t.summary["details"]["up_axis_found"] == axis and s["source"] == "joint"
             assert s["how"].startswith("jointly over 3 trials")
         _assert_in_the_true_frame(st, sim)
+        sid = trials[0].session_id
+    capsys.readouterr()
+    assert main(["session", "show", sid, "--store", str(tmp_path / "store")]) == 0
+    out = capsys.readouterr().out
+    assert f"  up axis {axis} (jointly over 3 trials: the upright frames of 3 of 3 agree" in out
+    assert out.count("up axis") == 1 and "subject Athlete01" in out
 
 
 def test_static_ingested_later_in_the_same_session_is_used(tmp_path, model):
