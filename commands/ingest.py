@@ -15,7 +15,7 @@ HELP = "Ingest C3D files or session folders into the lab store."
 def ingest(
     paths: Annotated[list[Path], typer.Argument(help="C3D files and/or session folders (with or without session.toml).")],
     store: StoreOption = None,
-    up_axis: Annotated[Optional[str], typer.Option("--up-axis", help="Lab up axis (+Z, Y, ...) instead of detecting it.")] = None,
+    up_axis: Annotated[Optional[str], typer.Option("--up-axis", help="The lab's up axis (+Z, Y, ...) for every trial, instead of deciding it once per session from the data.")] = None,
     allow_truncated: Annotated[bool, typer.Option("--allow-truncated", help="Keep the frames of files shorter than their header says.")] = False,
     timeout: Annotated[float, typer.Option("--timeout", help="Seconds the parser may spend on one file.")] = 30.0,
     memory_mb: Annotated[int, typer.Option("--memory-mb", help="Memory cap of the parser process, MB.")] = 2048,
@@ -23,8 +23,12 @@ def ingest(
 ) -> None:
     """Ingest files into the store; prints one row per trial; exits 1 if any file failed (the rest still go in)."""
     from commands._ingest_view import print_report, progress_bar
+    from mocap_ingest.axes import parse_axis
     from mocap_ingest.ingest import ingest_paths
     from mocap_ingest.store import Store
+
+    if up_axis is not None:
+        parse_axis(up_axis)  # a bad axis is a usage error before anything is opened or written
 
     with Store.open(store) as st, progress_bar(enabled=not as_json) as progress:
         report = ingest_paths(paths, st, up_axis=up_axis, allow_truncated=allow_truncated, timeout_s=timeout,

@@ -26,7 +26,7 @@ def init(
     marker_set: Annotated[str, typer.Option("--marker-set", help="Marker layout, e.g. plug-in-gait-39.")],
     session_id: Annotated[Optional[str], typer.Option("--id", help="Session id (default: the folder name).")] = None,
     date: Annotated[Optional[str], typer.Option("--date", help="Capture date YYYY-MM-DD (default: today).")] = None,
-    up_axis: Annotated[Optional[str], typer.Option("--up-axis", help="Lab up axis (+Z, Y...) if detection should not decide.")] = None,
+    up_axis: Annotated[Optional[str], typer.Option("--up-axis", help="The lab's up axis (+Z, Y...) for every trial, instead of deciding it from the static trials.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing session.toml.")] = False,
     as_json: JsonOption = False,
 ) -> None:

@@ -180,8 +180,10 @@ def session_axes(jobs: Iterable[IngestJob], store, *, up_axis: str | None = None
                 try:
                     ev, parsed = store.file_axis_evidence(j.path, reader=reader, safe=safe,
                                                           allow_truncated=allow_truncated)
-                except SportscapError as exc:
+                except SportscapError as exc:  # its ingest would say the same: said once, read once
                     errors[j.path] = str(exc)
+                    continue
+                except Exception:  # noqa: BLE001 - no evidence from it; its own ingest reports the failure
                     continue
                 if keep is not None and parsed is not None \
                         and sum(p.nbytes for p in keep.values()) + parsed.nbytes <= KEEP_PARSED_BYTES:

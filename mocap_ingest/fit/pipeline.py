@@ -251,12 +251,13 @@ def fit_trials(model: SMPLArrays, trials: Sequence[Trial], layout: Any = None, c
 
 # ---------------------------------------------------------------- who is one body
 def subject_key(rec: Any) -> str | None:
-    """The subject identity a stored trial was ingested with (label prefix, SUBJECTS, manifest athlete, file
-    name; None: nothing names the person). Trials ingested before identities were recorded: the prefix."""
+    """The subject identity a stored trial was ingested with (manifest athlete, label prefix, SUBJECTS, file
+    name; None: nothing names the person). Trials ingested before identities were recorded: the prefix, else
+    the session manifest's athlete."""
     details = rec.summary.get("details", {}) if isinstance(rec.summary, dict) else {}
     if "subject_source" in details:
         return details.get("subject_id")
-    return rec.subject
+    return rec.subject if rec.subject is not None else rec.athlete
 
 
 def split_bodies(recs: Sequence[Any], trials: dict[str, Trial], subject: str | None) -> BodyGroups:

@@ -153,6 +153,7 @@ def test_stated_axis_wins_and_disagreeing_trials_are_warned(tmp_path, model, cap
     assert main(["ingest", str(folder), "--store", str(tmp_path / "s4"), "--up-axis", "sideways"]) == 2  # usage
     err = capsys.readouterr().err
     assert "unknown up axis 'sideways'" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "s4").exists()
 
 
 def test_reingest_changes_a_trial_only_by_a_new_revision_with_the_reason(tmp_path, model, capsys):
