@@ -272,19 +272,16 @@ def in_session_frame(trial: Trial, session: SessionAxis) -> Trial:
                    conversions=tuple(conversions), meta=meta)
 
 
-def session_up_axis(items: Sequence[tuple[str, str, AxisEvidence]], *, given: str | None = None,
-                    given_how: str = "given") -> SessionAxis:
+def session_up_axis(items: Sequence[tuple[str, str, AxisEvidence]]) -> SessionAxis:
     """Decide one up axis for a session from its trials' evidence: items are (trial name, kind, evidence).
+    (An axis the session states, in session.toml or with --up-axis, is not decided: it wins.)
 
-    1. `given` (the manifest's up_axis or --up-axis) wins.
-    2. The static/calibration trials' upright frames, when any has them (a standing body).
-    3. Otherwise all trials jointly: each trial with upright frames votes for its axis; the axis most
+    1. The static/calibration trials' upright frames, when any has them (a standing body).
+    2. Otherwise all trials jointly: each trial with upright frames votes for its axis; the axis most
        trials agree on wins (ties: the most upright seconds). A roll or a dive seen alone can point the
        wrong way; a lab has one frame, so the other trials outvote it.
-    4. No upright frame anywhere: the whole-trial guesses, by the same majority.
+    3. No upright frame anywhere: the whole-trial guesses, by the same majority.
     """
-    if given:
-        return SessionAxis(parse_axis(given), given_how, source="given")
     items = list(items)
     statics = [(n, e) for n, kind, e in items if kind == "static" and e.axis is not None]
     if statics:
