@@ -41,7 +41,7 @@ def init(
     marker_set: Annotated[str, typer.Option("--marker-set", help="The fitter's marker layout: a standard set (e.g. plug-in-gait-39, cmu-41) or a layout file.")],
     session_id: Annotated[Optional[str], typer.Option("--id", help="Session id (default: the folder name).")] = None,
     date: Annotated[Optional[str], typer.Option("--date", help="Capture date YYYY-MM-DD (default: today).")] = None,
-    up_axis: Annotated[Optional[str], typer.Option("--up-axis", help="Lab up axis (+Z, Y...) if detection should not decide.")] = None,
+    up_axis: Annotated[Optional[str], typer.Option("--up-axis", help="The lab's up axis (+Z, Y...) for every trial, instead of deciding it from the static trials.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing session.toml.")] = False,
     as_json: JsonOption = False,
 ) -> None:
@@ -84,9 +84,19 @@ def show(session_id: Annotated[str, typer.Argument(help="Session id (see 'sessio
         return _echo_json({"session": rec.to_json(), "trials": [t.to_json() for t in trials]})
     typer.echo(f"session {rec.session_id}: date {rec.date or '-'}, athlete {rec.athlete or '-'}, sex {rec.sex or '-'}, "
                f"sport {rec.sport or '-'}, marker set {rec.marker_set or '-'}")
+    # the lab frame: one up axis per session, and how it was found (trials ingested before it was kept: '?')
+    frames = {}
     for t in trials:
+        d = t.summary.get("details", {})
+        how = (d.get("up_axis_session") or {}).get("how", "?")
+        frames.setdefault((d.get("up_axis_found", "?"), how), []).append(t.name)
+    for (axis, how), names in frames.items():
+        typer.echo(f"  up axis {axis} ({how})" + (f": {', '.join(dict.fromkeys(names))}" if len(frames) > 1 else ""))
+    for t in trials:
+        d = t.summary.get("details", {})
+        who = d.get("subject_id", t.subject)
         typer.echo(f"  {t.trial_id:<40} r{t.revision} {t.kind:<6} {t.frames:>6} frames @ {t.rate_hz:g} Hz  "
-                   f"{t.markers} markers  {100 * t.missing:.1f}% missing  sha256 {t.sha256[:12]}")
+                   f"{t.markers} markers  {100 * t.missing:.1f}% missing  subject {who or '-'}  sha256 {t.sha256[:12]}")
 
 
 def register(root: typer.Typer, name: str) -> None:
