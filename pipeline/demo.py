@@ -46,17 +46,13 @@ def run_demo(out_dir: str | Path, *, athletes: int = 3, dives: int = 4, seed: in
 
     report_trials: how many dives per athlete get a trial report (each renders images and a short video).
     """
-    from body.loaders import load_body_arrays
-    from body.model import BodyModel
-    from mocap_ingest.fit import fit_store, read_fit
+    from mocap_ingest.fit import fit_store
     from mocap_ingest.ingest import ingest_paths
     from mocap_ingest.simulate.session import simulate_session
     from mocap_ingest.store import Store
     import priors
     from priors.actions import build
     from priors.evaluate import held_out_names
-    from reports.prior_report import write_prior_report
-    from reports.trial_report import write_trial_report
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -118,21 +114,8 @@ def run_demo(out_dir: str | Path, *, athletes: int = 3, dives: int = 4, seed: in
     t = time.perf_counter()
     reports_dir = out / "reports"
     say(f"[5/5] reports -> {reports_dir}")
-    arrays = load_body_arrays("default")
-    trial_reports = []
-    with Store.open(store_dir, create=False) as store:
-        fits = sorted(store.fits(), key=lambda r: r.trial_id)
-        per_session: dict[str, int] = {}
-        for rec in fits:
-            trial = store.trial(rec.trial_id)
-            if "static" in trial.name.lower() or per_session.get(rec.session_id, 0) >= report_trials:
-                continue
-            per_session[rec.session_id] = per_session.get(rec.session_id, 0) + 1
-            fit = read_fit(store.fit_path(rec.fit_id))
-            folder = reports_dir / "trials" / rec.trial_id.replace("/", "__")
-            r = write_trial_report(fit, store.load_trial(rec.trial_id), arrays, folder, video_frames=video_frames)
-            trial_reports.append(r.html)
-    prior_rep = write_prior_report(space, reports_dir / "prior" / spec.replace("@", "-"), BodyModel(arrays))
+    trial_reports, prior_rep = write_demo_reports(store_dir, space, reports_dir, report_trials=report_trials,
+                                                  video_frames=video_frames)
     timings["reports"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
 
@@ -150,3 +133,33 @@ def run_demo(out_dir: str | Path, *, athletes: int = 3, dives: int = 4, seed: in
     return DemoResult(out_dir=out, session_dirs=tuple(session_dirs), store=store_dir, registry=registry, prior=spec,
                       prior_path=Path(built.path), trial_reports=tuple(trial_reports), prior_report=prior_rep.html,
                       timings_s=timings, headline=headline)
+
+
+def write_demo_reports(store_dir: Path, space, reports_dir: Path, *, report_trials: int = 1,
+                       video_frames: int = 48) -> tuple[list[Path], object]:
+    """The demo's reports stage: a trial report for the first `report_trials` dives of each session, and the
+    prior report of `space`. Returns (trial report pages, PriorReport)."""
+    from body.loaders import load_body_arrays
+    from body.model import BodyModel
+    from mocap_ingest.fit import read_fit
+    from mocap_ingest.store import Store
+    from reports.prior_report import write_prior_report
+    from reports.trial_report import write_trial_report
+
+    arrays = load_body_arrays("default")
+    trial_reports = []
+    with Store.open(store_dir, create=False) as store:
+        fits = sorted(store.fits(), key=lambda r: r.trial_id)
+        per_session: dict[str, int] = {}
+        for rec in fits:
+            trial = store.trial(rec.trial_id)
+            if "static" in trial.name.lower() or per_session.get(rec.session_id, 0) >= report_trials:
+                continue
+            per_session[rec.session_id] = per_session.get(rec.session_id, 0) + 1
+            fit = read_fit(store.fit_path(rec.fit_id))
+            folder = reports_dir / "trials" / rec.trial_id.replace("/", "__")
+            r = write_trial_report(fit, store.load_trial(rec.trial_id), arrays, folder, video_frames=video_frames)
+            trial_reports.append(r.html)
+    prior_rep = write_prior_report(space, reports_dir / "prior" / f"{space.name}-{space.version}",
+                                   BodyModel(arrays))
+    return trial_reports, prior_rep
