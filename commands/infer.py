@@ -14,7 +14,7 @@ HELP = "Run a trained network on a video or images."
 def infer(
     source: Annotated[Path, typer.Argument(help="A video file, an image, or a folder of images.")],
     run: Annotated[Path, typer.Option("--run", help="Training run folder (from 'sportscap train').")],
-    out: Annotated[Path, typer.Option("--out", help="Output folder: smpl.npz and overlay.mp4.")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder: smpl.npz and overlay.webm.")],
     submotion: Annotated[str, typer.Option(help="'auto' (the classifier decides) or a sub-motion name.")] = "auto",
     checkpoint: Annotated[str, typer.Option(help="best or last.")] = "best",
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",

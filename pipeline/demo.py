@@ -141,6 +141,7 @@ def write_demo_reports(store_dir: Path, space, reports_dir: Path, *, report_tria
     prior report of `space`. Returns (trial report pages, PriorReport)."""
     from body.loaders import load_body_arrays
     from body.model import BodyModel
+    from body.render import OffscreenRenderer
     from mocap_ingest.fit import read_fit
     from mocap_ingest.store import Store
     from reports.prior_report import write_prior_report
@@ -148,7 +149,8 @@ def write_demo_reports(store_dir: Path, space, reports_dir: Path, *, report_tria
 
     arrays = load_body_arrays("default")
     trial_reports = []
-    with Store.open(store_dir, create=False) as store:
+    # one VTK scene for every report: starting one costs about a second
+    with OffscreenRenderer(arrays.faces) as renderer, Store.open(store_dir, create=False) as store:
         fits = sorted(store.fits(), key=lambda r: r.trial_id)
         per_session: dict[str, int] = {}
         for rec in fits:
@@ -158,8 +160,9 @@ def write_demo_reports(store_dir: Path, space, reports_dir: Path, *, report_tria
             per_session[rec.session_id] = per_session.get(rec.session_id, 0) + 1
             fit = read_fit(store.fit_path(rec.fit_id))
             folder = reports_dir / "trials" / rec.trial_id.replace("/", "__")
-            r = write_trial_report(fit, store.load_trial(rec.trial_id), arrays, folder, video_frames=video_frames)
+            r = write_trial_report(fit, store.load_trial(rec.trial_id), arrays, folder, video_frames=video_frames,
+                                   renderer=renderer)
             trial_reports.append(r.html)
-    prior_rep = write_prior_report(space, reports_dir / "prior" / f"{space.name}-{space.version}",
-                                   BodyModel(arrays))
+        prior_rep = write_prior_report(space, reports_dir / "prior" / f"{space.name}-{space.version}",
+                                       BodyModel(arrays), renderer=renderer)
     return trial_reports, prior_rep

@@ -23,6 +23,7 @@ from reports.html import HtmlReport
 log = logging.getLogger(__name__)
 
 PC_STEPS = (-1.0, 0.0, 1.0)  # in standard deviations: the paper's "+-1 std" rows
+PC_SIZE = (128, 176)         # (width, height) of each principal-component render: 9 in a row fit the page
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,7 @@ def _render_rotation_rows(features: np.ndarray, rep_name: str, body_model, rende
     return [renderer.render(v, (), view, focus=0.5 * (v.min(0) + v.max(0))) for v in verts]
 
 
-def _skeleton_images(features: np.ndarray, rep_name: str, size=(200, 260)) -> list[np.ndarray]:
+def _skeleton_images(features: np.ndarray, rep_name: str, size=PC_SIZE) -> list[np.ndarray]:
     plt = figures._plt()
     images = []
     for f in features:
@@ -97,10 +98,11 @@ def _frame_counts(space) -> dict[str, dict[str, int]]:
 
 
 def write_prior_report(space, out_dir: str | Path, body_model=None,
-                       progress: Callable[[int, int], None] | None = None) -> PriorReport:
+                       progress: Callable[[int, int], None] | None = None, renderer=None) -> PriorReport:
     """Render the report of one EmbeddingSpace into `out_dir` (index.html + PNGs); returns what it wrote.
 
-    body_model: a body.BodyModel for mesh renders of rotation spaces (required for those).
+    body_model: a body.BodyModel for mesh renders of rotation spaces (required for those). renderer: an
+    OffscreenRenderer of the body model's faces to reuse (resized here and left open).
     progress(done, total) is called after each space's principal components are rendered.
     """
     out = Path(out_dir)
@@ -116,31 +118,36 @@ def write_prior_report(space, out_dir: str | Path, body_model=None,
         sp = space.space(m)
         cum = sp.cumulative_ratio
         kept = float(cum[sp.num_components - 1]) if cum is not None and np.isfinite(cum).any() else float("nan")
-        rows.append([m, sp.n_frames, sp.num_components, kept, sp.eigenvalue_kind])
+        rows.append([m, sp.n_frames if sp.n_frames >= 0 else "unknown", sp.num_components, "-" if kept != kept else f"{100 * kept:.1f}",
+                     sp.eigenvalue_kind])
     page.heading("Spaces")
-    page.table(["space", "frames", "K", "variance kept", "eigenvalues"], rows)
+    page.table(["space", "frames", "K (components)", "variance kept (%)", "eigenvalues"], rows)
 
     page.heading("Principal components at mean and +-1 standard deviation")
-    renderer = None
+    own = False
     if rep in ("smpl_body", "smpl_full"):
         if body_model is None:
             raise ValueError("a body model is needed to render rotation spaces")
         from body.render import OffscreenRenderer
 
-        renderer = OffscreenRenderer(np.asarray(body_model.faces), window_size=(200, 260))
+        if renderer is None:
+            renderer, own = OffscreenRenderer(np.asarray(body_model.faces), window_size=PC_SIZE), True
+        renderer.resize(*PC_SIZE)
+    else:
+        renderer = None
     try:
         for i, m in enumerate(space.spaces):
             feats, caps = _pc_poses(space, m)
             imgs = (_render_rotation_rows(feats, rep, body_model, renderer) if renderer is not None
                     else _skeleton_images(feats, rep))
-            path = figures.contact_sheet(imgs, caps, cols=len(PC_STEPS), path=out / f"pcs_{m}.png",
+            path = figures.contact_sheet(imgs, caps, cols=len(imgs), path=out / f"pcs_{m}.png",
                                          title=f"{m}: first principal components")
             images.append(path)
-            page.image(path.name, f"{m}: rows PC1-PC3, columns -1 sd, mean, +1 sd")
+            page.image(path.name, f"{m}: PC1, PC2, PC3 from left to right, each at -1 sd, the mean and +1 sd")
             if progress is not None:
                 progress(i + 1, len(space.spaces))
     finally:
-        if renderer is not None:
+        if own:
             renderer.close()
 
     series = {}
@@ -152,13 +159,18 @@ def write_prior_report(space, out_dir: str | Path, body_model=None,
     if series:
         page.heading("Cumulative explained variance (per sub-motion vs general)")
         p = figures.curves(series, out / "explained_variance.png", "number of components K",
-                           "share of total variance", "cumulative explained variance", hline=0.95,
+                           "cumulative share of variance (1 = all)", "cumulative explained variance", hline=0.95,
                            xmax=min(space.dim, 30) + 0.5)
         images.append(p)
-        page.image(p.name, "dashed: the general space over all sub-motions")
+        page.image(p.name, "dashed: the general space over all sub-motions; dotted line: 95 % of the variance")
+    else:
+        page.heading("Cumulative explained variance")
+        page.paragraph("No explained-variance plot: the spaces carry no total variance to divide by (imported SMES "
+                       "spaces store scatter eigenvalues of their kept components only).", cls="warn")
 
     ev = space.evaluation or {}
     cmp = ev.get("per_bin_vs_general") or {}
+    page.heading("Held-out reconstruction error vs K")
     if cmp:
         ks = np.asarray(ev["k"])
         units = ev.get("units", "")
@@ -172,17 +184,37 @@ def write_prior_report(space, out_dir: str | Path, body_model=None,
             # one colour per sub-motion: its own space solid, the general space on its frames dashed
             styles[f"{m} (own space)"] = {"color": f"C{i % 10}", "linestyle": "-"}
             styles[f"{m} (general)"] = {"color": f"C{i % 10}", "linestyle": "--"}
-        page.heading("Held-out reconstruction error vs K")
-        page.paragraph(f"{held_out_line(ev)}; mean per-joint error in {unit}")
-        p = figures.curves(series, out / "heldout_error.png", "number of components K", f"error ({unit})",
+        page.paragraph(f"{held_out_line(ev)}; mean per-joint error in {unit}"
+                       + (f" (through the body model; the components were chosen on the error in {units})"
+                          if unit != units else ""))
+        p = figures.curves(series, out / "heldout_error.png", "number of components K", f"mean per-joint error ({unit})",
                            "held-out reconstruction error", styles=styles)
         images.append(p)
         page.image(p.name, "each sub-motion's own space (solid) vs the general space on its frames (dashed), equal K")
         summary = ev.get("summary", {})
-        page.table(["sub-motion", "K general", "general error at its K", "K own space for same error", "K selected"],
-                   [[m, summary[m].get("k_general"), summary[m].get("general_error_at_k_general"),
-                     summary[m].get("k_bin_for_same_error"), summary[m].get("k_bin_selected")]
-                    for m in in_taxonomy_order(ev, summary)])
+        order = in_taxonomy_order(ev, summary)
+        header = ["sub-motion", "K general", f"general error at its K ({units})"]
+        with_mm = unit != units  # the plot is in mm: give the table's errors in mm beside the unit K was chosen in
+        if with_mm:
+            header.append("general error at its K (mm)")
+        header += ["K own space for the same error", "K own space selected"]
+        rows = []
+        for m in order:
+            sm = summary[m]
+            row = [m, sm.get("k_general"), sm.get("general_error_at_k_general")]
+            if with_mm:
+                row.append(float(np.interp(sm["k_general"], ks, np.asarray(cmp[m]["general_mm"], dtype=float)))
+                           if m in cmp and cmp[m].get("general_mm") else float("nan"))
+            rows.append(row + [sm.get("k_bin_for_same_error") if sm.get("k_bin_for_same_error") is not None else "none",
+                               sm.get("k_bin_selected")])
+        page.table(header, rows)
+        page.paragraph("K: number of principal components. 'K own space for the same error': the fewest components "
+                       "of the sub-motion's own space that reconstruct its held-out frames as well as the general "
+                       "space does with its K ('none': no K on the grid does).", cls="muted")
+    else:
+        why = ev.get("skipped") or ("this prior carries no held-out evaluation (imported SMES spaces have none; "
+                                    "'sportscap priors build' makes one when the fits come from two or more athletes)")
+        page.paragraph(f"No held-out plot: {why}.", cls="warn")
 
     counts = _frame_counts(space)
     if counts:
@@ -191,7 +223,8 @@ def write_prior_report(space, out_dir: str | Path, body_model=None,
         images.append(p)
         page.image(p.name)
         athletes = sorted({a for per in counts.values() for a in per})
-        page.table(["space", *athletes], [[m, *[per.get(a, 0) for a in athletes]] for m, per in counts.items()])
+        page.table(["space", *[f"{a} (frames)" for a in athletes]],
+                   [[m, *[per.get(a, 0) for a in athletes]] for m, per in counts.items()])
 
     html = page.write(out / "index.html")
     return PriorReport(html=html, images=tuple(images))

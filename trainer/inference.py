@@ -9,7 +9,7 @@ there is no person detector here) and resized to the run's input size. Outputs i
   (T, 25, 2) BODY_25 in frame pixels, joints3d (T, 24, 3) pelvis-centred metres, cam (T, 3) = (s, tx, ty)
   in normalized crop units, crop (T, 3) = (x0, y0, side) pixels, alpha (T, K) (embedding runs), submotion
   (T,) indices into submotion_names, and the prior's and body model's identity.
-- overlay.mp4: the frames with the predicted 2D skeleton drawn on them.
+- overlay.webm (VP8, plays in browsers): the frames with the predicted 2D skeleton drawn on them.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.atomic import atomic_path, atomic_write
+from core.atomic import atomic_write
 from trainer.checkpoint import check_identity, load_checkpoint
 from trainer.errors import MissingFileError, TrainerError, UserInputError
 from trainer.losses import LossWeights
@@ -88,36 +88,32 @@ def _crops(frames: list[np.ndarray], size: int) -> tuple[np.ndarray, np.ndarray]
     return crops, boxes
 
 
-def _write_overlay(path: Path, frames: list[np.ndarray], joints2d: np.ndarray, fps: float) -> None:
-    import os
-
+def _write_overlay(path: Path, frames: list[np.ndarray], joints2d: np.ndarray, fps: float) -> Path:
+    """The frames with the 2D skeleton drawn on them, as VP8 WebM (browsers refuse mp4v)."""
     import cv2
 
+    from core.video import write_webm
+
     h, w = frames[0].shape[:2]
-    with atomic_path(path) as tmp:
-        named = tmp.with_name(tmp.name + ".mp4")  # cv2 picks the container from the file name
-        writer = cv2.VideoWriter(str(named), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-        if not writer.isOpened():
-            raise TrainerError("cannot open an mp4v video writer (OpenCV without video support?)", path=path)
-        try:
-            r = max(2, int(round(min(h, w) / 120)))
-            for f, j in zip(frames, joints2d):
-                img = np.ascontiguousarray(f[..., ::-1])
-                pts = np.round(j).astype(int)
-                for a, b in BODY25_EDGES:
-                    cv2.line(img, tuple(pts[a]), tuple(pts[b]), (0, 200, 255), max(1, r // 2), cv2.LINE_AA)
-                for k in range(25):
-                    cv2.circle(img, tuple(pts[k]), r, (0, 0, 255), -1, cv2.LINE_AA)
-                writer.write(img)
-        finally:
-            writer.release()
-        os.replace(named, tmp)
+    r = max(2, int(round(min(h, w) / 120)))
+
+    def drawn():
+        for f, j in zip(frames, joints2d):
+            img = np.ascontiguousarray(f[..., ::-1])
+            pts = np.round(j).astype(int)
+            for a, b in BODY25_EDGES:
+                cv2.line(img, tuple(pts[a]), tuple(pts[b]), (0, 200, 255), max(1, r // 2), cv2.LINE_AA)
+            for k in range(25):
+                cv2.circle(img, tuple(pts[k]), r, (0, 0, 255), -1, cv2.LINE_AA)
+            yield img
+
+    return write_webm(drawn(), path, fps, bgr=True)
 
 
 def infer(source: str | Path, run: str | Path, out: str | Path, *, submotion: str = "auto", device: str = "cpu",
           checkpoint: str = "best", prior: str | None = None, registry: str | None = None, body_model=None,
           overlay: bool = True, batch_size: int = 32) -> InferResult:
-    """Run the network of `run` on `source`; write OUT/smpl.npz and OUT/overlay.mp4.
+    """Run the network of `run` on `source`; write OUT/smpl.npz and OUT/overlay.webm.
 
     checkpoint: "best" (falls back to "last") or "last". prior: when given (name@version or path), the run
     must have been trained with exactly that prior. body_model: an object overriding the recorded spec.
@@ -180,7 +176,6 @@ def infer(source: str | Path, run: str | Path, out: str | Path, *, submotion: st
         np.savez(fh, **arrays)
     video = None
     if overlay:
-        video = out / "overlay.mp4"
-        _write_overlay(video, frames, j2d, fps)
+        video = _write_overlay(out / "overlay.webm", frames, j2d, fps)
     counts = {name: int((p["used"] == i).sum()) for i, name in enumerate(tables.classes)}
     return InferResult(npz=npz, overlay=video, frames=T, submotions=counts)
