@@ -20,9 +20,10 @@ def trial(
     store: StoreOption = None,
     out: OutOption = None,
     body_model: BodyModelOption = "default",
-    video_frames: Annotated[int, typer.Option(min=0, help="Frames in the turntable MP4 (0: none).")] = 90,
+    video_frames: Annotated[int, typer.Option(min=0, help="Frames in the turntable video, WebM (0: none).")] = 90,
 ) -> None:
-    """Contact sheet of the fitted mesh and markers, residual heatmap, turntable MP4, shape summary."""
+    """Verdict (OK / check / redo) and what to do, contact sheet of the frames that matter, residual heatmap,
+    turntable video (WebM), shape summary."""
     from reports.actions import report_trial
 
     with render_progress("render") as update:
