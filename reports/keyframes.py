@@ -156,8 +156,8 @@ def pick_key_frames(fit, track: BodyTrack, n: int, joint_names=()) -> list[KeyFr
     gap = max(1, int(round(MERGE_S * rate)))
     for t, why in picks:
         near = next((p for p in out if abs(p[0] - t) <= gap), None)
-        if near is not None:
-            near[1].append(why)
+        if near is not None:  # shown in a neighbouring frame's picture: say where it really is
+            near[1].append(why if near[0] == t else f"{why} at frame {t}")
         elif len(out) < n:
             out.append([t, [why]])
     # the rest spread over the fitted frames: each time the frame farthest from every frame already shown

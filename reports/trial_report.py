@@ -189,7 +189,7 @@ def write_trial_report(fit, trial, model: SMPLArrays, out_dir: str | Path, *, n_
             page.heading("Fitted body and markers")
             page.image(p.name, "top row: from the body's front (the way the pelvis faces); bottom row: from its "
                                "left side. Frames picked for the worst residual, fastest rotation, head lowest, "
-                               "events, then evenly spaced")
+                               "events (the reason under each), then spread over the rest of the trial")
 
             # one distance for the whole clip, from the largest bounding sphere: the body neither pumps in and
             # out nor leaves the picture as the camera turns
