@@ -118,7 +118,8 @@ def write_prior_report(space, out_dir: str | Path, body_model=None,
         sp = space.space(m)
         cum = sp.cumulative_ratio
         kept = float(cum[sp.num_components - 1]) if cum is not None and np.isfinite(cum).any() else float("nan")
-        rows.append([m, sp.n_frames if sp.n_frames >= 0 else "unknown", sp.num_components, "-" if kept != kept else f"{100 * kept:.1f}",
+        rows.append([m, sp.n_frames if sp.n_frames >= 0 else "unknown", sp.num_components,
+                     "-" if kept != kept else f"{100 * kept:.1f}",
                      sp.eigenvalue_kind])
     page.heading("Spaces")
     page.table(["space", "frames", "K (components)", "variance kept (%)", "eigenvalues"], rows)
@@ -187,7 +188,8 @@ def write_prior_report(space, out_dir: str | Path, body_model=None,
         page.paragraph(f"{held_out_line(ev)}; mean per-joint error in {unit}"
                        + (f" (through the body model; the components were chosen on the error in {units})"
                           if unit != units else ""))
-        p = figures.curves(series, out / "heldout_error.png", "number of components K", f"mean per-joint error ({unit})",
+        p = figures.curves(series, out / "heldout_error.png", "number of components K",
+                           f"mean per-joint error ({unit})",
                            "held-out reconstruction error", styles=styles)
         images.append(p)
         page.image(p.name, "each sub-motion's own space (solid) vs the general space on its frames (dashed), equal K")

@@ -57,7 +57,9 @@ def _extra_markers(fit, trial) -> tuple[list[str], np.ndarray]:
     """Trial labels the layout does not have, and their (T, E, 3) positions (NaN where missing)."""
     layout = set(fit.marker_labels)
     cols = [k for k, lab in enumerate(trial.labels) if lab not in layout]
-    xyz = np.where(trial.missing[:, cols, None], np.nan, trial.markers[:, cols]) if cols else np.zeros((trial.num_frames, 0, 3))
+    if not cols:
+        return [], np.zeros((trial.num_frames, 0, 3))
+    xyz = np.where(trial.missing[:, cols, None], np.nan, trial.markers[:, cols])
     return [trial.labels[k] for k in cols], xyz
 
 
@@ -94,7 +96,8 @@ def _even_frames(valid: np.ndarray, n: int) -> np.ndarray:
     return idx[np.unique(np.linspace(0, len(idx) - 1, min(n, len(idx))).round().astype(int))]
 
 
-def _view(verts: np.ndarray, direction, elevation: float, aspect: float, margin: float = 1.12) -> tuple[View, np.ndarray]:
+def _view(verts: np.ndarray, direction, elevation: float, aspect: float,
+          margin: float = 1.12) -> tuple[View, np.ndarray]:
     """A camera from `direction` (horizontal, raised by `elevation`) far enough that the whole mesh fits an image
     of width/height `aspect` (VTK's 30 deg vertical view angle), and the point it looks at."""
     d = np.array([direction[0], elevation, direction[2]], dtype=float)
@@ -116,6 +119,12 @@ def _radius(v: np.ndarray) -> float:
     return float(np.linalg.norm(v - 0.5 * (v.min(0) + v.max(0)), axis=1).max())
 
 
+def _num(summary: dict, key: str) -> float:
+    """A summary figure, NaN (shown as '-') where the fit has none."""
+    v = summary.get(key)
+    return float("nan") if v is None else float(v)
+
+
 def _pct(x: float) -> str:
     return "-" if x != x else f"{100 * x:.1f}"
 
@@ -127,7 +136,8 @@ def write_trial_report(fit, trial, model: SMPLArrays, out_dir: str | Path, *, n_
     """Render the report of one fitted trial into `out_dir` (index.html, PNGs, WebM).
 
     size / video_size: (width, height) of each contact-sheet image / of the video. renderer: an
-    OffscreenRenderer of `model`'s faces to reuse (several reports, one VTK scene); it is resized and left open. progress(done, total) is called after each rendered image.
+    OffscreenRenderer of `model`'s faces to reuse (several reports, one VTK scene); it is resized and left
+    open. progress(done, total) is called after each rendered image.
     """
     tick = _counter(progress)
     from mocap_ingest.fit.export import fitted_markers
@@ -146,9 +156,9 @@ def write_trial_report(fit, trial, model: SMPLArrays, out_dir: str | Path, *, n_
     page.verdict(verdict.level, verdict.headline, [(f.level, f.what, f.todo) for f in verdict.findings])
     page.table(["frames", "fitted frames", "rate (Hz)", "residual median (mm)", "residual p95 (mm)",
                 "fitted frames with mean residual > 20 mm (%)", "frames with a flagged marker", "height (m)"],
-               [[fit.num_frames, int(fit.frame_valid.sum()), fit.rate_hz, s.get("residual_median_mm", float("nan")),
-                 s.get("residual_p95_mm", float("nan")), _pct(float(s["share_frames_over_20mm"]) if s.get("share_frames_over_20mm") is not None else float("nan")),
-                 s.get("flagged_frames", 0), s.get("height_m", float("nan"))]])
+               [[fit.num_frames, int(fit.frame_valid.sum()), fit.rate_hz, _num(s, "residual_median_mm"),
+                 _num(s, "residual_p95_mm"), _pct(_num(s, "share_frames_over_20mm")), s.get("flagged_frames", 0),
+                 _num(s, "height_m")]])
     images: list[Path] = []
     predicted = fitted_markers(fit, model)
     track = body_track(fit, model)
@@ -179,7 +189,7 @@ def write_trial_report(fit, trial, model: SMPLArrays, out_dir: str | Path, *, n_
                     view, focus = _view(v, d, 0.15, size[0] / size[1])
                     imgs.append(r.render(v, points(t), view, focus))
                     tick(todo)
-                    caps.append(f"{view_name}, frame {t} ({t / fit.rate_hz:.2f} s)" + "".join(f"\n{x}" for x in k.reasons))
+                    caps.append("\n".join([f"{view_name}, frame {t} ({t / fit.rate_hz:.2f} s)", *k.reasons]))
             p = figures.contact_sheet(
                 imgs, caps, cols=len(keys), path=out / "contact_sheet.png",
                 title="fitted body at the frames that matter;",
@@ -237,7 +247,8 @@ def write_trial_report(fit, trial, model: SMPLArrays, out_dir: str | Path, *, n_
                        float(np.nanmedian(res[:, m])) if np.isfinite(res[:, m]).any() else float("nan"),
                        _pct(float(np.isnan(observed[:, m]).any(axis=1).mean())), int(fit.outlier[:, m].sum()),
                        float(fit.marker_drift_mm[m])] for m in rows]
-        page.table(["marker", "median residual (mm)", "missing (% of frames)", "frames flagged (swap / ghost / bad sample)",
+        page.table(["marker", "median residual (mm)", "missing (% of frames)",
+                    "frames flagged (swap / ghost / bad sample)",
                     "stage-1 slide from layout vertex (mm)"], per_marker)
     absent = [fit.marker_labels[m] for m in np.flatnonzero(~present)]
     if absent:
@@ -249,7 +260,8 @@ def write_trial_report(fit, trial, model: SMPLArrays, out_dir: str | Path, *, n_
 
     page.heading("Shape")
     page.table(["height (m)", *[f"beta {i} (unitless)" for i in range(len(fit.betas))]],
-               [[s.get("height_m", float("nan")), *[float(b) for b in fit.betas]]])
-    page.paragraph(f"body model {fit.body_model_id} ({fit.body_model_digest[:12]}), layout {fit.layout_name}", cls="muted")
+               [[_num(s, "height_m"), *[float(b) for b in fit.betas]]])
+    page.paragraph(f"body model {fit.body_model_id} ({fit.body_model_digest[:12]}), layout {fit.layout_name}",
+                   cls="muted")
     html = page.write(out / "index.html")
     return TrialReport(html=html, images=tuple(images), video=video, verdict=verdict, key_frames=tuple(keys))

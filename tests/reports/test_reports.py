@@ -277,7 +277,8 @@ def _headers(html: str) -> list[str]:
 
 
 def _unlabelled(headers: list[str]) -> list[str]:
-    return [h for h in headers if h not in _UNITLESS and not re.search(r"\((mm|m|Hz|deg|unitless|components|frames)\b[^)]*\)|\(%[^)]*\)", h)]
+    unit = re.compile(r"\((mm|m|Hz|deg|unitless|components|frames)\b[^)]*\)|\(%[^)]*\)")
+    return [h for h in headers if h not in _UNITLESS and not unit.search(h)]
 
 
 def test_every_trial_table_column_has_its_unit(tmp_path, toy, fitted):
