@@ -29,7 +29,8 @@ class VideoWriteError(SportscapError):
 @contextlib.contextmanager
 def _captured_stderr() -> Iterator[list[str]]:
     """Capture what C code writes to fd 2 (FFmpeg's 'tag VP80 is not supported with codec id 139' note on
-    every WebM open is noise to a user); the text is handed back so a real failure can still say why."""
+    every WebM open is noise to a user; other threads writing to stderr in those milliseconds land there too);
+    the text is handed back so a real failure can still say why."""
     text: list[str] = []
     saved = os.dup(2)
     with tempfile.TemporaryFile() as sink:

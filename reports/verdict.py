@@ -129,7 +129,7 @@ def judge_fit(fit, present: np.ndarray, seen: np.ndarray) -> Verdict:
     vis = np.isfinite(res).sum(0)
     rate = np.where(vis > 0, fit.outlier.sum(0) / np.maximum(vis, 1), 0.0)
     for m in np.flatnonzero(rate > 0.05):
-        out.append(Finding("check", f"{labels[m]} is flagged as a swap / ghost / bad sample in {rate[m]:.0%} of the "
+        out.append(Finding("check", f"{labels[m]} is flagged as a swap / ghost / bad sample in {rate[m]:.1%} of the "
                                     f"frames it is seen: frames {frame_ranges(np.flatnonzero(fit.outlier[:, m]))}",
                            "look at those frames in the capture software: a swapped label (left / right, or two "
                            "markers on one segment) or a ghost marker; fix the labels, export, ingest and fit "
