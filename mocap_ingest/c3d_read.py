@@ -21,9 +21,10 @@ Conventions found in real files and how they are handled:
 from __future__ import annotations
 
 import logging
+import os
 import re
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -32,9 +33,9 @@ import numpy as np
 from body.markers import labels as _labels
 from mocap_ingest.axes import UNIT_TO_M, detect_up_axis, lab_to_y_up, parse_axis
 from mocap_ingest.errors import C3DFormatError
-from mocap_ingest.trial import Event, Trial
+from mocap_ingest.trial import Event, Trial, display_text
 
-__all__ = ["C3DHeader", "read_header", "parse_c3d", "trials_from_parsed", "read_trials", "read_trial", "known_labels"]
+__all__ = ["C3DHeader", "read_header", "decode_text", "parse_c3d", "trials_from_parsed", "read_trials", "read_trial", "known_labels"]
 
 log = logging.getLogger(__name__)
 
@@ -122,12 +123,42 @@ def read_header(path: str | Path, head: bytes | None = None) -> C3DHeader:
                      is_float=scale < 0, rate_hz=float(rate))
 
 
-def _param_value(value: Any) -> Any:
+def decode_text(text: str) -> tuple[str, bool]:
+    """C3D text by the reader's one rule: UTF-8, else Latin-1. Returns (text, True when read as Latin-1).
+
+    ezc3d hands over bytes that are not UTF-8 as surrogate escapes ('D\\udce9rrick'); those strings are
+    turned back into their bytes and decoded as Latin-1 (every byte is a Latin-1 character: 'Dérrick').
+    """
+    try:
+        text.encode("utf-8")
+        return text, False
+    except UnicodeEncodeError:
+        pass
+    try:
+        return text.encode("utf-8", "surrogateescape").decode("latin-1"), True
+    except UnicodeEncodeError:  # a lone surrogate that is not an escaped byte
+        return display_text(text), True
+
+
+def _param_value(value: Any, where: str, latin1: set[str]) -> Any:
     if isinstance(value, np.ndarray):
         return value.copy()
-    if isinstance(value, (list, tuple)):
-        return [str(v) for v in value]
+    if isinstance(value, (list, tuple, str)):
+        out = []
+        for v in ([value] if isinstance(value, str) else value):
+            text, was = decode_text(str(v))
+            if was:
+                latin1.add(where)
+            out.append(text)
+        return out[0] if isinstance(value, str) else out
     return value
+
+
+def _name(text: str, latin1: set[str]) -> str:
+    out, was = decode_text(str(text))
+    if was:
+        latin1.add(f"name {out}")
+    return out
 
 
 def parse_c3d(path: str | Path) -> dict[str, Any]:
@@ -142,11 +173,22 @@ def parse_c3d(path: str | Path) -> dict[str, Any]:
 
     path = Path(path)
     header = read_header(path)
-    c = ezc3d.c3d(str(path), extract_forceplat_data=False)
+    try:
+        str(path).encode("utf-8")
+        c = ezc3d.c3d(str(path), extract_forceplat_data=False)
+    except UnicodeEncodeError:  # ezc3d takes UTF-8 names only: open a non-UTF-8 name through a link
+        import tempfile
+
+        with tempfile.TemporaryDirectory(prefix="sportscap-c3d.") as tmp:
+            link = Path(tmp) / "file.c3d"
+            os.symlink(path.resolve(), link)
+            c = ezc3d.c3d(str(link), extract_forceplat_data=False)
     params: dict[str, dict[str, Any]] = {}
+    latin1: set[str] = set()  # where text was not UTF-8 (decoded once, here: every later step sees str)
     for gname, group in c["parameters"].items():
-        params[gname] = {p: _param_value(v.get("value")) for p, v in group.items()
-                         if p != "__METADATA__" and isinstance(v, dict)}
+        g = _name(gname, latin1)
+        params[g] = {_name(p, latin1): _param_value(v.get("value"), f"{g}:{_name(p, latin1)}", latin1)
+                     for p, v in group.items() if p != "__METADATA__" and isinstance(v, dict)}
     point = params.get("POINT", {})
     labels: list[str] = list(point.get("LABELS", []) or [])
     i = 2
@@ -169,12 +211,14 @@ def parse_c3d(path: str | Path) -> dict[str, Any]:
         "header_rate": float(hp.get("frame_rate", 0.0)),
         "header_frames": header.num_frames,
         "header": header,
-        "header_events": {"times": list(hev.get("events_time", ()) or ()), "labels": list(hev.get("events_label", ()) or ())},
+        "header_events": {"times": list(hev.get("events_time", ()) or ()),
+                          "labels": _param_value(list(hev.get("events_label", ()) or ()), "header events", latin1)},
         # analog channels stay in the raw bytes (the store keeps them); the trial records what there is
         "analog": {"channels": int(analogs.shape[1]) if analogs.ndim == 3 else 0,
                    "rate_hz": float(analog_rate[0]) if analog_rate.size else 0.0,
                    "labels": list(params.get("ANALOG", {}).get("LABELS", []) or [])[:2000]},
         "has_rotations": "ROTATION" in params,
+        "text_latin1": sorted(latin1),
     }
 
 
@@ -269,24 +313,70 @@ def _units(params: dict, pts: np.ndarray, warnings: list[str]) -> tuple[str, flo
     key = raw.lower()
     if key in UNIT_TO_M:
         return raw, UNIT_TO_M[key]
-    with np.errstate(invalid="ignore"):
-        span = np.nanmax(np.abs(pts)) if np.isfinite(pts).any() else 0.0
+    ok = np.isfinite(pts)
+    with np.errstate(invalid="ignore", over="ignore"):  # the median: a few damaged samples do not decide
+        ok &= pts != 0  # missing samples are often written as zeros
+        span = float(np.median(np.abs(pts[ok]))) if ok.any() else 0.0
     guess = "mm" if span > 50 else "m"
     warnings.append(f"POINT:UNITS {raw!r} not understood; assumed {guess} from the data range")
     return raw or guess, UNIT_TO_M[guess]
 
 
+def apply_label_map(split: list[tuple[str | None, str]], label_map: dict[str, str] | None
+                    ) -> tuple[list[str | None], list[str]]:
+    """The canonical label a label map gives each point (None: not mapped) and the entries applied.
+
+    Keys match the label without its subject prefix, normalized ('R.KNE_M' matches 'RKNE_M'); 'RKNE#2' is
+    the 2nd point of one subject labeled RKNE (file order); 'Derrick:RKNE' applies to one subject only.
+    The value goes through the alias table like any raw label.
+    """
+    if not label_map:
+        return [None] * len(split), []
+    entries: dict[tuple[str | None, str, int | None], tuple[str, str]] = {}
+    for key, value in label_map.items():
+        subj, name = _labels.split_subject(key)
+        base, _, nth = name.partition("#")
+        entries[(subj, _labels.normalize_label(base), int(nth) if nth.isdigit() else None)] = (key, value)
+    seen: dict[tuple[str | None, str], int] = {}
+    out: list[str | None] = []
+    applied: list[str] = []
+    for subj, name in split:
+        norm = _labels.normalize_label(name)
+        n = seen[(subj, norm)] = seen.get((subj, norm), 0) + 1
+        hit = next((entries[k] for k in ((subj, norm, n), (None, norm, n), (subj, norm, None), (None, norm, None))
+                    if k in entries), None)
+        out.append(_labels.canonical_label(hit[1]) if hit else None)
+        if hit and f"{hit[0]} -> {hit[1]}" not in applied:
+            applied.append(f"{hit[0]} -> {hit[1]}")
+    return out, applied
+
+
+def _qualifier(description: str) -> str | None:
+    """'M' for a copy POINT:DESCRIPTIONS calls medial, '' for lateral, None when it says neither."""
+    words = set(re.findall(r"[a-z]+", description.lower()))
+    if words & {"medial", "med"}:
+        return "M"
+    if words & {"lateral", "lat"}:
+        return ""
+    return None
+
+
 def _resolve_duplicates(canon: list[str], keep: np.ndarray, has_data: np.ndarray, known: frozenset[str],
-                        path: str) -> tuple[list[str], np.ndarray, list[str]]:
-    """Drop empty copies, refuse conflicting copies of known labels, rename the rest. Works on one subject."""
+                        path: str, *, descriptions: list[str] | None = None, keys: list[str] | None = None
+                        ) -> tuple[list[str], np.ndarray, list[str]]:
+    """Drop empty copies; copies of a known label that POINT:DESCRIPTIONS tells apart (medial / lateral)
+    get distinct labels (RKNE + 'Medial' -> RKNEM); other conflicting copies of known labels are refused
+    with a label-map recipe; copies of other labels are renamed LABEL#2, .... Works on one subject.
+    keys: each point's label-map key ('RKNE#2'), for the recipe."""
     warnings: list[str] = []
     canon = list(canon)
     keep = keep.copy()
+    descriptions = descriptions or [""] * len(canon)
     seen: dict[str, list[int]] = {}
     for i, c in enumerate(canon):
         if keep[i]:
             seen.setdefault(c, []).append(i)
-    dropped, renamed, refused = [], [], []
+    dropped, renamed, refused, told = [], [], [], []
     for c, idx in seen.items():
         if len(idx) < 2:
             continue
@@ -298,27 +388,217 @@ def _resolve_duplicates(canon: list[str], keep: np.ndarray, has_data: np.ndarray
         live = live or [idx[0]]
         if len(live) > 1:
             if c in known:
-                refused.append(c)
+                quals = [_qualifier(descriptions[i]) for i in live]
+                names = [c + (q or "") for q in quals]
+                if len(set(names)) == len(names) and not (set(names) - {c}) & set(canon):
+                    for i, n in zip(live, names):
+                        if n != c:
+                            canon[i] = n
+                            told.append(f"{c} -> {n}")
+                    continue
+                refused.append((c, keys[live[1]] if keys else f"{c}#2"))
+                continue
             for n, i in enumerate(live[1:], start=2):
                 canon[i] = f"{c}#{n}"
                 renamed.append(c)
     if refused:
-        raise C3DFormatError(f"duplicated labels {', '.join(sorted(set(refused)))} (several copies carry data, "
-                             "cannot tell which is the marker)", path=path,
-                             hint="relabel the file in the capture software")
+        c, key = refused[0]
+        raise C3DFormatError(f"duplicated labels {', '.join(sorted({r[0] for r in refused}))} (several copies carry "
+                             "data and POINT:DESCRIPTIONS does not tell them apart)", path=path,
+                             hint=f"name the copies with a label map: sportscap ingest --label-map '{key}={c}M' ... "
+                                  f"or in session.toml [labels] \"{key}\" = \"{c}M\"")
     if dropped:
         warnings.append(f"duplicated labels {', '.join(sorted(set(dropped)))}: empty copies dropped")
+    if told:
+        warnings.append(f"duplicated labels: copies POINT:DESCRIPTIONS calls medial renamed {', '.join(told)}")
     if renamed:
         warnings.append(f"duplicated labels {', '.join(sorted(set(renamed)))}: later copies renamed LABEL#2, ...")
     return canon, keep, warnings
 
 
+# Plausibility limits (issue: damaged files were accepted with 1e9 Hz rates and 1,700 m athletes).
+PLAUSIBLE_RATE_HZ = (0.5, 100_000.0)
+MAX_SPAN_M = 100.0          # a typical frame's markers never span more than this (a lab is smaller)
+MAX_FROM_OTHERS_M = 100.0   # a sample this far from its frame's median point is damaged data
+MAX_FROM_ORIGIN_M = 10_000.0
+MAX_BODY_HEIGHT_M = 3.0
+SUSPECT = "suspect data: "  # prefix of the warnings these checks give (ingest prints them naming the file)
+
+
+def _rate_ok(r: float) -> bool:
+    return bool(np.isfinite(r)) and PLAUSIBLE_RATE_HZ[0] <= r <= PLAUSIBLE_RATE_HZ[1]
+
+
+def _frame_rate(params: dict, parsed: dict, src: str, warnings: list[str], conversions: list[str]) -> float:
+    """The point rate: POINT:RATE and the header's rate checked against each other.
+
+    Agreeing (0.5 %): POINT:RATE. One of them not a frame rate (outside 0.5 Hz..100 kHz, NaN): the other,
+    with a warning. Both plausible but different: the one TRIAL:CAMERA_RATE or ANALOG:RATE / analog
+    samples per frame confirms, with a warning; refused when nothing decides.
+    """
+    # the header's own bytes (ezc3d's header rate already follows POINT:RATE)
+    header = float(getattr(parsed.get("header"), "rate_hz", parsed.get("header_rate", 0.0)) or 0.0)
+    value = _first(params, "POINT", "RATE", None)
+    try:
+        point = float(value) if value is not None else float("nan")
+    except (TypeError, ValueError):
+        point = float("nan")
+    if value is None and _rate_ok(header):
+        return header
+    if _rate_ok(point) and _rate_ok(header) and abs(point - header) <= 0.005 * max(point, header):
+        return point
+    if not _rate_ok(point) and not _rate_ok(header):
+        raise C3DFormatError(f"POINT:RATE is {point:g} and the header's rate {header:g} Hz", path=src,
+                             hint="the frame rate must be > 0")
+    if _rate_ok(point) != _rate_ok(header):
+        used, bad = (point, f"the header's rate {header:g} Hz") if _rate_ok(point) else (header, f"POINT:RATE {point:g} Hz")
+        why = f"{bad} is not a frame rate; used {'POINT:RATE' if used == point else 'the header'}'s {used:g} Hz"
+        warnings.append(SUSPECT + why)
+        conversions.append(f"frame rate: {why}")
+        return used
+    evidence = []
+    cam = _first(params, "TRIAL", "CAMERA_RATE", None)
+    if cam is not None:
+        evidence.append(("TRIAL:CAMERA_RATE", float(cam)))
+    header_obj = parsed.get("header")
+    a_rate = float(_first(params, "ANALOG", "RATE", 0.0) or 0.0)
+    a_used = int(_first(params, "ANALOG", "USED", 0) or 0)
+    per_frame = int(getattr(header_obj, "analog_per_frame", 0) or 0)
+    if a_rate > 0 and a_used > 0 and per_frame > 0 and per_frame % a_used == 0:
+        evidence.append(("ANALOG:RATE / analog samples per frame", a_rate / (per_frame // a_used)))
+    for cand in (point, header):
+        said = [name for name, e in evidence if np.isfinite(e) and abs(e - cand) <= 0.005 * cand]
+        other = header if cand == point else point
+        if said and not any(np.isfinite(e) and abs(e - other) <= 0.005 * other for _, e in evidence):
+            why = (f"POINT:RATE {point:g} Hz and the header's {header:g} Hz disagree; used {cand:g} Hz "
+                   f"({said[0]} says so)")
+            warnings.append(SUSPECT + why)
+            conversions.append(f"frame rate: {why}")
+            return cand
+    raise C3DFormatError(f"frame rate: POINT:RATE says {point:g} Hz, the header {header:g} Hz, and nothing in the "
+                         "file tells which is right", path=src, hint="damaged file? export it again from the capture software")
+
+
+def _frame_range(params: dict, parsed: dict, T: int, src: str, warnings: list[str], conversions: list[str]) -> None:
+    """Check the header's frame range against POINT:FRAMES and TRIAL:ACTUAL_START_FIELD.
+
+    A header whose frame count POINT:FRAMES contradicts while the file holds POINT:FRAMES frames is
+    damaged (its first or last frame was changed: the data read would be cut and shifted): refused.
+    Other disagreements keep the header (it is what the data were read with) and warn.
+    """
+    header = parsed.get("header")
+    first = int(parsed.get("first_frame", 0))
+    count = int(parsed.get("header_frames", T))
+    frames = _first(params, "POINT", "FRAMES", None)
+    if frames is not None and count < 65534:
+        try:
+            pf = int(float(frames)) % 65536  # int16 in some writers: > 32767 reads negative
+        except (TypeError, ValueError, OverflowError):
+            pf = None
+        if pf is not None and pf != count:
+            size = getattr(header, "size", 0)
+            fb = (4 * getattr(header, "num_points", 0) + getattr(header, "analog_per_frame", 0)) * \
+                (4 if getattr(header, "is_float", True) else 2)
+            held = (size - (getattr(header, "data_block", 1) - 1) * 512) // fb if fb > 0 else 0
+            if pf > count and held >= pf:
+                raise C3DFormatError(f"damaged header: it says {count} frames (frames {first + 1}..{first + count}) "
+                                     f"but POINT:FRAMES and the data hold {pf}", path=src,
+                                     hint="export the file again from the capture software")
+            why = f"POINT:FRAMES says {pf} frames, the header {count}; kept the header's {count}"
+            warnings.append(SUSPECT + why)
+            conversions.append(f"frames: {why}")
+    start = params.get("TRIAL", {}).get("ACTUAL_START_FIELD")
+    if isinstance(start, np.ndarray) and start.size >= 1 and count < 65534:
+        s = start.ravel().astype(np.int64)
+        t_first = int(s[0] % 65536) + (65536 * int(s[1] % 65536) if s.size >= 2 else 0) - 1
+        if t_first != first:
+            why = (f"first frame: the header says {first + 1}, TRIAL:ACTUAL_START_FIELD {t_first + 1}; "
+                   f"used the header's")
+            warnings.append(SUSPECT + why)
+            conversions.append(why)
+
+
+def _typical_span(points: np.ndarray) -> float:
+    """Median over frames (with >= 2 valid points) of the largest side of the box holding the middle 80 %
+    of the valid points (10th to 90th percentile per axis)."""
+    ok = np.isfinite(points).all(axis=2)
+    enough = ok.sum(axis=1) >= 2
+    if not enough.any():
+        return 0.0
+    import warnings as _w
+
+    p = np.where(ok[..., None], points, np.nan)[enough]
+    with np.errstate(invalid="ignore", over="ignore"), _w.catch_warnings():
+        _w.simplefilter("ignore", RuntimeWarning)
+        lo, hi = np.nanpercentile(p, [10, 90], axis=1)  # (F, 3) each: a few wild samples do not decide
+        side = hi - lo
+    side = np.where(np.isfinite(side), side, np.inf)
+    return float(np.median(side.max(axis=1)))
+
+
+def _body_height(points: np.ndarray) -> float:
+    """Median over frames (with >= 2 valid markers) of the vertical (Y) extent of the valid markers."""
+    y = points[..., 1]
+    ok = np.isfinite(y)
+    enough = ok.sum(axis=1) >= 2
+    if not enough.any():
+        return 0.0
+    yy = np.where(ok, y, np.nan)[enough]
+    with np.errstate(invalid="ignore", over="ignore"):
+        ext = np.nanmax(yy, axis=1) - np.nanmin(yy, axis=1)
+    return float(np.median(np.where(np.isfinite(ext), ext, np.inf)))
+
+
+def _scale_hint(units: str, span: float) -> str:
+    """The fix to suggest for a file `span` metres wide under POINT:UNITS `units`."""
+    declared = UNIT_TO_M.get(units.strip().lower())
+    if declared:
+        for unit in ("mm", "cm", "m"):
+            alt = span / declared * UNIT_TO_M[unit]
+            if unit != units.strip().lower() and 0.3 <= alt <= 5.0:
+                return f"in {unit} it would be {alt:.2f} m: is POINT:UNITS {units!r} wrong? Fix it and export again"
+    return "damaged POINT:UNITS or POINT:SCALE? Export the file again from the capture software"
+
+
+def _check_size(lab_m: np.ndarray, use: np.ndarray, units: str, src: str) -> float:
+    """Refuse a file whose markers span more than MAX_SPAN_M in a typical frame (units or scale damage)."""
+    span = _typical_span(lab_m[:, use])
+    if not span <= MAX_SPAN_M:
+        raise C3DFormatError(f"implausible size: the markers span {span:,.4g} m in a typical frame "
+                             f"(POINT:UNITS {units!r})", path=src, hint=_scale_hint(units, span))
+    return span
+
+
+def _far_samples(lab_m: np.ndarray, use: np.ndarray) -> np.ndarray:
+    """(T, K) bool: valid samples of the `use` points farther than MAX_FROM_OTHERS_M from their frame's
+    median point, or than MAX_FROM_ORIGIN_M from the origin (bit flips in the data: 7e6..6e34 m)."""
+    import warnings as _w
+
+    out = np.zeros(lab_m.shape[:2], dtype=bool)
+    pts = lab_m[:, use]
+    ok = np.isfinite(pts).all(axis=2)
+    if not ok.any():
+        return out
+    with np.errstate(invalid="ignore", over="ignore"), _w.catch_warnings():
+        _w.simplefilter("ignore", RuntimeWarning)  # all-NaN frames
+        med = np.nanmedian(pts, axis=1, keepdims=True)
+        d = np.linalg.norm(pts - med, axis=2)
+        far = ok & (~(d <= MAX_FROM_OTHERS_M) | ~(np.abs(pts) <= MAX_FROM_ORIGIN_M).all(axis=2))
+    out[:, use] = far
+    return out
+
+
 def trials_from_parsed(parsed: dict[str, Any], source: str | Path, *, up_axis: str | None = None,
-                       known: frozenset[str] | None = None, allow_truncated: bool = False) -> list[Trial]:
+                       known: frozenset[str] | None = None, allow_truncated: bool = False,
+                       label_map: dict[str, str] | None = None) -> list[Trial]:
     """Interpret `parse_c3d` output: one Trial per subject prefix. C3DFormatError when nothing is usable.
 
     up_axis: the lab's up axis ('+Z', 'Y', ...) to override detection; None detects it from the data.
     allow_truncated: keep the frames a short file holds (with a warning) instead of refusing it.
+    label_map: raw label -> label ('RKNE_M' -> 'RKNEM'; 'RKNE#2' names the 2nd point labeled RKNE,
+    'Derrick:RKNE' one subject's), applied before the alias table (`label_map.parse_label_map`).
+    Plausibility: the frame rate, the frame range, the markers' size, isolated wild samples and each
+    body's height are checked (see the PLAUSIBLE_*/MAX_* limits); each decision is in `conversions`.
     """
     src = str(source)
     params = parsed["params"]
@@ -339,9 +619,11 @@ def trials_from_parsed(parsed: dict[str, Any], source: str | Path, *, up_axis: s
         warnings.append(f"truncated: header says {expected} frames, data has {T}; kept the {T}")
     if T == 0:
         raise C3DFormatError("zero frames", path=src)
-    rate = float(_first(params, "POINT", "RATE", parsed.get("header_rate", 0.0)) or 0.0)
-    if not np.isfinite(rate) or rate <= 0:
-        raise C3DFormatError(f"POINT:RATE is {rate:g}", path=src, hint="the frame rate must be > 0")
+    conversions: list[str] = []
+    if parsed.get("text_latin1"):
+        conversions.append("text not UTF-8, read as Latin-1: " + ", ".join(parsed["text_latin1"]))
+    _frame_range(params, parsed, T, src, warnings, conversions)
+    rate = _frame_rate(params, parsed, src, warnings, conversions)
     raw = [str(x) for x in parsed["labels"]][:K]
     if len(parsed["labels"]) != K:
         warnings.append(f"POINT:LABELS has {len(parsed['labels'])} entries for {K} points")
@@ -354,17 +636,42 @@ def trials_from_parsed(parsed: dict[str, Any], source: str | Path, *, up_axis: s
     units_found, to_m = _units(params, xyz, warnings)
     is_model = _model_output_mask(raw, params)
     split = [_labels.split_subject(x) for x in raw]
-    ghost = np.array([_labels.is_unlabeled(x) for _, x in split]) & ~is_model
+    mapped, applied = apply_label_map(split, label_map)
+    by_map = np.array([m is not None for m in mapped], dtype=bool)
+    is_model &= ~by_map  # a point the label map names is a marker
+    ghost = np.array([_labels.is_unlabeled(x) for _, x in split]) & ~is_model & ~by_map
     marker = ~is_model & ~ghost
+    if applied:
+        conversions.append("label map: " + ", ".join(applied))
     if not (marker | ghost).any():
         raise C3DFormatError("no marker points (only model outputs)", path=src)
     if missing[:, marker | ghost].all():
         raise C3DFormatError("all samples missing", path=src)
     known = known_labels() if known is None else known
-    canon = [_labels.canonical_label(x) for x in raw]
+    canon = [m if m is not None else _labels.canonical_label(x) for m, x in zip(mapped, raw)]
+
+    lab_m = np.where(missing[..., None], np.nan, xyz) * to_m
+    # Plausibility of the data: a typical frame's size (units/scale damage refuses the file), then single
+    # wild samples (bit flips: 7e6 m) marked missing.
+    points = marker | ghost
+    _check_size(lab_m, marker if marker.any() else ghost, units_found, src)
+    far = _far_samples(lab_m, points)
+    if far.any():
+        n_far, n_valid = int(far.sum()), int((~missing[:, points]).sum())
+        if n_far > 0.5 * n_valid:
+            raise C3DFormatError(f"implausible data: {n_far} of {n_valid} samples lie more than "
+                                 f"{MAX_FROM_OTHERS_M:g} m from the other markers", path=src,
+                                 hint=_scale_hint(units_found, _typical_span(lab_m[:, points])))
+        why = (f"{n_far} samples lie more than {MAX_FROM_OTHERS_M:g} m from the other markers (or "
+               f"{MAX_FROM_ORIGIN_M / 1000:g} km from the origin); marked missing")
+        warnings.append(SUSPECT + why)
+        conversions.append(why)
+        missing = missing | far
+        lab_m[far] = np.nan
+        if missing[:, points].all():
+            raise C3DFormatError("all samples missing", path=src)
 
     # Lab up axis: detected on the labeled markers of every subject together (one lab frame per file).
-    lab_m = np.where(missing[..., None], np.nan, xyz) * to_m
     if up_axis is None:
         hint = str(_first(params, "POINT", "Y_SCREEN", "") or "") or None
         use = marker if marker.any() else ghost
@@ -372,7 +679,6 @@ def trials_from_parsed(parsed: dict[str, Any], source: str | Path, *, up_axis: s
     else:
         axis, how = parse_axis(up_axis), "given"
     rot = lab_to_y_up(axis)
-    conversions = []
     if to_m != 1.0:
         conversions.append(f"{units_found} -> m")
     if axis != "+Y":
@@ -389,6 +695,13 @@ def trials_from_parsed(parsed: dict[str, Any], source: str | Path, *, up_axis: s
         groups.setdefault(key, []).append(i)
     ghosts = np.flatnonzero(ghost)
     has_data = ~missing.all(axis=0)
+    descriptions = (_str_list(params, "POINT", "DESCRIPTIONS") + [""] * K)[:K]
+    occurrence: dict[tuple[str | None, str], int] = {}
+    map_keys = []  # 'RKNE#2': how a label map names each point (for the duplicate recipe)
+    for subj, name in split:
+        norm = _labels.normalize_label(name)
+        n = occurrence[(subj, norm)] = occurrence.get((subj, norm), 0) + 1
+        map_keys.append(f"{name}#{n}")
     header: Any = parsed.get("header")
     first = int(parsed.get("first_frame", 0))
     meta = {
@@ -407,7 +720,9 @@ def trials_from_parsed(parsed: dict[str, Any], source: str | Path, *, up_axis: s
             continue
         idx_arr = np.asarray(idx, dtype=int)
         keep = np.ones(len(idx), dtype=bool)
-        names, keep, dup_warn = _resolve_duplicates([canon[i] for i in idx], keep, has_data[idx_arr], known, src)
+        names, keep, dup_warn = _resolve_duplicates([canon[i] for i in idx], keep, has_data[idx_arr], known, src,
+                                                    descriptions=[descriptions[i] for i in idx],
+                                                    keys=[map_keys[i] for i in idx])
         sel = idx_arr[keep]
         names = [n for n, k in zip(names, keep) if k]
         mo_idx = [i for i in np.flatnonzero(is_model) if split[i][0] in (subject, None) or len(groups) == 1]
@@ -449,12 +764,31 @@ def trials_from_parsed(parsed: dict[str, Any], source: str | Path, *, up_axis: s
             unknown_labels=(), warnings=tuple(warnings + ev_warn + ["no labeled markers: every point is unlabeled"]),
             meta=dict(meta),
         ))
-    return trials
+    return _check_heights(trials, units_found, src)
+
+
+def _check_heights(trials: list[Trial], units: str, src: str) -> list[Trial]:
+    """Refuse a file in which no body is under MAX_BODY_HEIGHT_M tall; warn about the ones that are not
+    (a prop on its own prefix can be tall; a person cannot)."""
+    heights = [(i, _body_height(t.markers)) for i, t in enumerate(trials) if t.num_markers]
+    tall = [(i, h) for i, h in heights if not h <= MAX_BODY_HEIGHT_M]
+    if not tall:
+        return trials
+    if len(tall) == len(heights):
+        i, h = tall[0]
+        who = f"subject {trials[i].subject}" if trials[i].subject else "the body"
+        raise C3DFormatError(f"implausible body: {who} is {h:,.4g} m tall (median over frames)", path=src,
+                             hint=_scale_hint(units, h))
+    out = list(trials)
+    for i, h in tall:
+        why = f"subject {out[i].subject} is {h:,.4g} m tall (median over frames): a prop, or damaged data?"
+        out[i] = replace(out[i], warnings=out[i].warnings + (SUSPECT + why,), conversions=out[i].conversions + (why,))
+    return out
 
 
 def read_trials(path: str | Path, *, up_axis: str | None = None, safe: bool = True,
                 timeout_s: float | None = None, memory_mb: int | None = None, reader: Any = None,
-                allow_truncated: bool = False) -> list[Trial]:
+                allow_truncated: bool = False, label_map: dict[str, str] | None = None) -> list[Trial]:
     """All subjects' Trials in one C3D file (metres, Y up).
 
     safe=True (the default) parses in a capped child process (`safe_read`); `reader` reuses a
@@ -470,7 +804,7 @@ def read_trials(path: str | Path, *, up_axis: str | None = None, safe: bool = Tr
 
         precheck(path, allow_truncated=allow_truncated)
         parsed = parse_c3d(path)
-    return trials_from_parsed(parsed, path, up_axis=up_axis, allow_truncated=allow_truncated)
+    return trials_from_parsed(parsed, path, up_axis=up_axis, allow_truncated=allow_truncated, label_map=label_map)
 
 
 def read_trial(path: str | Path, *, subject: str | None = None, **kwargs: Any) -> Trial:

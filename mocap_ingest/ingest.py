@@ -3,17 +3,27 @@
 `ingest_paths(paths, store)` expands folders (a folder with a session.toml is a session; other folders
 contribute every .c3d below them, session id = their folder name), ingests each file through the safe
 reader (one capped worker process reused for the batch) and returns an `IngestReport`. A file that
-fails gives a 'failed' result with its one-line error; nothing of it is written to the store.
+fails gives a 'failed' result with its one-line error; nothing of it is written to the store. That holds
+for any exception, a bug included ('internal error ...', the traceback in the debug log): the batch goes on
+and what the file left in the store is removed. Paths and text are shown in their display form
+(`trial.display_text`: a non-UTF-8 file name prints as 'D\\xe9rrick.c3d'); each 'suspect data' warning
+of the reader's plausibility checks is logged as one line naming the file.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import contextlib
+import logging
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from core.errors import SportscapError
 from mocap_ingest.manifest import MANIFEST_NAME, SessionManifest, read_manifest
 from mocap_ingest.store.records import IngestResult
+from mocap_ingest.trial import display_text
+
+log = logging.getLogger(__name__)
+INTERNAL_ERROR = "internal error"  # prefix of a failure that is a bug in sportscap, not a problem of the file
 
 __all__ = ["IngestJob", "IngestReport", "IngestRow", "collect_jobs", "ingest_paths"]
 
@@ -135,12 +145,38 @@ def _rows(res: IngestResult) -> list[IngestRow]:
     return rows
 
 
+def _displayable(res: IngestResult) -> IngestResult:
+    """The result with its path and error in display form (printable, storable)."""
+    return replace(res, path=display_text(res.path), error=display_text(res.error) if res.error else res.error)
+
+
+def _remove_leftovers(store, path: Path) -> None:
+    """After a failed file: remove its raw object and arrays if no catalog row refers to them (under the
+    store's write lock, so a concurrent ingest of the same bytes cannot be between object and catalog)."""
+    from mocap_ingest.store.objects import sha256_file
+
+    with contextlib.suppress(Exception):
+        sha = sha256_file(path)
+        with store._locked():
+            con = store._con
+            if con.execute("SELECT 1 FROM files WHERE sha256 = ?", (sha,)).fetchone() is None:
+                with contextlib.suppress(FileNotFoundError):
+                    store.objects.path(sha).unlink()
+            used = {r[0] for r in con.execute("SELECT array_path FROM revisions WHERE sha256 = ?", (sha,))}
+            folder = store.root / "arrays" / sha[:2] / sha
+            for h5 in folder.glob("*.h5") if folder.is_dir() else ():
+                if h5.relative_to(store.root).as_posix() not in used:
+                    h5.unlink()
+
+
 def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = None, allow_truncated: bool = False,
                  timeout_s: float | None = None, memory_mb: int | None = None, safe: bool = True,
-                 progress: Callable[[int, int, str], None] | None = None) -> IngestReport:
+                 progress: Callable[[int, int, str], None] | None = None,
+                 label_map: dict[str, str] | None = None) -> IngestReport:
     """Ingest every file under `paths` into `store` (a `Store`); never raises for one bad file.
 
     progress(done, total, current_file) is called before each file and once at the end.
+    label_map: raw label -> label for every file (`c3d_read.apply_label_map`), over a session.toml's [labels].
     """
     import time
 
@@ -153,17 +189,29 @@ def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = No
     with SafeReader(timeout_s=timeout_s or DEFAULT_TIMEOUT_S, memory_mb=memory_mb or DEFAULT_MEMORY_MB) as reader:
         for i, job in enumerate(jobs):
             if progress:
-                progress(i, len(jobs), str(job.path))
+                progress(i, len(jobs), display_text(str(job.path)))
             if job.error:
-                results.append(IngestResult(path=str(job.path), status="failed", error=job.error))
+                results.append(_displayable(IngestResult(path=str(job.path), status="failed", error=job.error)))
                 continue
+            labels = {**(job.manifest.labels if job.manifest else {}), **(label_map or {})}
             try:
                 res = store.ingest_file(job.path, manifest=job.manifest, trial_name=job.trial_name, kind=job.kind,
                                         annotation=job.annotation, up_axis=up_axis, allow_truncated=allow_truncated,
-                                        reader=reader, safe=safe)
+                                        reader=reader, safe=safe, **({"label_map": labels} if labels else {}))
                 nbytes += job.path.stat().st_size
             except SportscapError as exc:
                 res = IngestResult(path=str(job.path), status="failed", error=str(exc))
+            except Exception as exc:  # a bug: this file's failure, not the batch's
+                log.debug("ingest of %s failed", display_text(str(job.path)), exc_info=True)
+                _remove_leftovers(store, job.path)
+                what = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+                res = IngestResult(path=str(job.path), status="failed",
+                                   error=f"{job.path}: {INTERNAL_ERROR} {what} "
+                                         "(a bug in sportscap: please report it with the file)")
+            res = _displayable(res)
+            for w in res.warnings:
+                if w.startswith("suspect data: "):
+                    log.warning("%s: %s", res.path, w)
             results.append(res)
     if progress:
         progress(len(jobs), len(jobs), "")

@@ -25,6 +25,10 @@ docs/store-format.md). Paths inside it are relative to the folder. Example:
     files = ["dive01.c3d"]
     kind = "motion"
     annotation = "dive01.submotions.csv"   # optional sub-motion annotation file
+
+    [labels]                     # optional label map for every file of the session: raw -> label
+    "RKNE_M" = "RKNEM"
+    "RKNE#2" = "RKNEM"           # the 2nd point labeled RKNE (duplicated labels)
 """
 from __future__ import annotations
 
@@ -45,7 +49,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 __all__ = ["MANIFEST_NAME", "MANIFEST_FORMAT", "MANIFEST_VERSION", "SEXES", "TRIAL_KINDS", "ManifestTrial",
-           "SessionManifest", "read_manifest", "write_manifest", "scan_session_folder"]
+           "SessionManifest", "check_label_map", "read_manifest", "write_manifest", "scan_session_folder"]
 
 MANIFEST_NAME = "session.toml"
 MANIFEST_FORMAT = "sportscap.session"
@@ -53,6 +57,24 @@ MANIFEST_VERSION = 1
 SEXES = ("female", "male", "neutral")
 TRIAL_KINDS = ("static", "motion")
 _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
+_MAP_KEY = re.compile(r"^[^#\s][^#]{0,126}(#[1-9][0-9]{0,3})?$")   # 'RKNE_M', 'R.KNE#2', 'Derrick:RKNE'
+_MAP_VALUE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._ -]{0,62}$")
+
+
+def check_label_map(mapping: Any, *, where: str | Path | None = None, what: str = "[labels]") -> dict[str, str]:
+    """A label map (raw label -> label) checked: a table of non-empty strings, keys optionally 'LABEL#n'
+    (the n-th point labeled LABEL) or 'Subject:LABEL', values plain labels. ManifestError naming the entry."""
+    if not isinstance(mapping, dict):
+        raise ManifestError(f"{what} must be a table of \"raw label\" = \"label\"", path=where)
+    out: dict[str, str] = {}
+    for key, value in mapping.items():
+        if not isinstance(key, str) or not _MAP_KEY.match(key.strip()):
+            raise ManifestError(f"{what}: {key!r} is not a label (or LABEL#n for its n-th copy)", path=where)
+        if not isinstance(value, str) or not _MAP_VALUE.match(value.strip()):
+            raise ManifestError(f"{what}: {key!r} = {value!r}: the new label must be letters, digits, '.', '_', "
+                                "'-' or spaces", path=where, hint='e.g. "RKNE_M" = "RKNEM"')
+        out[key.strip()] = value.strip()
+    return out
 
 
 @dataclass(frozen=True)
@@ -81,6 +103,7 @@ class SessionManifest:
     trials: tuple[ManifestTrial, ...] = ()
     up_axis: str | None = None    # lab up axis override ('+Z'), None = detect from the data
     notes: str = ""
+    labels: dict[str, str] = field(default_factory=dict)  # [labels] label map, raw -> label (c3d_read)
     folder: Path | None = field(default=None, compare=False)
 
     def validate(self, *, where: str | Path | None = None, check_files: bool = False) -> SessionManifest:
@@ -107,6 +130,7 @@ class SessionManifest:
                 parse_axis(self.up_axis)
             except Exception:
                 raise bad(f"session.up_axis {self.up_axis!r} is not an axis", "X, Y or Z with a sign, e.g. +Z") from None
+        check_label_map(self.labels, where=where)
         names = [t.name for t in self.trials]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
@@ -138,7 +162,10 @@ class SessionManifest:
             if t.annotation:
                 d["annotation"] = t.annotation
             trials.append(d)
-        return {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "session": session, "trials": trials}
+        out = {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "session": session, "trials": trials}
+        if self.labels:
+            out["labels"] = dict(self.labels)
+        return out
 
     def to_json(self) -> dict[str, Any]:
         d = self.to_toml_dict()
@@ -178,7 +205,8 @@ def _manifest_from_dict(data: dict[str, Any], where: Path) -> SessionManifest:
     return SessionManifest(session_id=str(s["id"]), date=str(s["date"]), athlete=str(s["athlete"]),
                            sex=str(s["sex"]), sport=str(s["sport"]), marker_set=str(s["marker_set"]),
                            trials=tuple(trials), up_axis=(str(s["up_axis"]) if s.get("up_axis") else None),
-                           notes=str(s.get("notes", "")), folder=where.parent)
+                           notes=str(s.get("notes", "")), folder=where.parent,
+                           labels=check_label_map(data.get("labels", {}), where=where))
 
 
 def read_manifest(path: str | Path, *, check_files: bool = True) -> SessionManifest:

@@ -10,6 +10,22 @@ from typing import Any
 import numpy as np
 
 
+def display_text(text: str) -> str:
+    """`text` in a form that can be stored (HDF5, SQLite, JSON) and printed: unchanged when it is valid
+    Unicode; otherwise (a path with Latin-1 bytes on a UTF-8 system reaches Python as surrogate escapes)
+    the bytes that are not UTF-8 are shown as \\xNN: 'D\\xe9rrick.c3d'. Lossy on purpose: it names, it
+    does not open."""
+    try:
+        text.encode("utf-8")
+        return text
+    except UnicodeEncodeError:
+        pass
+    try:
+        return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    except UnicodeEncodeError:  # lone surrogates that are not escaped bytes
+        return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
 @dataclass(frozen=True)
 class Event:
     """A C3D event. `frame` is relative to the trial's first frame (0 = first stored frame)."""

@@ -2,7 +2,8 @@
 
 Root attributes `encoding-type = "sportscap.trial"` and `encoding-version = "1"`; a reader refuses other
 types and newer versions (`StoreVersionError`, with an upgrade hint). Datasets keep the `Trial` shapes
-and units (metres, Y up, time first); strings are UTF-8 variable-length; dicts are JSON attributes.
+and units (metres, Y up, time first); strings are UTF-8 variable-length (text that is not valid Unicode
+is stored in its display form, `trial.display_text`); dicts are JSON attributes.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from core.atomic import atomic_path
 from mocap_ingest.errors import StoreError, StoreVersionError
-from mocap_ingest.trial import Event, Trial
+from mocap_ingest.trial import Event, Trial, display_text
 
 __all__ = ["TRIAL_ENCODING", "TRIAL_VERSION", "write_trial_h5", "read_trial_h5", "read_trial_attrs"]
 
@@ -25,7 +26,7 @@ TRIAL_VERSION = 1
 def _strings(group, name: str, values) -> None:
     import h5py
 
-    group.create_dataset(name, data=np.array([str(v) for v in values], dtype=object),
+    group.create_dataset(name, data=np.array([display_text(str(v)) for v in values], dtype=object),
                          dtype=h5py.string_dtype("utf-8"))
 
 
@@ -55,14 +56,16 @@ def write_trial_h5(path: str | Path, trial: Trial, *, attrs: dict[str, Any] | No
             f.attrs["encoding-version"] = str(TRIAL_VERSION)
             f.attrs["units"] = "m"
             f.attrs["up_axis"] = "+Y"
-            f.attrs["source"] = trial.source
-            f.attrs["subject"] = trial.subject or ""
+            # text is decoded at the reader (UTF-8, else Latin-1); display_text is the backstop for a
+            # string that is still not Unicode (a path given by the caller): stored, never a crash
+            f.attrs["source"] = display_text(trial.source)
+            f.attrs["subject"] = display_text(trial.subject or "")
             f.attrs["has_subject"] = trial.subject is not None
             f.attrs["rate_hz"] = float(trial.rate_hz)
             f.attrs["first_frame"] = int(trial.first_frame)
-            f.attrs["units_found"] = trial.units_found
+            f.attrs["units_found"] = display_text(trial.units_found)
             f.attrs["up_axis_found"] = trial.up_axis_found
-            f.attrs["conversions"] = json.dumps(list(trial.conversions))
+            f.attrs["conversions"] = json.dumps(list(trial.conversions))  # json escapes any surrogate
             f.attrs["unknown_labels"] = json.dumps(list(trial.unknown_labels))
             f.attrs["warnings"] = json.dumps(list(trial.warnings))
             f.attrs["meta"] = json.dumps(trial.meta, default=_json_default)

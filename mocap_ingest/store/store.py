@@ -38,13 +38,14 @@ from mocap_ingest.store import arrays as _arrays
 from mocap_ingest.store.catalog import connect
 from mocap_ingest.store.objects import ObjectStore, sha256_file
 from mocap_ingest.store.records import FitRecord, IngestResult, SessionRecord, TrialRecord, VerifyReport
-from mocap_ingest.trial import Trial
+from mocap_ingest.trial import Trial, display_text
 
 __all__ = ["Store", "STORE_FORMAT", "STORE_VERSION", "READER_VERSION", "config_hash"]
 
 STORE_FORMAT = "sportscap.store"
 STORE_VERSION = 1
-READER_VERSION = 1  # bump when c3d_read changes what it makes of the same bytes
+READER_VERSION = 2  # bump when c3d_read changes what it makes of the same bytes (2: plausibility checks,
+                    # Latin-1 text, medial copies by POINT:DESCRIPTIONS, more vendor aliases)
 _SLUG = re.compile(r"[^A-Za-z0-9._-]+")
 
 
@@ -254,7 +255,7 @@ class Store:
     def ingest_file(self, path: str | Path, session_id: str | None = None, manifest: SessionManifest | None = None,
                     *, trial_name: str | None = None, kind: str | None = None, annotation: str | Path | None = None,
                     up_axis: str | None = None, allow_truncated: bool = False, reader: Any = None,
-                    safe: bool = True) -> IngestResult:
+                    safe: bool = True, label_map: dict[str, str] | None = None) -> IngestResult:
         """Ingest one C3D file; idempotent (same bytes under the same trial = 'unchanged', nothing written).
 
         session_id: defaults to the manifest's id, else the file's folder name. trial_name: defaults to
@@ -270,6 +271,8 @@ class Store:
         name = trial_name or _slug(src.stem)
         axis = up_axis or (manifest.up_axis if manifest else None)
         opts = {"reader": READER_VERSION, "up_axis": axis, "allow_truncated": bool(allow_truncated)}
+        if label_map:  # a changed label map re-reads the file (the key is absent without one: hashes stay)
+            opts["labels"] = sorted(label_map.items())
         opt_hash = config_hash(opts)[:8]
         if kind is None:
             kind = "static" if "static" in src.stem.lower() else "motion"
@@ -294,10 +297,10 @@ class Store:
             try:
                 try:
                     trials = read_trials(staged, up_axis=axis, safe=safe, reader=reader,
-                                         allow_truncated=allow_truncated)
+                                         allow_truncated=allow_truncated, label_map=label_map)
                 except SportscapError as exc:  # name the user's file, not the staged copy
                     raise type(exc)(exc.message, path=src, hint=exc.hint) from None
-                trials = [replace(t, source=str(src)) for t in trials]
+                trials = [replace(t, source=display_text(str(src))) for t in trials]  # a non-UTF-8 path too
                 _crash_point("after_parse")
                 self._commit_object(staged, staged_sha)
             finally:
@@ -324,7 +327,8 @@ class Store:
             now = _now()
             with self._transaction() as con:
                 self._upsert_session(con, sid, manifest)
-                for s, k, n in ((sha, "c3d", src.name),) + (((ann_sha, "annotation", ann_path.name),) if ann_path else ()):
+                for s, k, n in ((sha, "c3d", display_text(src.name)),) + (
+                        ((ann_sha, "annotation", display_text(ann_path.name)),) if ann_path else ()):
                     con.execute("INSERT OR IGNORE INTO files (sha256, size, kind, first_name, added_at) "
                                 "VALUES (?, ?, ?, ?, ?)", (s, self.objects.path(s).stat().st_size, k, n, now))
                 for tid, t, rel, details in written:
@@ -340,7 +344,7 @@ class Store:
                         "INSERT INTO revisions (trial_id, revision, sha256, source_path, array_path, frames, rate_hz, "
                         "markers, missing, annotation_sha256, summary, ingested_at) "
                         "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                        (tid, (last or 0) + 1, sha, str(src.resolve()), rel.as_posix(), t.num_frames, t.rate_hz,
+                        (tid, (last or 0) + 1, sha, display_text(str(src.resolve())), rel.as_posix(), t.num_frames, t.rate_hz,
                          t.num_markers, details["missing"], ann_sha, json.dumps(summary), now))
         recs = tuple(self.trial(tid) for tid, *_ in written)
         warnings = tuple(w for t in trials for w in t.warnings)

@@ -101,3 +101,26 @@ def snapshot(root: Path) -> dict:
     """Every file under a store (except the lock) with its size: 'unchanged' means equal snapshots."""
     return {p.relative_to(root).as_posix(): p.stat().st_size for p in root.rglob("*")
             if p.is_file() and p.name != ".lock"}
+
+
+def set_param(path: Path, group: str, name: str, value) -> None:
+    """Overwrite the first value of a float/int16 parameter, or a text parameter's bytes (padded), in place."""
+    data = bytearray(path.read_bytes())
+    at, t, dims = params_index(bytes(data))[(group, name)]
+    if t == 4:
+        struct.pack_into("<f", data, at, float(value))
+    elif t == 2:
+        struct.pack_into("<h", data, at, int(value))
+    elif t == -1:
+        raw = value if isinstance(value, bytes) else str(value).encode()
+        data[at:at + dims[0]] = raw[:dims[0]].ljust(dims[0], b" ")
+    else:
+        raise ValueError(f"parameter type {t}")
+    path.write_bytes(bytes(data))
+
+
+def set_header(path: Path, offset: int, fmt: str, value) -> None:
+    """Overwrite one header field (offset in bytes, struct format) in place."""
+    data = bytearray(path.read_bytes())
+    struct.pack_into(fmt, data, offset, value)
+    path.write_bytes(bytes(data))
