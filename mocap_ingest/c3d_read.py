@@ -48,6 +48,12 @@ _BONE = re.compile(r"^(\w{3,})([OALP])$")
 _PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
 
 
+def _labels_parts(labels: list[str]) -> tuple[str, ...]:
+    from body.markers.rules import unconstrained_parts
+
+    return unconstrained_parts(labels)
+
+
 def known_labels() -> frozenset[str]:
     """Canonical labels of every known marker layout (body.markers.known_labels), empty if unavailable."""
     from body import markers
@@ -733,6 +739,10 @@ def trials_from_parsed(parsed: dict[str, Any], source: str | Path, *, up_axis: s
         ev, ev_warn = _events(params, parsed, rate, first, T, subject, len(groups))
         m = missing[:, sel]
         label_names = names
+        seen = [n for n, col in zip(names, (~m).any(axis=0)) if col and n in known]
+        parts = _labels_parts(seen)
+        if seen and parts:  # a body, but some parts carry no marker: the fit leaves them at rest
+            ev_warn = ev_warn + [f"no known marker on: {', '.join(parts)}"]
         trials.append(Trial(
             source=src,
             subject=subject,

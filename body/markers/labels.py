@@ -1,6 +1,7 @@
 """Marker-label vocabulary: subject prefixes, normalization and the vendor alias table.
 
-Canonical labels are upper-case Plug-in Gait names (LASI, RBAK, ...) plus the CMU-only ones (LSHN, LMT5, ...).
+Canonical labels are upper-case Plug-in Gait names (LASI, RBAK, ...) plus the CMU-only ones (LSHN, LMT5, ...)
+and those of the full-body-57 set (HDTOP, LWRI, LKNEM, SACR, ...: body/markers/rules.py).
 Ingest maps every raw C3D label through `canonical_label`; layouts are keyed by canonical labels.
 """
 from __future__ import annotations
@@ -39,6 +40,18 @@ ALIASES: dict[str, str] = {
     "PRIGHTKNEELATEPICONDYLE": "RKNE", "PLEFTLATMALLEOLUS": "LANK", "PRIGHTLATMALLEOLUS": "RANK",
     "PLEFTHEELFOOT": "LHEE", "PRIGHTHEELFOOT": "RHEE", "PLEFTFIFTHMETATARSAL": "LMT5",
     "PRIGHTFIFTHMETATARSAL": "RMT5",
+    "PTOPOFHEAD": "HDTOP", "PBACKOFHEAD": "HDBACK", "PLEFTAURICULARIS": "LEAR", "PRIGHTAURICULARIS": "REAR",
+    "PSACRUM": "SACR", "PLEFTARMMEDEPICONDYLE": "LELBM", "PRIGHTARMMEDEPICONDYLE": "RELBM",
+    "PLEFTKNEEMEDEPICONDYLE": "LKNEM", "PRIGHTKNEEMEDEPICONDYLE": "RKNEM", "PLEFTMEDMALLEOLUS": "LANKM",
+    "PRIGHTMEDMALLEOLUS": "RANKM", "PLEFTTOPOFHAND": "LFIN", "PRIGHTTOPOFHAND": "RFIN",
+    # Motion Analysis Cortex / Helen Hayes full body: top, front and rear head, offset (asymmetry) marker on
+    # the right scapula, sacral marker; medial copies are told apart by POINT:DESCRIPTIONS (-> RKNEM, ...)
+    "THEA": "HDTOP", "FHEA": "HDFRONT", "RHEA": "HDBACK", "ROFF": "RBAK", "VSAC": "SACR",
+    # Qualisys ISB-style names (QTM gait/full-body sets): head front/back left/right, ulna head, right
+    # scapula, medial femoral epicondyle, medial malleolus, medial humeral epicondyle
+    "LHDF": "LFHD", "RHDF": "RFHD", "LHDB": "LBHD", "RHDB": "RBHD", "LUHE": "LWRB", "RUHE": "RWRB",
+    "RSCAP": "RBAK", "LFME": "LKNEM", "RFME": "RKNEM", "LTAM": "LANKM", "RTAM": "RANKM", "LHME": "LELBM",
+    "RHME": "RELBM",
 }
 # Not aliases on purpose: CMU's LSHN (front of the shin) and Plug-in Gait's LTIB (lateral shank) are
 # different markers; CMU's LMT5 has no Plug-in Gait twin. Both stay canonical labels of their own.

@@ -24,7 +24,7 @@ import numpy as np
 from body.arrays import SMPL_JOINT_NAMES, SMPLArrays
 from core.errors import SportscapError
 
-__all__ = ["MARKER_SETS", "MarkerRule", "RuleError", "place_markers", "rules_for"]
+__all__ = ["BODY_PARTS", "MARKER_SETS", "MarkerRule", "RuleError", "place_markers", "rules_for", "unconstrained_parts"]
 
 REFERENCE_HEIGHT_M = 1.70
 MAX_REACH_M = 0.35  # a ray never reaches farther than this from its origin (keeps it on its segment)
@@ -133,9 +133,26 @@ _BASE: dict[str, MarkerRule] = {r.label: r for r in [
        (1.0, 0.0, 0.0), ("left_foot", "left_ankle")),
     _r("RBAK", "right scapula (Plug-in Gait's asymmetry marker)", [("spine3", 0.35), ("right_shoulder", 0.65)],
        (0.0, 0.0, -1.0), ("spine3", "spine2", "right_collar")),
+    # Markers of the Helen Hayes / Cortex, Qualisys (ISB names) and Xsens MVN full-body sets that Plug-in
+    # Gait has no twin for (names chosen here: canonical labels never start with L/R unless sided).
+    _r("HDTOP", "top of the head (vertex; Cortex THEA, Xsens pTopOfHead)", [("head", 1.0)], (0.0, 1.0, 0.0), _HEAD),
+    _r("HDFRONT", "front of the head, midline, on the forehead (Cortex FHEA)", [("head", 0.55), ("head_top", 0.45)],
+       (0.0, 0.0, 1.0), _HEAD),
+    _r("HDBACK", "back of the head, midline, on the occiput (Cortex RHEA, Xsens pBackOfHead)",
+       [("head", 0.6), ("head_top", 0.4)], (0.0, 0.0, -1.0), _HEAD),
+    _r("LEAR", "left side of the head at the ear (Xsens pLeftAuricularis)", [("head", 1.0)], (1.0, 0.0, 0.0), _HEAD),
+    _r("SACR", "sacrum, midline between the posterior iliac spines (Cortex VSAC, Xsens pSacrum)", [("pelvis", 1.0)],
+       (0.0, 0.0, -1.0), ("pelvis", "spine1", "left_hip", "right_hip"), offset=(0.0, 0.06, 0.0)),
+    _r("LWRI", "left wrist, dorsal, between the styloids (Cortex LWRI)", [("left_wrist", 0.6), ("left_hand", 0.4)],
+       (0.0, 1.0, 0.0), ("left_wrist", "left_elbow", "left_hand")),
+    _r("LELBM", "left medial humeral epicondyle", [("left_elbow", 1.0)], (0.0, -1.0, 0.0),
+       ("left_elbow", "left_shoulder")),
+    _r("LKNEM", "left medial femoral epicondyle", [("left_knee", 1.0)], (-1.0, 0.0, 0.0), ("left_knee", "left_hip")),
+    _r("LANKM", "left medial malleolus", [("left_ankle", 1.0)], (-1.0, 0.0, 0.0), ("left_ankle", "left_knee"),
+       offset=(0.0, 0.03, -0.005)),
 ]}
 
-_MIDLINE = {"C7", "T10", "CLAV", "STRN", "RBAK"}
+_MIDLINE = {"C7", "T10", "CLAV", "STRN", "RBAK", "HDTOP", "HDFRONT", "HDBACK", "SACR"}
 
 
 def _all_rules() -> dict[str, MarkerRule]:
@@ -158,7 +175,31 @@ MARKER_SETS: dict[str, tuple[str, ...]] = {
     + tuple(s + m for s in "LR" for m in ("THI", "KNE", "TIB", "ANK", "HEE", "TOE")),
     "cmu-41": _HEAD4 + _TRUNK + _ARMS + _PELVIS
     + tuple(s + m for s in "LR" for m in ("THI", "KNE", "SHN", "ANK", "HEE", "TOE", "MT5")),
+    # Everything above and the Helen Hayes / Cortex, Qualisys and Xsens markers Plug-in Gait lacks (medial
+    # epicondyles and malleoli, single wrist marker, midline head, ears, sacrum): the layout for those files.
+    "full-body-57": _HEAD4 + ("HDTOP", "HDFRONT", "HDBACK", "LEAR", "REAR") + _TRUNK + ("SACR",) + _ARMS
+    + ("LWRI", "RWRI", "LELBM", "RELBM") + _PELVIS
+    + tuple(s + m for s in "LR" for m in ("THI", "KNE", "KNEM", "TIB", "SHN", "ANK", "ANKM", "HEE", "TOE", "MT5")),
 }
+
+# Body parts and the markers that constrain them (a part with none of its markers is left to the prior:
+# e.g. forearms without a wrist marker keep their rest pose). `unconstrained_parts` names them per trial.
+BODY_PARTS: dict[str, tuple[str, ...]] = {
+    "head": ("LFHD", "RFHD", "LBHD", "RBHD", "HDTOP", "HDFRONT", "HDBACK", "LEAR", "REAR"),
+    "trunk": ("C7", "T10", "CLAV", "STRN", "RBAK"),
+    "pelvis": ("LASI", "RASI", "LPSI", "RPSI", "SACR"),
+    **{f"{side} {part}": tuple(s + m for m in marks)
+       for s, side in (("L", "left"), ("R", "right"))
+       for part, marks in (("upper arm", ("UPA", "ELB", "ELBM")), ("forearm", ("FRM", "WRA", "WRB", "WRI")),
+                           ("hand", ("FIN",)), ("thigh", ("THI", "KNE", "KNEM")),
+                           ("shank", ("TIB", "SHN", "ANK", "ANKM")), ("foot", ("HEE", "TOE", "MT5")))},
+}
+
+
+def unconstrained_parts(labels) -> tuple[str, ...]:
+    """The body parts (BODY_PARTS order) none of whose markers is among the canonical `labels`."""
+    have = set(labels)
+    return tuple(part for part, marks in BODY_PARTS.items() if not have.intersection(marks))
 
 
 def rules_for(marker_set: str) -> tuple[MarkerRule, ...]:

@@ -34,7 +34,7 @@ def joints(arrays) -> dict[str, np.ndarray]:
     return {n: j[i] for i, n in enumerate(SMPL_JOINT_NAMES)}
 
 
-@pytest.mark.parametrize("name", ["plug-in-gait-39", "cmu-41"])
+@pytest.mark.parametrize("name", ["plug-in-gait-39", "cmu-41", "full-body-57"])
 def test_shipped_layout_matches_the_default_model_and_the_rules(name, arrays, joints):
     lay = load_layout(name)
     assert lay.name == name and len(lay) == int(name.rsplit("-", 1)[1])
@@ -129,7 +129,7 @@ def test_bad_layout_files(tmp_path):
 
 
 def test_known_labels_and_best_layout():
-    assert available_layouts() == ("plug-in-gait-39", "cmu-41")
+    assert available_layouts() == ("plug-in-gait-39", "cmu-41", "full-body-57")
     k = known_labels()
     assert {"LASI", "RBAK", "LTIB", "LSHN", "LMT5", "C7"} <= k and "LFWT" not in k
     name, matched, unmatched = best_layout_for(["male:LFWT", "male:LSHN", "male:RBAC", "male:LMT5", "*3", "FOO"])
