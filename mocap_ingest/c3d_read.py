@@ -221,6 +221,7 @@ def parse_c3d(path: str | Path) -> dict[str, Any]:
                           "labels": _param_value(list(hev.get("events_label", ()) or ()), "header events", latin1)},
         # analog channels stay in the raw bytes (the store keeps them); the trial records what there is
         "analog": {"channels": int(analogs.shape[1]) if analogs.ndim == 3 else 0,
+                   "samples": int(analogs.shape[2]) if analogs.ndim == 3 else 0,  # all frames, per channel
                    "rate_hz": float(analog_rate[0]) if analog_rate.size else 0.0,
                    "labels": list(params.get("ANALOG", {}).get("LABELS", []) or [])[:2000]},
         "has_rotations": "ROTATION" in params,
@@ -524,6 +525,34 @@ def _frame_range(params: dict, parsed: dict, T: int, src: str, warnings: list[st
             conversions.append(why)
 
 
+def _frame_layout(params: dict, parsed: dict, K: int, T: int, src: str, warnings: list[str],
+                  conversions: list[str]) -> None:
+    """Check that the frames ezc3d read fit the data section. ezc3d lays a frame out as K points plus
+    channels x (ANALOG:RATE / POINT:RATE) analog samples, so a damaged POINT:RATE, ANALOG:RATE or POINT:USED
+    reads every frame from the wrong bytes (measured: POINT:RATE 1e9 on a file with analog data). Refused
+    when that layout disagrees with the header's and does not fill the data section; bytes left over for
+    whole frames beyond the header's count are a warning."""
+    header = parsed.get("header")
+    if header is None or not getattr(header, "size", 0) or T == 0:
+        return
+    analog = parsed.get("analog", {})
+    channels, samples = int(analog.get("channels", 0)), int(analog.get("samples", 0))
+    per_frame = channels * (samples // T) if channels else 0
+    word = 4 if header.is_float else 2
+    frame_bytes = (4 * K + per_frame) * word
+    extra = header.size - (header.data_block - 1) * 512 - T * frame_bytes
+    if per_frame != header.analog_per_frame and not 0 <= extra <= 512:
+        rates = f"ANALOG:RATE {_first(params, 'ANALOG', 'RATE', '?')} Hz / POINT:RATE {_first(params, 'POINT', 'RATE', '?')} Hz"
+        raise C3DFormatError(f"damaged file: frames read with {per_frame} analog samples each ({rates}), the header "
+                             f"says {header.analog_per_frame}, and {T} such frames do not fit the data section",
+                             path=src, hint="export the file again from the capture software")
+    if extra >= 512 + frame_bytes:
+        why = (f"the file holds {extra // frame_bytes} more frames of data than its header's {T} frames; "
+               "kept the header's")
+        warnings.append(SUSPECT + why)
+        conversions.append(f"frames: {why}")
+
+
 def _typical_span(points: np.ndarray) -> float:
     """Median over frames (with >= 2 valid points) of the largest side of the box holding the middle 80 %
     of the valid points (10th to 90th percentile per axis)."""
@@ -630,6 +659,8 @@ def trials_from_parsed(parsed: dict[str, Any], source: str | Path, *, up_axis: s
         conversions.append("text not UTF-8, read as Latin-1: " + ", ".join(parsed["text_latin1"]))
     _frame_range(params, parsed, T, src, warnings, conversions)
     rate = _frame_rate(params, parsed, src, warnings, conversions)
+    if not warnings or not warnings[0].startswith("truncated"):
+        _frame_layout(params, parsed, K, T, src, warnings, conversions)
     raw = [str(x) for x in parsed["labels"]][:K]
     if len(parsed["labels"]) != K:
         warnings.append(f"POINT:LABELS has {len(parsed['labels'])} entries for {K} points")

@@ -170,3 +170,14 @@ def test_damaged_files_leave_the_store_unchanged(tmp_path):
     before = snapshot(store)
     assert main(["ingest", str(p), "--store", str(store)]) == 1
     assert snapshot(store) == before
+
+
+@pytest.mark.parametrize("group,name,value", [("POINT", "RATE", 1e9), ("POINT", "RATE", 120.0), ("ANALOG", "RATE", 480.0)])
+def test_a_rate_that_changes_the_frame_layout_is_refused(c3d_dir, tmp_path, group, name, value):
+    """ezc3d lays frames out by ANALOG:RATE / POINT:RATE: with analog data a damaged rate reads every frame
+    from the wrong bytes (Walk1: 60 Hz points, 960 Hz analog)."""
+    p = tmp_path / "walk.c3d"
+    p.write_bytes((c3d_dir / "c3d_org/sample00_MAC_Walk1.c3d").read_bytes())
+    set_param(p, group, name, value)
+    with pytest.raises(C3DFormatError, match="damaged file: frames read with .* analog samples each"):
+        read_trial(p)
