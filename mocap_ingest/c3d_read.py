@@ -14,9 +14,15 @@ Conventions found in real files and how they are handled:
   an event at time t sits at index round(t * rate) - first_frame (checked against the Vicon files).
 - EVENT:TIMES is (2, N): minutes and seconds; the time is minutes * 60 + seconds.
 - Event names: EVENT:LABELS, or EVENT:CONTEXTS when LABELS is empty (Motion Analysis Cortex).
-- Duplicated labels: a copy that never carries data is dropped (warning). Copies that carry data are
-  refused when the label is a known layout label (a fit cannot tell which one is the marker); copies of
-  other labels (virtual points) are kept, the later ones renamed 'LABEL#2', ... (warning).
+- Text: decoded once, in `parse_c3d`: UTF-8, else Latin-1 (`decode_text`); the trial's conversions name
+  the parameters that were Latin-1. Nothing later sees a string that is not valid Unicode.
+- Duplicated labels: a copy that never carries data is dropped (warning). Copies of a known layout label
+  that POINT:DESCRIPTIONS tells apart (Cortex "R.Knee" / "R.Knee.Medial") get distinct labels (RKNE,
+  RKNEM); other copies that carry data are refused with a label-map recipe (a fit cannot tell which one
+  is the marker); copies of other labels (virtual points) are kept, the later ones renamed 'LABEL#2', ...
+- Plausibility (damaged files used to be accepted with 1e9 Hz rates and 1,700 m athletes): rates, the
+  frame layout and range, the markers' size, wild samples and body height are checked in
+  `trials_from_parsed`; each decision is in the trial's conversions, warnings start with SUSPECT.
 """
 from __future__ import annotations
 
@@ -497,7 +503,7 @@ def _frame_range(params: dict, parsed: dict, T: int, src: str, warnings: list[st
     first = int(parsed.get("first_frame", 0))
     count = int(parsed.get("header_frames", T))
     frames = _first(params, "POINT", "FRAMES", None)
-    if frames is not None and count < 65534:
+    if frames is not None and count < 65534 and T == count:  # (a short file is reported as truncated)
         try:
             pf = int(float(frames)) % 65536  # int16 in some writers: > 32767 reads negative
         except (TypeError, ValueError, OverflowError):

@@ -181,3 +181,17 @@ def test_a_rate_that_changes_the_frame_layout_is_refused(c3d_dir, tmp_path, grou
     set_param(p, group, name, value)
     with pytest.raises(C3DFormatError, match="damaged file: frames read with .* analog samples each"):
         read_trial(p)
+
+
+def test_real_files_pass_the_checks_without_suspicion(c3d_dir):
+    """The checks are quiet on every shared real file (the two refused ones keep their reasons)."""
+    from mocap_ingest.c3d_read import read_trials
+
+    for f in sorted(c3d_dir.rglob("*.c3d")):
+        try:
+            trials = read_trials(f, allow_truncated=True)
+        except C3DFormatError as exc:
+            assert "no points" in str(exc), f
+            continue
+        for t in trials:
+            assert not [w for w in t.warnings if w.startswith(SUSPECT)], (f, t.warnings)
