@@ -431,6 +431,7 @@ def _resolve_duplicates(canon: list[str], keep: np.ndarray, has_data: np.ndarray
 
 # Plausibility limits (issue: damaged files were accepted with 1e9 Hz rates and 1,700 m athletes).
 PLAUSIBLE_RATE_HZ = (0.5, 100_000.0)
+RATE_AGREE = 1e-4           # relative: two rates agree (float32 rounding), 240 vs 241 Hz do not
 MAX_SPAN_M = 100.0          # a typical frame's markers never span more than this (a lab is smaller)
 MAX_FROM_OTHERS_M = 100.0   # a sample this far from its frame's median point is damaged data
 MAX_FROM_ORIGIN_M = 10_000.0
@@ -445,7 +446,7 @@ def _rate_ok(r: float) -> bool:
 def _frame_rate(params: dict, parsed: dict, src: str, warnings: list[str], conversions: list[str]) -> float:
     """The point rate: POINT:RATE and the header's rate checked against each other.
 
-    Agreeing (0.5 %): POINT:RATE. One of them not a frame rate (outside 0.5 Hz..100 kHz, NaN): the other,
+    Agreeing (RATE_AGREE): POINT:RATE. One of them not a frame rate (outside 0.5 Hz..100 kHz, NaN): the other,
     with a warning. Both plausible but different: the one TRIAL:CAMERA_RATE or ANALOG:RATE / analog
     samples per frame confirms, with a warning; refused when nothing decides.
     """
@@ -458,7 +459,7 @@ def _frame_rate(params: dict, parsed: dict, src: str, warnings: list[str], conve
         point = float("nan")
     if value is None and _rate_ok(header):
         return header
-    if _rate_ok(point) and _rate_ok(header) and abs(point - header) <= 0.005 * max(point, header):
+    if _rate_ok(point) and _rate_ok(header) and abs(point - header) <= RATE_AGREE * max(point, header):
         return point
     if not _rate_ok(point) and not _rate_ok(header):
         raise C3DFormatError(f"POINT:RATE is {point:g} and the header's rate {header:g} Hz", path=src,
@@ -480,9 +481,9 @@ def _frame_rate(params: dict, parsed: dict, src: str, warnings: list[str], conve
     if a_rate > 0 and a_used > 0 and per_frame > 0 and per_frame % a_used == 0:
         evidence.append(("ANALOG:RATE / analog samples per frame", a_rate / (per_frame // a_used)))
     for cand in (point, header):
-        said = [name for name, e in evidence if np.isfinite(e) and abs(e - cand) <= 0.005 * cand]
+        said = [name for name, e in evidence if np.isfinite(e) and abs(e - cand) <= RATE_AGREE * cand]
         other = header if cand == point else point
-        if said and not any(np.isfinite(e) and abs(e - other) <= 0.005 * other for _, e in evidence):
+        if said and not any(np.isfinite(e) and abs(e - other) <= RATE_AGREE * other for _, e in evidence):
             why = (f"POINT:RATE {point:g} Hz and the header's {header:g} Hz disagree; used {cand:g} Hz "
                    f"({said[0]} says so)")
             warnings.append(SUSPECT + why)

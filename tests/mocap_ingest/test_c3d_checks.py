@@ -103,6 +103,9 @@ def test_disagreeing_rates_use_the_one_the_file_confirms_or_refuse(tmp_path):
     set_param(p, "TRIAL", "CAMERA_RATE", 75.0)  # now nothing decides
     with pytest.raises(C3DFormatError, match="POINT:RATE says 100 Hz, the header 50 Hz"):
         read_trial(p)
+    set_param(p, "POINT", "RATE", 50.2)  # close is not equal (a 240 Hz file read at 241 Hz drifts 4 ms/s)
+    with pytest.raises(C3DFormatError, match="POINT:RATE says 50.2 Hz, the header 50 Hz"):
+        read_trial(p)
 
 
 def test_units_m_on_mm_data_is_refused_with_the_likely_fix(tmp_path):
