@@ -504,7 +504,7 @@ def _frame_range(params: dict, parsed: dict, T: int, src: str, warnings: list[st
     first = int(parsed.get("first_frame", 0))
     count = int(parsed.get("header_frames", T))
     frames = _first(params, "POINT", "FRAMES", None)
-    if frames is not None and count < 65534 and T == count:  # (a short file is reported as truncated)
+    if frames is not None and count < 65534 and T >= count:  # (a short file is reported as truncated)
         try:
             pf = int(float(frames)) % 65536  # int16 in some writers: > 32767 reads negative
         except (TypeError, ValueError, OverflowError):

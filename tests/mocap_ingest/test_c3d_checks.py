@@ -198,3 +198,14 @@ def test_real_files_pass_the_checks_without_suspicion(c3d_dir):
             continue
         for t in trials:
             assert not [w for w in t.warnings if w.startswith(SUSPECT)], (f, t.warnings)
+
+
+def test_a_shifted_first_frame_on_a_real_file_is_refused(c3d_dir, tmp_path):
+    """gait-pig: header first frame 1 -> 5 (last unchanged); ezc3d still reads POINT:FRAMES' 142 frames."""
+    p = tmp_path / "walk.c3d"
+    p.write_bytes((c3d_dir / "c3d_org/sample03_gait-pig.c3d").read_bytes())
+    set_header(p, 6, "<H", 5)
+    with pytest.raises(C3DFormatError, match="damaged header: it says 138 frames .* POINT:FRAMES and the data hold 142"):
+        read_trial(p)
+    t = read_trial(c3d_dir / "ezc3d/Optotrak.c3d", allow_truncated=True)  # short, not shifted: no such warning
+    assert not [w for w in t.warnings if "POINT:FRAMES" in w]
