@@ -40,14 +40,15 @@ from mocap_ingest.store import arrays as _arrays
 from mocap_ingest.store.catalog import connect
 from mocap_ingest.store.objects import ObjectStore, sha256_file
 from mocap_ingest.store.records import FitRecord, IngestResult, SessionRecord, TrialRecord, VerifyReport
-from mocap_ingest.trial import Trial
+from mocap_ingest.trial import Trial, display_text
 
 __all__ = ["Store", "STORE_FORMAT", "STORE_VERSION", "READER_VERSION", "config_hash", "default_kind", "session_id_for",
            "subject_identity"]
 
 STORE_FORMAT = "sportscap.store"
 STORE_VERSION = 1
-READER_VERSION = 1  # bump when c3d_read changes what it makes of the same bytes
+READER_VERSION = 2  # bump when c3d_read changes what it makes of the same bytes (2: plausibility checks,
+                    # Latin-1 text, medial copies by POINT:DESCRIPTIONS, more vendor aliases)
 _SLUG = re.compile(r"[^A-Za-z0-9._-]+")
 
 
@@ -63,6 +64,18 @@ def config_hash(config: dict[str, Any]) -> str:
     """16 hex digits identifying a fit configuration (canonical JSON, sorted keys)."""
     blob = json.dumps(config, sort_keys=True, separators=(",", ":"), default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _options(axis: str | None, allow_truncated: bool, label_map: dict[str, str] | None) -> dict[str, Any]:
+    """The ingest options a revision was read with (their hash names its arrays)."""
+    opts: dict[str, Any] = {"reader": READER_VERSION, "up_axis": axis, "allow_truncated": bool(allow_truncated)}
+    if label_map:  # a changed label map re-reads the file (the key is absent without one: hashes stay)
+        opts["labels"] = sorted(label_map.items())
+    return opts
+
+
+def _options_hash(axis: str | None, allow_truncated: bool, label_map: dict[str, str] | None) -> str:
+    return config_hash(_options(axis, allow_truncated, label_map))[:8]
 
 
 def session_id_for(path: str | Path, manifest: SessionManifest | None = None, session_id: str | None = None) -> str:
@@ -106,6 +119,7 @@ class ParsedFile:
     sha256: str
     trials: tuple[Trial, ...]
     allow_truncated: bool
+    label_map: tuple[tuple[str, str], ...] = ()  # the label map they were read with
 
     @property
     def nbytes(self) -> int:
@@ -349,7 +363,8 @@ class Store:
         return AxisEvidence.pooled(evs)
 
     def file_axis_evidence(self, path: str | Path, *, reader: Any = None, safe: bool = True,
-                           allow_truncated: bool = False) -> tuple[AxisEvidence, ParsedFile | None]:
+                           allow_truncated: bool = False, label_map: dict[str, str] | None = None,
+                           ) -> tuple[AxisEvidence, ParsedFile | None]:
         """Up-axis evidence of one file (all its subjects): from the store when its bytes are stored, else
         parsed; then the parse comes back too, for `ingest_file(parsed=...)` not to read the file twice.
         Raises what reading the file raises (C3DFormatError, MissingFileError...)."""
@@ -362,10 +377,13 @@ class Store:
         ev = self._stored_evidence(sha)
         if ev is not None:
             return ev, None
-        trials = read_trials(src, up_axis="+Y", safe=safe, reader=reader, allow_truncated=allow_truncated)
+        # the label map too: a file with duplicated labels is only readable with it
+        trials = read_trials(src, up_axis="+Y", safe=safe, reader=reader, allow_truncated=allow_truncated,
+                             label_map=label_map or None)
         ev = AxisEvidence.pooled([trial_axis_evidence(t) for t in trials])
         # the bytes parsed are the bytes hashed only if the file did not change meanwhile
-        return ev, (ParsedFile(sha, tuple(trials), bool(allow_truncated)) if sha256_file(src) == sha else None)
+        return ev, (ParsedFile(sha, tuple(trials), bool(allow_truncated), tuple(sorted((label_map or {}).items())))
+                    if sha256_file(src) == sha else None)
 
     def session_evidence(self, session_id: str, *, exclude_files: Iterable[str] = ()) -> list[tuple[str, str, AxisEvidence]]:
         """(trial name, kind, up-axis evidence) of each trial stored in a session (latest revisions), leaving
@@ -392,13 +410,13 @@ class Store:
         return out
 
     @staticmethod
-    def _same(prev: list[sqlite3.Row], sha: str, ann_sha: str | None, axis: str, allow_truncated: bool) -> bool:
+    def _same(prev: list[sqlite3.Row], sha: str, ann_sha: str | None, axis: str, allow_truncated: bool,
+              label_map: dict[str, str] | None = None) -> bool:
         """Whether the stored latest revisions are what ingesting these bytes with `axis` would give.
 
         Revisions made before the session axis existed hashed the axis as given (None when detected);
         they are the same when they were read with the same axis."""
-        hashes = {config_hash({"reader": READER_VERSION, "up_axis": a, "allow_truncated": bool(allow_truncated)})[:8]
-                  for a in (axis, axis.lstrip("+"), None)}
+        hashes = {_options_hash(a, allow_truncated, label_map) for a in (axis, axis.lstrip("+"), None)}
         for r in prev:
             summary = json.loads(r["summary"])
             if (r["sha256"] != sha or r["annotation_sha256"] != ann_sha or summary.get("options") not in hashes
@@ -407,23 +425,37 @@ class Store:
         return bool(prev)
 
     @staticmethod
-    def _reason(prev: list[sqlite3.Row], sha: str, ann_sha: str | None, session: SessionAxis) -> str:
+    def _reason(prev: list[sqlite3.Row], sha: str, ann_sha: str | None, session: SessionAxis,
+                allow_truncated: bool = False, label_map: dict[str, str] | None = None) -> str:
         """Why a new revision of a stored trial is made, in words."""
         r = prev[0]
+        summary = json.loads(r["summary"])
         parts = []
         if r["sha256"] != sha:
             parts.append("file changed")
         if r["annotation_sha256"] != ann_sha:
             parts.append("annotation changed")
-        old = json.loads(r["summary"]).get("details", {}).get("up_axis_found")
+        old = summary.get("details", {}).get("up_axis_found")
         if old and old != session.axis:
             parts.append(f"up axis {old} -> {session.axis} ({session.how})")
+        old_opts = summary.get("opts")
+        if old_opts is None:  # revisions from before "opts" was stored: only their hash says what they were read with
+            axes = (session.axis, session.axis.lstrip("+"), None)
+            if summary.get("options") not in {_options_hash(a, allow_truncated, None) for a in axes} | {
+                    _options_hash(a, allow_truncated, label_map) for a in axes}:
+                parts.append(f"reader updated (-> version {READER_VERSION})")
+        else:
+            if old_opts.get("reader") != READER_VERSION:
+                parts.append(f"reader updated (version {old_opts.get('reader')} -> {READER_VERSION})")
+            if old_opts.get("labels") != json.loads(json.dumps(_options(None, False, label_map).get("labels"))):
+                parts.append("label map changed")
         return "; ".join(parts) or "ingest options changed"
 
     def ingest_file(self, path: str | Path, session_id: str | None = None, manifest: SessionManifest | None = None,
                     *, trial_name: str | None = None, kind: str | None = None, annotation: str | Path | None = None,
                     up_axis: str | SessionAxis | None = None, up_axis_how: str | None = None, allow_truncated: bool = False,
-                    reader: Any = None, safe: bool = True, parsed: ParsedFile | None = None) -> IngestResult:
+                    reader: Any = None, safe: bool = True, parsed: ParsedFile | None = None,
+                    label_map: dict[str, str] | None = None) -> IngestResult:
         """Ingest one C3D file; idempotent (same bytes under the same trial = 'unchanged', nothing written).
 
         session_id: defaults to the manifest's id, else the file's folder name. trial_name: defaults to
@@ -465,25 +497,27 @@ class Store:
                 own = self._stored_evidence(sha)
                 if own is not None:
                     session = self._decide_axis(sid, name, kind, own)
-            if session is not None and self._same(prev, sha, ann_sha, session.axis, allow_truncated):
+            if session is not None and self._same(prev, sha, ann_sha, session.axis, allow_truncated, label_map):
                 return self._unchanged(src, sid, manifest, sha, prev)
 
             staged, staged_sha = self._stage(src)
             try:
-                if parsed is not None and parsed.sha256 == staged_sha and parsed.allow_truncated == allow_truncated:
+                if (parsed is not None and parsed.sha256 == staged_sha and parsed.allow_truncated == allow_truncated
+                        and parsed.label_map == tuple(sorted((label_map or {}).items()))):
                     trials = list(parsed.trials)  # read from these very bytes already (`file_axis_evidence`)
                 else:
                     try:  # in the lab frame; turned into the session's frame below
                         trials = read_trials(staged, up_axis="+Y", safe=safe, reader=reader,
-                                             allow_truncated=allow_truncated)
+                                             allow_truncated=allow_truncated, label_map=label_map)
                     except SportscapError as exc:  # name the user's file, not the staged copy
                         raise type(exc)(exc.message, path=src, hint=exc.hint) from None
                 own_evs = [trial_axis_evidence(t) for t in trials]
                 if session is None:
                     session = self._decide_axis(sid, name, kind, AxisEvidence.pooled(own_evs))
-                if self._same(prev, staged_sha, ann_sha, session.axis, allow_truncated):
+                if self._same(prev, staged_sha, ann_sha, session.axis, allow_truncated, label_map):
                     return self._unchanged(src, sid, manifest, staged_sha, prev)
-                trials = [replace(in_session_frame(t, session), source=str(src)) for t in trials]
+                # a non-UTF-8 path is stored in its display form
+                trials = [replace(in_session_frame(t, session), source=display_text(str(src))) for t in trials]
                 _crash_point("after_parse")
                 self._commit_object(staged, staged_sha)
             finally:
@@ -495,9 +529,9 @@ class Store:
                 self._commit_object(staged_ann, ann_sha)
             _crash_point("after_object")
 
-            opts = {"reader": READER_VERSION, "up_axis": session.axis, "allow_truncated": bool(allow_truncated)}
+            opts = _options(session.axis, allow_truncated, label_map)
             opt_hash = config_hash(opts)[:8]
-            reason = self._reason(prev, sha, ann_sha, session) if prev else None
+            reason = self._reason(prev, sha, ann_sha, session, allow_truncated, label_map) if prev else None
             layout = _layout_labels(manifest.marker_set if manifest else None, manifest.folder if manifest else None)
             multi = len(trials) > 1
             written = []
@@ -524,7 +558,8 @@ class Store:
             now = _now()
             with self._transaction() as con:
                 self._upsert_session(con, sid, manifest)
-                for s, k, n in ((sha, "c3d", src.name),) + (((ann_sha, "annotation", ann_path.name),) if ann_path else ()):
+                for s, k, n in ((sha, "c3d", display_text(src.name)),) + (
+                        ((ann_sha, "annotation", display_text(ann_path.name)),) if ann_path else ()):
                     con.execute("INSERT OR IGNORE INTO files (sha256, size, kind, first_name, added_at) "
                                 "VALUES (?, ?, ?, ?, ?)", (s, self.objects.path(s).stat().st_size, k, n, now))
                 for tid, t, rel, details in written:
@@ -542,7 +577,7 @@ class Store:
                         "INSERT INTO revisions (trial_id, revision, sha256, source_path, array_path, frames, rate_hz, "
                         "markers, missing, annotation_sha256, summary, ingested_at) "
                         "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                        (tid, (last or 0) + 1, sha, str(src.resolve()), rel.as_posix(), t.num_frames, t.rate_hz,
+                        (tid, (last or 0) + 1, sha, display_text(str(src.resolve())), rel.as_posix(), t.num_frames, t.rate_hz,
                          t.num_markers, details["missing"], ann_sha, json.dumps(summary), now))
         recs = tuple(self.trial(tid) for tid, *_ in written)
         warnings = tuple(w for _, t, _, _ in written for w in t.warnings)

@@ -16,6 +16,7 @@ from mocap_ingest.manifest import read_manifest, write_manifest
 from mocap_ingest.simulate import FaultConfig, load_truth, simulate_session
 from mocap_ingest.simulate.library import gymnastics as G
 from mocap_ingest.store import Store, config_hash
+from mocap_ingest.store.store import READER_VERSION
 
 torch.set_num_threads(1)
 FAULTS = FaultConfig(noise_mm=1.5, gap_rate=0.05, swap_rate=0.0, ghost_rate=0.3)
@@ -169,7 +170,7 @@ def test_reingest_changes_a_trial_only_by_a_new_revision_with_the_reason(tmp_pat
         for t in m.trials:
             st.ingest_file(folder / t.files[0], manifest=m, trial_name=t.name, kind=t.kind,
                            annotation=folder / t.annotation, up_axis="+Y" if t.kind == "static" else "-X")
-    legacy = config_hash({"reader": 1, "up_axis": None, "allow_truncated": False})[:8]
+    legacy = config_hash({"reader": READER_VERSION, "up_axis": None, "allow_truncated": False})[:8]
     con = sqlite3.connect(store / "catalog.sqlite")
     for tid, summary in con.execute("SELECT trial_id, summary FROM revisions").fetchall():
         s = json.loads(summary)
