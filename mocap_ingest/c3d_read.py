@@ -1,12 +1,13 @@
 """Read C3D files into `Trial`s (metres, Y up, NaN + mask for missing), one per subject.
 
-Two steps, so that the risky one can run in a child process (see `safe_read`):
-1. `parse_c3d(path) -> dict`: ezc3d reads the file; the result is plain numpy arrays and Python values
-   (picklable), nothing interpreted. ezc3d can crash, hang or allocate without bound on damaged files.
-2. `trials_from_parsed(parsed, ...) -> list[Trial]`: pure numpy; labels, subjects, units, up axis,
+Three modules, so that the risky step can run in a child process (see `safe_read`):
+0. `c3d_header.read_header(path) -> C3DHeader`: the 512-byte header, standard library only (pre-checks).
+1. `c3d_parse.parse_c3d(path) -> dict`: ezc3d reads the file; the result is plain numpy arrays and Python
+   values (picklable), nothing interpreted. ezc3d can crash, hang or allocate without bound on damaged files.
+2. `trials_from_parsed(parsed, ...) -> list[Trial]` (here): pure numpy; labels, subjects, units, up axis,
    missing samples, model outputs, events; refuses files with nothing usable (`C3DFormatError`).
 
-`read_trials(path)` does both, by default through the safe child-process reader.
+`read_trials(path)` (here) does both, by default through the safe child-process reader.
 
 Conventions found in real files and how they are handled:
 - first frame: the C3D header stores it 1-based; ezc3d and `Trial.first_frame` are 0-based, so stored
@@ -14,7 +15,7 @@ Conventions found in real files and how they are handled:
   an event at time t sits at index round(t * rate) - first_frame (checked against the Vicon files).
 - EVENT:TIMES is (2, N): minutes and seconds; the time is minutes * 60 + seconds.
 - Event names: EVENT:LABELS, or EVENT:CONTEXTS when LABELS is empty (Motion Analysis Cortex).
-- Text: decoded once, in `parse_c3d`: UTF-8, else Latin-1 (`decode_text`); the trial's conversions name
+- Text: decoded once, in `c3d_parse`: UTF-8, else Latin-1 (`decode_text`); the trial's conversions name
   the parameters that were Latin-1. Nothing later sees a string that is not valid Unicode.
 - Duplicated labels: a copy that never carries data is dropped (warning). Copies of a known layout label
   that POINT:DESCRIPTIONS tells apart (Cortex "R.Knee" / "R.Knee.Medial") get distinct labels (RKNE,
@@ -27,21 +28,22 @@ Conventions found in real files and how they are handled:
 from __future__ import annotations
 
 import logging
-import os
 import re
-import struct
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from body.markers import known_labels
 from body.markers import labels as _labels
 from mocap_ingest.axes import UNIT_TO_M, detect_up_axis, lab_to_y_up, parse_axis
+from mocap_ingest.c3d_parse import parse_c3d
 from mocap_ingest.errors import C3DFormatError
-from mocap_ingest.trial import Event, Trial, display_text
+from mocap_ingest.safe_read import precheck, safe_parse
+from mocap_ingest.trial import Event, Trial
 
-__all__ = ["C3DHeader", "read_header", "decode_text", "parse_c3d", "trials_from_parsed", "read_trials", "read_trial", "known_labels"]
+__all__ = ["trials_from_parsed", "read_trials", "read_trial", "known_labels"]
 
 log = logging.getLogger(__name__)
 
@@ -51,188 +53,12 @@ _MODEL_NAME = re.compile(r"(Angles?|Forces?|Moments?|Powers?|NormalisedGRF|Centr
 # Plug-in Gait / CGM bone points: segment name + Origin/Anterior/Lateral/Proximal (PELO, LFEA, PELVISCGM24O);
 # a model output only when all four of a segment exist (LCLA alone is a clavicle marker in some sets).
 _BONE = re.compile(r"^(\w{3,})([OALP])$")
-_PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
 
 
 def _labels_parts(labels: list[str]) -> tuple[str, ...]:
     from body.markers.rules import unconstrained_parts
 
     return unconstrained_parts(labels)
-
-
-def known_labels() -> frozenset[str]:
-    """Canonical labels of every known marker layout (body.markers.known_labels), empty if unavailable."""
-    from body import markers
-
-    fn = getattr(markers, "known_labels", None)
-    return frozenset(fn()) if callable(fn) else frozenset()
-
-
-@dataclass(frozen=True)
-class C3DHeader:
-    """Facts from the 512-byte C3D header and the parameter-section start, read without ezc3d."""
-
-    size: int                 # file size, bytes
-    param_block: int          # 1-based 512-byte block of the parameter section
-    processor: str            # Intel, DEC or MIPS
-    num_points: int
-    analog_per_frame: int     # analog samples per point frame (all channels)
-    first_frame: int          # 0-based (the header stores it 1-based)
-    last_frame: int           # 0-based, inclusive; 65534 means "clipped, see TRIAL:ACTUAL_END_FIELD"
-    data_block: int           # 1-based block where the data starts
-    is_float: bool            # POINT:SCALE < 0 in the header
-    rate_hz: float
-
-    @property
-    def num_frames(self) -> int:
-        return self.last_frame - self.first_frame + 1
-
-    @property
-    def expected_data_bytes(self) -> int:
-        word = 4 if self.is_float else 2
-        return max(self.num_frames, 0) * (4 * self.num_points + self.analog_per_frame) * word
-
-
-def read_header(path: str | Path, head: bytes | None = None) -> C3DHeader:
-    """Parse the C3D header (cheap sanity checks before ezc3d sees the file); C3DFormatError if it is not one."""
-    path = Path(path)
-    if head is None:
-        with open(path, "rb") as fh:
-            head = fh.read(512)
-            size = path.stat().st_size
-            pblock = head[0] if head else 0
-            fh.seek(max(pblock - 1, 0) * 512)
-            phead = fh.read(4)
-    else:
-        size = len(head)
-        pblock = head[0] if head else 0
-        phead = head[max(pblock - 1, 0) * 512: max(pblock - 1, 0) * 512 + 4]
-    if size == 0:
-        raise C3DFormatError("empty file (0 bytes)", path=path)
-    if len(head) < 512 or head[1] != 0x50:
-        first = head[:8].hex(" ")
-        raise C3DFormatError(f"not a C3D file (first bytes {first})", path=path,
-                             hint="a C3D file has 0x50 at byte 1")
-    if pblock < 2 or len(phead) < 4:
-        raise C3DFormatError(f"damaged header: parameter section at block {pblock} of a {size}-byte file", path=path)
-    proc = _PROCESSORS.get(phead[3])
-    if proc is None:
-        raise C3DFormatError(f"damaged parameter section (processor byte {phead[3]})", path=path)
-    if proc == "MIPS":
-        raise C3DFormatError("MIPS/SGI (big-endian) C3D is not supported by the reader", path=path,
-                             hint="re-export the file from the capture software as Intel/PC C3D")
-    npts, nanalog, first1, last1, _gap, _scale, dstart, _ = struct.unpack_from("<HHHHHfHH", head, 2)
-    if proc == "DEC":  # DEC F-float: swap 16-bit words, exponent bias differs by 2 (divide by 4)
-        b = head[12:16]
-        scale = struct.unpack("<f", bytes([b[2], b[3], b[0], b[1]]))[0] / 4.0
-        b = head[20:24]
-        rate = struct.unpack("<f", bytes([b[2], b[3], b[0], b[1]]))[0] / 4.0
-    else:
-        scale = struct.unpack_from("<f", head, 12)[0]
-        rate = struct.unpack_from("<f", head, 20)[0]
-    return C3DHeader(size=size, param_block=pblock, processor=proc, num_points=npts, analog_per_frame=nanalog,
-                     first_frame=max(first1 - 1, 0), last_frame=last1 - 1, data_block=dstart,
-                     is_float=scale < 0, rate_hz=float(rate))
-
-
-def decode_text(text: str) -> tuple[str, bool]:
-    """C3D text by the reader's one rule: UTF-8, else Latin-1. Returns (text, True when read as Latin-1).
-
-    ezc3d hands over bytes that are not UTF-8 as surrogate escapes ('D\\udce9rrick'); those strings are
-    turned back into their bytes and decoded as Latin-1 (every byte is a Latin-1 character: 'Dérrick').
-    """
-    try:
-        text.encode("utf-8")
-        return text, False
-    except UnicodeEncodeError:
-        pass
-    try:
-        return text.encode("utf-8", "surrogateescape").decode("latin-1"), True
-    except UnicodeEncodeError:  # a lone surrogate that is not an escaped byte
-        return display_text(text), True
-
-
-def _param_value(value: Any, where: str, latin1: set[str]) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.copy()
-    if isinstance(value, (list, tuple, str)):
-        out = []
-        for v in ([value] if isinstance(value, str) else value):
-            text, was = decode_text(str(v))
-            if was:
-                latin1.add(where)
-            out.append(text)
-        return out[0] if isinstance(value, str) else out
-    return value
-
-
-def _name(text: str, latin1: set[str]) -> str:
-    out, was = decode_text(str(text))
-    if was:
-        latin1.add(f"name {out}")
-    return out
-
-
-def parse_c3d(path: str | Path) -> dict[str, Any]:
-    """Read a C3D with ezc3d into plain arrays (run this in a child process for untrusted files).
-
-    Returns points (3, K, T) float64 in file units with NaN where ezc3d marks a sample invalid,
-    residuals (K, T) float64 file units, labels (all POINT:LABELS, LABELS2, ... entries), params
-    {group: {name: value}}, header facts (0-based first/last frame, rate), analog summary, the raw
-    header's frame count (ezc3d quietly shrinks its own on truncated files).
-    """
-    import ezc3d
-
-    path = Path(path)
-    header = read_header(path)
-    try:
-        str(path).encode("utf-8")
-        c = ezc3d.c3d(str(path), extract_forceplat_data=False)
-    except UnicodeEncodeError:  # ezc3d takes UTF-8 names only: open a non-UTF-8 name through a link
-        import tempfile
-
-        with tempfile.TemporaryDirectory(prefix="sportscap-c3d.") as tmp:
-            link = Path(tmp) / "file.c3d"
-            os.symlink(path.resolve(), link)
-            c = ezc3d.c3d(str(link), extract_forceplat_data=False)
-    params: dict[str, dict[str, Any]] = {}
-    latin1: set[str] = set()  # where text was not UTF-8 (decoded once, here: every later step sees str)
-    for gname, group in c["parameters"].items():
-        g = _name(gname, latin1)
-        params[g] = {_name(p, latin1): _param_value(v.get("value"), f"{g}:{_name(p, latin1)}", latin1)
-                     for p, v in group.items() if p != "__METADATA__" and isinstance(v, dict)}
-    point = params.get("POINT", {})
-    labels: list[str] = list(point.get("LABELS", []) or [])
-    i = 2
-    while f"LABELS{i}" in point:
-        labels += list(point[f"LABELS{i}"] or [])
-        i += 1
-    pts = np.asarray(c["data"]["points"], dtype=np.float64)
-    res = c["data"]["meta_points"].get("residuals")
-    res = np.asarray(res, dtype=np.float64)[0] if res is not None and np.size(res) else np.zeros(pts.shape[1:])
-    analogs = c["data"]["analogs"]
-    analog_rate = np.asarray(params.get("ANALOG", {}).get("RATE", [0.0]), dtype=np.float64).ravel()
-    hp = c["header"]["points"]
-    hev = c["header"].get("events", {}) or {}
-    return {
-        "points": pts[:3] if pts.ndim == 3 and pts.shape[0] >= 3 else np.zeros((3, 0, 0)),
-        "residuals": res,
-        "labels": labels,
-        "params": params,
-        "first_frame": int(hp.get("first_frame", 0)),
-        "header_rate": float(hp.get("frame_rate", 0.0)),
-        "header_frames": header.num_frames,
-        "header": header,
-        "header_events": {"times": list(hev.get("events_time", ()) or ()),
-                          "labels": _param_value(list(hev.get("events_label", ()) or ()), "header events", latin1)},
-        # analog channels stay in the raw bytes (the store keeps them); the trial records what there is
-        "analog": {"channels": int(analogs.shape[1]) if analogs.ndim == 3 else 0,
-                   "samples": int(analogs.shape[2]) if analogs.ndim == 3 else 0,  # all frames, per channel
-                   "rate_hz": float(analog_rate[0]) if analog_rate.size else 0.0,
-                   "labels": list(params.get("ANALOG", {}).get("LABELS", []) or [])[:2000]},
-        "has_rotations": "ROTATION" in params,
-        "text_latin1": sorted(latin1),
-    }
 
 
 def _first(params: dict, group: str, name: str, default: Any = None) -> Any:
@@ -844,13 +670,9 @@ def read_trials(path: str | Path, *, up_axis: str | None = None, safe: bool = Tr
     `SafeReader` across a batch. safe=False parses in this process: only for files you trust.
     """
     if safe:
-        from mocap_ingest.safe_read import safe_parse
-
         kwargs = {k: v for k, v in (("timeout_s", timeout_s), ("memory_mb", memory_mb)) if v is not None}
         parsed = safe_parse(path, reader=reader, allow_truncated=allow_truncated, **kwargs)
     else:
-        from mocap_ingest.safe_read import precheck
-
         precheck(path, allow_truncated=allow_truncated)
         parsed = parse_c3d(path)
     return trials_from_parsed(parsed, path, up_axis=up_axis, allow_truncated=allow_truncated, label_map=label_map)

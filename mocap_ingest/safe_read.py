@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from core.errors import MissingFileError
+from mocap_ingest.c3d_header import C3DHeader, read_header
 from mocap_ingest.errors import C3DFormatError
 
 __all__ = ["DEFAULT_TIMEOUT_S", "DEFAULT_MEMORY_MB", "SafeReader", "precheck", "safe_parse"]
@@ -34,14 +35,12 @@ DEFAULT_MEMORY_MB = 2048
 _LEN = struct.Struct("<Q")
 
 
-def precheck(path: str | Path, *, allow_truncated: bool = False):
+def precheck(path: str | Path, *, allow_truncated: bool = False) -> C3DHeader:
     """Checks that need no parser; returns the `C3DHeader`. Raises MissingFileError / C3DFormatError.
 
     allow_truncated: let a file shorter than its header through (the reader then keeps the frames it
     holds and warns); off by default, a short file is usually a broken copy.
     """
-    from mocap_ingest.c3d_read import read_header
-
     path = Path(path)
     if not path.exists():
         raise MissingFileError("no such file", path=path)
@@ -240,7 +239,7 @@ def _worker(out_fd: int, memory_mb: int) -> None:
     cap = memory_mb * 1024 * 1024
     resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))  # no core dumps from segfaults
-    from mocap_ingest.c3d_read import parse_c3d
+    from mocap_ingest.c3d_parse import parse_c3d  # after the caps: numpy and ezc3d load under them
 
     out = os.fdopen(out_fd, "wb")
     inp = sys.stdin.buffer

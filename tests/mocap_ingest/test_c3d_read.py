@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from c3d_cases import LABELS, rename_label, standing_body, write_simple
-from mocap_ingest import c3d_read
 from mocap_ingest.axes import detect_up_axis, lab_to_y_up
 from mocap_ingest.c3d_read import read_trial, read_trials
 from mocap_ingest.c3d_write import write_c3d
@@ -158,11 +157,7 @@ def test_detect_up_axis_uses_head_over_feet():
     assert axis == "+X" and "head" in how
 
 
-def test_duplicated_known_label_with_data_is_refused(tmp_path, monkeypatch):
-    from body import markers
-
-    if not hasattr(markers, "known_labels"):  # until body.markers.known_labels exists
-        monkeypatch.setattr(c3d_read, "known_labels", lambda: frozenset(LABELS))
+def test_duplicated_known_label_with_data_is_refused(tmp_path):
     p = write_simple(tmp_path / "d.c3d", labels=LABELS[:-1] + ["LASX"])
     rename_label(p, "LASX", "LASI")
     with pytest.raises(C3DFormatError, match="duplicated labels LASI"):
