@@ -82,7 +82,7 @@ def main(argv=None) -> int:
     from body.markers.labels import split_subject
     from mocap_ingest.c3d_read import read_trial
     from mocap_ingest.c3d_write import write_c3d
-    from mocap_ingest.fit.fit_io import read_fit
+    from fit.fit_io import read_fit
     from mocap_ingest.store import Store
 
     arrays = load_body_arrays("default")

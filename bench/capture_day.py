@@ -25,12 +25,12 @@ def main() -> None:
 
     from body import load_body_model
     from capture.align import align_session
-    from capture.body25 import body25_map
+    from body.keypoints import body25_map
     from capture.boxsim import PtyBox
     from capture.calibration import BoardSpec, CameraModel, calibrate_intrinsics, extrinsics_from_board
     from capture.camera import record
     from capture.testing import PacedBlankCamera
-    from capture.export import FitArrays, export_session, interpolate_fit
+    from pairs.export import FitArrays, export_session, interpolate_fit
     from capture.synthetic import camera_rays, random_board_poses, render_board_view
     from capture.synthetic_video import render_body_frames, write_video
     from capture.syncbox import SyncBox

@@ -34,9 +34,9 @@ def _rows_fmt(rows, head):
 
 
 def _fit_subject(model, trials, cfg, static=None):
-    from mocap_ingest.fit.pipeline import calibrate_trials, fit_trial, resolve_layout
-    from mocap_ingest.fit.prior import default_pose_prior
-    from mocap_ingest.fit.rig import BodyShape
+    from fit.pipeline import calibrate_trials, fit_trial, resolve_layout
+    from fit.prior import default_pose_prior
+    from body.kinematics import BodyShape
 
     shape = BodyShape.from_model(model, cfg.num_betas)
     prior = default_pose_prior(model.num_joints)
@@ -53,21 +53,21 @@ def _fit_subject(model, trials, cfg, static=None):
 
 
 def _all_vertices(shape, fit, frames):
-    from mocap_ingest.fit.rig import build_rig
-    from mocap_ingest.fit.rotations import rotvec_to_rotmat
+    from body.kinematics import build_marker_rig
+    from body.rotations import rotvec_to_rotmat
 
     V = shape.model.num_vertices
     ids = np.arange(V)
-    rig = build_rig(shape, fit.betas, ids, shape.rest_vertices(fit.betas))
+    rig = build_marker_rig(shape, fit.betas, ids, shape.rest_vertices(fit.betas))
     return rig.forward(rotvec_to_rotmat(fit.poses[frames]), fit.trans[frames])
 
 
 def simulated(model, cfg, quick: bool, clean: bool, seed: int, sport: str = "gymnastics", athletes: int = 1,
               trials: int = 2):
     from mocap_ingest.c3d_read import read_trial
-    from mocap_ingest.fit.rig import chain_transforms
-    from mocap_ingest.fit.rotations import rotvec_to_rotmat
-    from mocap_ingest.simulate import FaultConfig, simulate_session
+    from body.kinematics import chain_transforms
+    from body.rotations import rotvec_to_rotmat
+    from simulate import FaultConfig, simulate_session
 
     faults = FaultConfig.clean() if clean else FaultConfig(noise_mm=2.0, gap_rate=0.10, swap_rate=0.01, ghost_rate=0.5)
     out = Path(tempfile.mkdtemp(prefix="fitbench-"))
@@ -146,7 +146,7 @@ def main() -> None:
 
     logging.basicConfig(level=logging.WARNING)
     from body.loaders import load_body_arrays
-    from mocap_ingest.fit import FitConfig
+    from fit import FitConfig
 
     model = load_body_arrays("default")
     cfg = FitConfig()

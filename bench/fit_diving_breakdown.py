@@ -27,7 +27,7 @@ PARTS = {"root": [0], "legs": [1, 2, 4, 5, 7, 8, 10, 11], "spine/head": [3, 6, 9
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    from mocap_ingest.fit.rotations import rotvec_to_rotmat
+    from body.rotations import rotvec_to_rotmat
 
     Ra, Rb = rotvec_to_rotmat(a), rotvec_to_rotmat(b)
     c = (np.trace(np.swapaxes(Ra, -1, -2) @ Rb, axis1=-2, axis2=-1) - 1) / 2
@@ -38,7 +38,7 @@ def _smoothed(poses: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """The fitted rotations (T, J, 3) low-passed over the valid frames: is the error jitter or bias?"""
     from scipy.signal import savgol_filter
 
-    from mocap_ingest.fit.rotations import rotmat_to_rotvec, rotvec_to_rotmat
+    from body.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 
     out = poses.copy()
     idx = np.flatnonzero(valid)
@@ -58,8 +58,8 @@ def main() -> None:
 
     from body.loaders import load_body_arrays
     from mocap_ingest.c3d_read import read_trial
-    from mocap_ingest.fit import FitConfig
-    from mocap_ingest.simulate import FaultConfig, simulate_session
+    from fit import FitConfig
+    from simulate import FaultConfig, simulate_session
 
     model = load_body_arrays("default")
     cfg = FitConfig()

@@ -40,7 +40,7 @@ def _summary_lines(evaluation: dict) -> list[str]:
 
 def _truth_sequences(sim, rate_hz: float):
     """The simulator's ground-truth poses as PoseSequences, labelled from the same annotation intervals."""
-    from mocap_ingest.simulate.session import load_truth
+    from simulate.session import load_truth
     from priors.sources import Interval, make_sequence
 
     seqs = []
@@ -72,10 +72,10 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from mocap_ingest.fit import fit_store
+    from fit import fit_store
     from mocap_ingest.ingest import ingest_paths
-    from mocap_ingest.simulate.faults import FaultConfig
-    from mocap_ingest.simulate.session import simulate_session
+    from simulate.faults import FaultConfig
+    from simulate.session import simulate_session
     from mocap_ingest.store import Store
     from priors.actions import build
     from priors.bins import BinningConfig, GateConfig
@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     from priors.evaluate import format_evaluation
     from priors.taxonomy import load_taxonomy
     import body
-    import mocap_ingest.simulate.athletes as sim_athletes
+    import simulate.athletes as sim_athletes
 
     if args.independent_style:  # read at call time by sample_athletes / trial_variation
         sim_athletes.STYLE_INDEPENDENT = 1.0

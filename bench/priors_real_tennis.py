@@ -8,7 +8,7 @@ athlete "Derrick", five serves). Its sibling `kinematics_tennis_serve_2players.c
 "Viktor" trajectories are Derrick's, 200 frames earlier and moved in space (the heights match to the bit), so
 there is no held-out athlete; the evaluation holds out serves instead (`--split-by trial`).
 
-Steps: read the C3D and fit it (`mocap_ingest.fit.fit_trials`, default config); label the serve phases from
+Steps: read the C3D and fit it (`fit.fit_trials`, default config); label the serve phases from
 the markers by the rule below (what an annotator would mark by eye; the frames are printed, and `--out`
 writes them as the trial's annotation file); cut each serve into its own trial (frames stance start ..
 landing; the walk back to the baseline between serves is no serve phase and is left out); then five builds
@@ -88,7 +88,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.WARNING)
     import body
     from mocap_ingest.c3d_read import read_trial
-    from mocap_ingest.fit import fit_trials
+    from fit import fit_trials
     from priors.artifact import write_artifact
     from priors.build import BuildConfig, build_prior
     from priors.evaluate import format_evaluation

@@ -46,8 +46,8 @@ def make(data: Path) -> None:
 
     from mocap_ingest.c3d_read import read_trial
     from mocap_ingest.c3d_write import write_c3d
-    from mocap_ingest.simulate import FaultConfig, simulate_session
-    from mocap_ingest.simulate.library import gymnastics as G
+    from simulate import FaultConfig, simulate_session
+    from simulate.library import gymnastics as G
 
     torch.set_num_threads(1)
     moves = [G.multi_somersault(2, pit_s=1.0), G.multi_somersault(3, pit_s=1.5),
@@ -100,7 +100,7 @@ def up_axes(data: Path) -> list[list[str]]:
 
 
 def bodies(data: Path) -> tuple[list[list[str]], float]:
-    from mocap_ingest.fit import fit_store
+    from fit import fit_store
     from mocap_ingest.ingest import ingest_paths
     from mocap_ingest.store import Store
 
@@ -130,15 +130,15 @@ def mismatch(data: Path) -> list[list[str]]:
     import torch
 
     from mocap_ingest.c3d_read import read_trial
-    from mocap_ingest.fit.bodies import body_mismatch, rigid_distances
-    from mocap_ingest.simulate import FaultConfig, simulate_session
+    from fit.bodies import body_mismatch, rigid_distances
+    from simulate import FaultConfig, simulate_session
 
     torch.set_num_threads(1)
     rows = []
     for sport, ms in (("gymnastics", "plug-in-gait-39"), ("diving", "cmu-41"), ("boxing", "plug-in-gait-39")):
         out = data / f"mismatch-{sport}"
         if (out / "simulation.json").is_file():
-            from mocap_ingest.simulate import load_truth
+            from simulate import load_truth
 
             trials = sorted(out.glob("*/*.c3d"))
             who = [load_truth(p.with_suffix(".truth.npz")).athlete for p in trials]

@@ -52,7 +52,8 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     from body import load_body_model
-    from trainer import LossWeights, SynthConfig, TrainConfig, make_synthetic, train, write_pairs
+    from pairs import write_pairs
+    from trainer import LossWeights, SynthConfig, TrainConfig, make_synthetic, train
     from trainer.testing import make_smes_space, make_test_space
 
     work = args.work or Path(tempfile.mkdtemp(prefix="sportscap-bench-"))

@@ -1,4 +1,6 @@
-"""Body models in SMPL format (loaders, linear blend skinning, the built-in default) and marker layouts.
+"""Body models in SMPL format (loaders, linear blend skinning, the built-in default) and marker layouts;
+what every stage shares about a body: numpy kinematics and the marker rig (`kinematics`), numpy rotations
+(`rotations`), BODY_25 keypoints (`keypoints`) and their self-occlusion (`visibility`).
 
 Names that need torch (`BodyModel`, the `lbs` functions, `load_body_model`) are imported on first use,
 so `import body` stays light for code that only needs the arrays or the marker vocabulary.

@@ -1,11 +1,11 @@
-"""Acquisition of a capture session: sync/trigger box, reference cameras, calibration, paired export.
+"""Acquisition of a capture session: sync/trigger box, reference cameras, calibration, frame alignment.
 
 Modules: `protocol` (box line protocol v1), `syncbox` (driver), `boxsim` (simulated box on a pty),
 `synclog` (the append-only sync log), `clock` (offset/drift fit), `camera` (recording, frame stamps,
 dropped frames), `calibration` (ChArUco intrinsics, PnP extrinsics, camera.json), `synthetic` (rendered
-board views for tests), `align` (video frame -> mocap frame), `export` (paired dataset), `vicon_udp`
-(Vicon Nexus remote trigger over UDP), `session` (what the CLI calls). Names are imported on first use so
-`import capture` stays light.
+board views for tests), `align` (video frame -> mocap frame), `vicon_udp` (Vicon Nexus remote trigger over
+UDP), `session` (what the CLI calls). The paired dataset is the `pairs` stage's. Names are imported on first
+use so `import capture` stays light.
 """
 from __future__ import annotations
 
@@ -24,7 +24,6 @@ _LAZY = {
     "calibrate_intrinsics": "capture.calibration", "solve_extrinsics": "capture.calibration",
     "extrinsics_from_board": "capture.calibration",
     "FrameAlignment": "capture.align", "align_frames": "capture.align", "align_session": "capture.align",
-    "export_pairs": "capture.export",
     "ViconTrigger": "capture.vicon_udp", "ViconListener": "capture.vicon_udp", "TriggerPacket": "capture.vicon_udp",
 }
 

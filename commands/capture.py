@@ -223,9 +223,9 @@ def export_pairs(
     Every video frame with a fit: crop, SMPL parameters, BODY_25 2D/3D joints, visibility, sub-motion.
     """
     from body import load_body_model
-    from capture.export import FitArrays, export_session, submotion_labels
+    from pairs.export import FitArrays, export_session, submotion_labels
     from core.errors import NotFoundError, UserInputError
-    from mocap_ingest.fit.fit_io import read_fit
+    from fit.fit_io import read_fit
     from mocap_ingest.store import Store
     from priors.sources import load_annotation
 

@@ -41,7 +41,7 @@ def run(
     """Fit the trial(s); resumes an interrupted fit; an identical earlier fit is reused (says 'unchanged')."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from mocap_ingest.fit import FitConfig, fit_store
+    from fit import FitConfig, fit_store
 
     cfg = FitConfig(device=device)
     tasks: dict[str, int] = {}
@@ -85,7 +85,7 @@ def show(
     as_json: JsonOption = False,
 ) -> None:
     """Print a fit's quality summary."""
-    from mocap_ingest.fit.cli_support import fit_summary
+    from fit.cli_support import fit_summary
 
     summary = fit_summary(store, fit_id)
     if as_json:
@@ -107,7 +107,7 @@ def export(
     body_model: BodyModelOption = "default",
 ) -> None:
     """Export a fit as AMASS .npz (Z-up, SMPL-H poses) or as C3D of the fitted virtual markers."""
-    from mocap_ingest.fit.cli_support import export_fit
+    from fit.cli_support import export_fit
 
     typer.echo(f"wrote {export_fit(store, fit_id, fmt, out, body_model, pose_width=pose_width)}")
 

@@ -35,7 +35,7 @@ def session(
     """Write simulated C3D trials, sub-motion annotations, session.toml manifests and ground truth."""
     import json
 
-    from mocap_ingest.simulate import FaultConfig, simulate_session
+    from simulate import FaultConfig, simulate_session
 
     cfg = (FaultConfig(noise_mm=noise_mm, gap_rate=gap_rate, swap_rate=swap_rate, ghost_rate=ghost_rate)
            if faults else FaultConfig.clean())
@@ -65,8 +65,8 @@ def preview(
 ) -> None:
     """Render the true body and markers at a few frames of every sub-motion into one PNG (off screen)."""
     from body.loaders import load_body_model
-    from mocap_ingest.simulate import load_truth
-    from mocap_ingest.simulate.preview import render_contact_sheet
+    from simulate import load_truth
+    from simulate.preview import render_contact_sheet
 
     path = render_contact_sheet(load_truth(truth), load_body_model(body_model), out, per_submotion=per_submotion,
                                 views=("side", "front"))

@@ -76,8 +76,9 @@ def synth(
     """Render a synthetic paired dataset from a prior: images, 2D/3D joints, visibility, SMPL truth."""
     import priors
     from body import load_body_model
-    from trainer import SynthConfig, make_synthetic, write_pairs
-    from trainer.dataset import refuse_existing_pairs
+    from pairs import write_pairs
+    from trainer import SynthConfig, make_synthetic
+    from pairs.format import refuse_existing_pairs
 
     if not overwrite:  # before rendering: say it now, not after minutes of work
         refuse_existing_pairs(out)

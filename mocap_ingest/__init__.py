@@ -1,7 +1,8 @@
-"""C3D ingest into the lab store, simulated capture sessions and the MoSh-like SMPL fitter.
+"""C3D ingest into the lab store: C3D (+ annotations) -> validated `Trial` in one lab frame per session.
 
-Names are imported lazily (PEP 562): the safe C3D parser's worker process imports this package, and
-it must start fast and small, without torch or the fitter. Add a line to `_EXPORTS` for a new name.
+The fitter is the next stage (`fit`), the simulator its own package (`simulate`). Names are imported lazily
+(PEP 562): the safe C3D parser's worker process imports this package, and it must start fast and small,
+without torch. Add a line to `_EXPORTS` for a new name.
 """
 from __future__ import annotations
 
@@ -28,13 +29,6 @@ _EXPORTS: dict[str, str] = {
     "TrialRecord": "mocap_ingest.store",
     "FitRecord": "mocap_ingest.store",
     "ingest_paths": "mocap_ingest.ingest",
-    # the fitter and the simulator
-    "Fit": "mocap_ingest.fit",
-    "FitConfig": "mocap_ingest.fit",
-    "fit_store": "mocap_ingest.fit",
-    "fit_trials": "mocap_ingest.fit",
-    "read_fit": "mocap_ingest.fit",
-    "simulate_session": "mocap_ingest.simulate",
 }
 
 __all__ = sorted(_EXPORTS)

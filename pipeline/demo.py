@@ -46,9 +46,9 @@ def run_demo(out_dir: str | Path, *, athletes: int = 3, dives: int = 4, seed: in
 
     report_trials: how many dives per athlete get a trial report (each renders images and a short video).
     """
-    from mocap_ingest.fit import fit_store
+    from fit import fit_store
     from mocap_ingest.ingest import ingest_paths
-    from mocap_ingest.simulate.session import simulate_session
+    from simulate.session import simulate_session
     from mocap_ingest.store import Store
     import priors
     from priors.actions import build
@@ -142,7 +142,7 @@ def write_demo_reports(store_dir: Path, space, reports_dir: Path, *, report_tria
     from body.loaders import load_body_arrays
     from body.model import BodyModel
     from body.render import OffscreenRenderer
-    from mocap_ingest.fit import read_fit
+    from fit import read_fit
     from mocap_ingest.store import Store
     from reports.prior_report import write_prior_report
     from reports.trial_report import write_trial_report

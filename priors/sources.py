@@ -296,7 +296,7 @@ def sequences_from_store(store_dir: str | Path, sport: str, *, session_id: str |
     the fit's C3D events. Per-frame gate inputs: `frame_valid`, the mean residual over visible non-outlier
     markers (mm) and the outlier share among visible markers.
     """
-    from mocap_ingest.fit import read_fit
+    from fit import read_fit
     from mocap_ingest.store import Store
 
     sport_key = sport.strip().lower()

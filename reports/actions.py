@@ -16,7 +16,7 @@ def report_trial(fit_or_trial: str, *, store: Path | None = None, out: Path | No
                  body_model: str = "default", video_frames: int = 90, progress=None) -> TrialReport:
     """Report on a fit (by fit id, or the newest fit of a trial id) from the lab store."""
     from body.loaders import load_body_arrays
-    from mocap_ingest.fit import read_fit
+    from fit import read_fit
     from mocap_ingest.store import Store
 
     with Store.open(store, create=False) as st:

@@ -40,8 +40,8 @@ class BodyTrack:
 
 def body_track(fit, model: SMPLArrays) -> BodyTrack:
     """Forward kinematics of every valid frame (vectorized; no mesh), and where the body faces."""
-    from mocap_ingest.fit.rig import BodyShape, chain_transforms
-    from mocap_ingest.fit.rotations import rotvec_to_rotmat
+    from body.kinematics import BodyShape, chain_transforms
+    from body.rotations import rotvec_to_rotmat
 
     T, J = fit.poses.shape[:2]
     v = np.asarray(fit.frame_valid, dtype=bool)

@@ -140,7 +140,7 @@ def write_trial_report(fit, trial, model: SMPLArrays, out_dir: str | Path, *, n_
     open. progress(done, total) is called after each rendered image.
     """
     tick = _counter(progress)
-    from mocap_ingest.fit.export import fitted_markers
+    from fit.export import fitted_markers
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -32,10 +32,10 @@ def main(argv: list[str] | None = None) -> int:
     import body
     from body.markers import best_layout_for
     from mocap_ingest.c3d_read import read_trials
-    from mocap_ingest.fit.calibrate import BodyShape
-    from mocap_ingest.fit.config import FitConfig
-    from mocap_ingest.fit.pipeline import calibrate_trials, resolve_layout
-    from mocap_ingest.fit.prior import default_pose_prior
+    from body.kinematics import BodyShape
+    from fit.config import FitConfig
+    from fit.pipeline import calibrate_trials, resolve_layout
+    from fit.prior import default_pose_prior
 
     model = body.load_body_arrays(args.body_model)
     cfg = FitConfig()

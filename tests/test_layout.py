@@ -8,9 +8,11 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-# Allowed imports per package: everything earlier in the list. `reports` (renders what the stages made)
-# and `pipeline` (the main job end to end) sit after the stages they read.
-ORDER = ["core", "body", "capture", "mocap_ingest", "priors", "trainer", "reports", "pipeline"]
+# Allowed imports per package: everything earlier in the list. The stages in data-path order (DESIGN.md);
+# `reports` (renders what the stages made) sits after the stages it reads; `simulate` (simulated sessions)
+# just before `pipeline` (the demo end to end), so no product stage can import the simulator.
+ORDER = ["core", "body", "capture", "mocap_ingest", "fit", "priors", "pairs", "trainer", "reports", "simulate",
+         "pipeline"]
 PROJECT = set(ORDER) | {"cli", "commands"}
 
 

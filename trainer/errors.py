@@ -1,17 +1,14 @@
-"""Errors the trainer raises for things a user can cause (bad dataset, mismatched checkpoint, bad option)."""
+"""Errors the trainer raises for things a user can cause (mismatched checkpoint, bad option); a bad paired
+dataset is `pairs.errors.DatasetFormatError`."""
 from __future__ import annotations
 
 from core.errors import MissingFileError, SportscapError, UserInputError
 
-__all__ = ["CheckpointMismatchError", "DatasetFormatError", "TrainerError", "MissingFileError", "UserInputError"]
+__all__ = ["CheckpointMismatchError", "TrainerError", "MissingFileError", "UserInputError"]
 
 
 class TrainerError(SportscapError):
     """Base of the trainer's user errors."""
-
-
-class DatasetFormatError(TrainerError):
-    """A paired dataset is damaged, of an unknown format version, or inconsistent with the prior."""
 
 
 class CheckpointMismatchError(TrainerError):

@@ -1,6 +1,6 @@
 """Joint layouts the trainer speaks: SMPL's 24 joints (3D) and OpenPose BODY_25 (2D, SMART's annotation format).
 
-BODY_25 keypoints come from the body model as `capture.body25` defines them (14 from SMPL joints, 11 from
+BODY_25 keypoints come from the body model as `body.keypoints` defines them (14 from SMPL joints, 11 from
 surface vertices: nose, eyes, ears, toes, heels), the same map the capture export uses.
 Left/right are the person's own sides (SMPL: +X is the body's left).
 """
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from capture.body25 import BODY25_NAMES, Body25Map, body25_map
+from body.keypoints import BODY25_NAMES, Body25Map, body25_map
 
 __all__ = ["BODY25_EDGES", "BODY25_FLIP", "BODY25_NAMES", "MIDHIP", "NECK", "SMPL_FLIP", "body25_layout",
            "mirror_rotvecs"]

@@ -4,7 +4,7 @@ For each sample: a sub-motion class (uniform), a pose from that class's space (`
 shape, a random view (yaw all round, pitch +-30 deg, distance 5-7 m) applied as the root orientation in the
 camera frame, random mesh colour, light and background (flat colour + noise). The camera is a pinhole at
 (0, 0, D) looking down -Z (x right, y up), vertical field of view 30 deg; 2D keypoints are the exact pinhole
-projections of the BODY_25 keypoints as `capture.body25` makes them (14 from joints, 11 from surface
+projections of the BODY_25 keypoints as `body.keypoints` makes them (14 from joints, 11 from surface
 vertices), like the capture export. Visibility compares each keypoint's depth with the rendered depth
 buffer at its pixel: a joint keypoint more than `occlusion_tol` metres (a surface keypoint: `surface_tol`)
 behind the visible surface is "labeled but not visible" (1), else visible (2).
@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from trainer.dataset import PairedData
+from pairs.format import PairedData
 from trainer.errors import UserInputError
 from trainer.prior import GENERAL
 from trainer.skeleton import body25_layout

@@ -23,8 +23,9 @@ import numpy as np
 from core.atomic import atomic_write_text
 from trainer.augment import AugmentConfig, augment_batch
 from trainer.checkpoint import check_identity, load_checkpoint, save_checkpoint
-from trainer.dataset import PairedData, dataset_file, read_pairs
-from trainer.errors import CheckpointMismatchError, DatasetFormatError, UserInputError
+from pairs.format import PairedData, dataset_file, read_pairs
+from pairs.errors import DatasetFormatError
+from trainer.errors import CheckpointMismatchError, UserInputError
 from trainer.losses import LossWeights, total_loss
 from trainer.metrics import evaluate
 from trainer.prior import MODES, PriorTables

@@ -14,15 +14,15 @@ import torch
 import body
 from body.testing import make_toy_smpl_arrays
 from capture.align import align_session
-from capture.body25 import body25_map, derive_vertex_ids
+from body.keypoints import body25_map, derive_vertex_ids
 from capture.boxsim import PtyBox
 from capture.calibration import BoardSpec, CameraModel, calibrate_intrinsics, extrinsics_from_board
 from capture.camera import record
-from capture.export import FitArrays, export_session, interpolate_fit
+from pairs.export import FitArrays, export_session, interpolate_fit
 from capture.synthetic import render_board_view
 from capture.syncbox import SyncBox
 from capture.testing import PacedBlankCamera
-from capture.visibility import first_hits
+from body.visibility import first_hits
 
 W, H = 640, 480
 K_TRUE = np.array([[600.0, 0, W / 2 - 0.5], [0, 600.0, H / 2 - 0.5], [0, 0, 1]])
@@ -187,7 +187,7 @@ def test_rendered_video_matches_the_camera_model(day):
 
 
 def test_trainer_reads_the_export(day):
-    from trainer.dataset import read_pairs
+    from pairs.format import read_pairs
 
     data = read_pairs(day["res"].path.parent)
     assert len(data) == day["res"].n_pairs and data.submotions == ("run", "jump")
@@ -219,7 +219,7 @@ def test_export_pairs_command_reads_the_fit_from_the_store(day, tmp_path, capsys
     import cli
     from body.testing import write_smplx_npz
     from mocap_ingest.c3d_write import write_c3d
-    from mocap_ingest.fit import Fit, write_fit
+    from fit import Fit, write_fit
     from mocap_ingest.store import Store
 
     fit, model = day["fit"], day["model"]

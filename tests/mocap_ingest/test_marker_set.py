@@ -84,7 +84,7 @@ def test_ingest_refuses_a_session_with_an_unknown_marker_set(tmp_path, capsys):
 
 def test_a_simulated_session_declares_a_custom_layout_it_ships(tmp_path, capsys):
     from body.markers import load_layout
-    from mocap_ingest.simulate import FaultConfig, simulate_session
+    from simulate import FaultConfig, simulate_session
 
     layout = _layout_file(tmp_path / "lab-cmu.json")
     sim = simulate_session(tmp_path / "sim", "diving", athletes=1, trials=0, seed=1, marker_set=str(layout),

@@ -13,8 +13,8 @@ import torch
 
 from mocap_ingest.ingest import ingest_paths
 from mocap_ingest.manifest import read_manifest, write_manifest
-from mocap_ingest.simulate import FaultConfig, load_truth, simulate_session
-from mocap_ingest.simulate.library import gymnastics as G
+from simulate import FaultConfig, load_truth, simulate_session
+from simulate.library import gymnastics as G
 from mocap_ingest.store import Store, config_hash
 from mocap_ingest.store.store import READER_VERSION
 

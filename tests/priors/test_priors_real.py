@@ -15,7 +15,7 @@ ANNOTATION = Path(__file__).resolve().parents[1] / "data" / "priors" / "kinemati
 def test_phase_spaces_need_fewer_components_on_real_serves(c3d_dir):
     from body import load_body_arrays
     from mocap_ingest.c3d_read import read_trial
-    from mocap_ingest.fit import fit_trials
+    from fit import fit_trials
     from priors.build import BuildConfig, build_prior
     from priors.sources import Interval, load_annotation, sequence_from_fit
     from priors.taxonomy import load_taxonomy

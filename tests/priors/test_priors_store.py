@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mocap_ingest.c3d_write import write_c3d
-from mocap_ingest.fit import Fit, write_fit
+from fit import Fit, write_fit
 from mocap_ingest.manifest import ManifestTrial, SessionManifest
 from mocap_ingest.store import Store
 from priors.errors import PriorError

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap_ingest.fit.result import Fit
+from fit.result import Fit
 from mocap_ingest.trial import Trial
 
 
@@ -13,7 +13,7 @@ def make_fit(toy, poses, *, trans=None, noise_mm=3.0, trial_labels=None, drop=()
 
     trial_labels: labels of the trial's markers (default: the layout's), `drop`: layout labels the trial lacks,
     extra: how many markers outside the layout the trial also has."""
-    from mocap_ingest.fit.export import fitted_markers
+    from fit.export import fitted_markers
 
     T = len(poses)
     rng = np.random.default_rng(seed)

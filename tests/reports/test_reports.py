@@ -211,8 +211,8 @@ def test_contact_sheet_picks_the_head_lowest_frame(toy):
 def test_front_view_follows_the_body_not_the_lab(tmp_path, toy, monkeypatch):
     """The body turns 180 deg about the vertical during the trial; a marker 30 cm in front of its chest must be
     in sight in every 'front' picture (from a lab-fixed or first-frame camera it hides behind the body)."""
-    from mocap_ingest.fit.rig import BodyShape, chain_transforms
-    from mocap_ingest.fit.rotations import rotvec_to_rotmat
+    from body.kinematics import BodyShape, chain_transforms
+    from body.rotations import rotvec_to_rotmat
     from reports import trial_report
     from reports.trial_report import write_trial_report
 

@@ -41,6 +41,6 @@ def tiny_data(space, body_model):
 
 @pytest.fixture(scope="session")
 def tiny_dataset(tiny_data, tmp_path_factory):
-    from trainer.dataset import write_pairs
+    from pairs.format import write_pairs
 
     return write_pairs(tmp_path_factory.mktemp("pairs") / "ds", tiny_data).parent

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from core.errors import MissingFileError
-from trainer.dataset import read_pairs, write_pairs
-from trainer.errors import DatasetFormatError
+from pairs.format import read_pairs, write_pairs
+from pairs.errors import DatasetFormatError
 
 
 def test_round_trip(tiny_data, tiny_dataset):

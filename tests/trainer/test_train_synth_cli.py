@@ -6,7 +6,7 @@ import hashlib
 import pytest
 
 import cli
-from trainer.dataset import read_pairs, write_pairs
+from pairs.format import read_pairs, write_pairs
 
 
 def _sha(path) -> str:

@@ -1,0 +1,270 @@
+"""Stage 1: subject calibration. Shape (betas) and latent marker placement from frames of all the subject's trials.
+
+Unknowns: betas (S), each marker's slide on the skin (2 tangent coordinates at its anchor vertex) and its
+height above the skin (pulled to the layout's distance with `skin_sigma_m`: wands and wrist bars sit
+higher) and pose + trans of F selected frames. The frames are chosen after a quick track with the template
+body: the static trial's first (when there is one), then farthest-point sampling in pose space among
+well-covered frames of every trial (complete coverage is not required: missing markers are masked). Solve:
+Gauss-Newton with the frame blocks eliminated (Schur complement onto the S + 3M globals); the global
+Jacobian comes from central differences (a marker's placement moves only that marker, so the placement
+columns of all markers cost six evaluations). Prior weights are annealed (cfg.anneal, MoSh++'s
+x[1, .5, .25, .125]); between solves every marker is re-anchored to the vertex nearest its slid position,
+so it can travel a few cm over a curved surface with the right skinning weights.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from fit.config import FitConfig
+from fit.prior import PosePrior
+from body.kinematics import BodyShape, MarkerRig, build_marker_rig
+from body.rotations import rotmat_to_rotvec, rotvec_to_rotmat
+from fit.solver import _sub, assemble, robust_weights
+from fit.track import track_frames
+
+__all__ = ["CalibrationInput", "SubjectCalibration", "calibrate_subject", "marker_rig"]
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationInput:
+    """One trial's markers in layout order: obs (T, M, 3) m NaN where missing, vis (T, M), times (T,) s."""
+
+    obs: np.ndarray
+    vis: np.ndarray
+    times: np.ndarray
+    is_static: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class SubjectCalibration:
+    """A subject's body and marker placement, shared by all its trials.
+
+    betas (S,); labels (M,); anchors (M,) vertex each marker is skinned like; points (M, 3) m rest-pose marker
+    positions (shaped body); layout_vertex_ids (M,); skin_m (M,); drift_m (M,) how far the marker slid from its
+    layout vertex (m) (skin_m is the fitted height above the skin); frames: (trial index, frame) pairs used;
+    seconds: wall time of the calibration.
+    """
+
+    betas: np.ndarray
+    labels: tuple[str, ...]
+    anchors: np.ndarray
+    points: np.ndarray
+    layout_vertex_ids: np.ndarray
+    skin_m: np.ndarray
+    drift_m: np.ndarray
+    frames: tuple[tuple[int, int], ...]
+    residual_mm: float
+    seconds: float
+
+
+def marker_rig(shape: BodyShape, calib: SubjectCalibration) -> MarkerRig:
+    return build_marker_rig(shape, calib.betas, calib.anchors, calib.points)
+
+
+def _tangent_basis(n: np.ndarray) -> np.ndarray:
+    """(M, 3, 2) orthonormal tangent vectors for unit normals n (M, 3)."""
+    helper = np.where(np.abs(n[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    t1 = np.cross(n, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(n, t1)
+    return np.stack([t1, t2], axis=2)
+
+
+def _select_frames(inputs, tracks, cfg: FitConfig) -> list[tuple[int, int]]:
+    cands, feats = [], []
+    first = []
+    for i, (inp, tr) in enumerate(zip(inputs, tracks)):
+        ok = np.flatnonzero(tr.valid)
+        if len(ok) == 0:
+            continue
+        cover = inp.vis[ok].sum(axis=1)
+        good = ok[cover >= 0.9 * cover.max()]
+        theta = rotmat_to_rotvec(tr.R[good])[:, 1:].reshape(len(good), -1)
+        if inp.is_static and not first:
+            first.append(len(cands))
+        cands.extend((i, int(f)) for f in good)
+        feats.append(theta)
+    if not cands:
+        return []
+    X = np.concatenate(feats)
+    pick = first or [0]
+    d = np.linalg.norm(X - X[pick[0]], axis=1)
+    while len(pick) < min(cfg.calib_frames, len(cands)):
+        k = int(np.argmax(d))
+        if d[k] <= 0:
+            break
+        pick.append(k)
+        d = np.minimum(d, np.linalg.norm(X - X[k], axis=1))
+    return [cands[k] for k in pick]
+
+
+def calibrate_subject(
+    shape: BodyShape,
+    inputs: list[CalibrationInput],
+    labels: tuple[str, ...],
+    layout_vertex_ids: np.ndarray,
+    skin_m: np.ndarray,
+    prior: PosePrior,
+    cfg: FitConfig,
+) -> SubjectCalibration:
+    """Fit betas, marker placement and F frames' poses; see the module docstring."""
+    t_start = time.perf_counter()
+    S = shape.num_betas
+    M = len(labels)
+    lay = np.asarray(layout_vertex_ids, dtype=np.int64)
+    skin = np.asarray(skin_m, dtype=np.float64)
+    betas = np.zeros(S)
+    anchors = lay.copy()
+    tang = np.zeros((M, 3))  # tangent slide (2) and change of the skin distance (1), metres
+
+    def geometry(betas, anchors, tang, normals):
+        basis = _tangent_basis(normals[anchors])
+        surf = shape.rest_vertices(betas, anchors) + np.einsum("mct,mt->mc", basis, tang[:, :2])
+        return surf + (skin + tang[:, 2])[:, None] * normals[anchors], surf, basis
+
+    # Quick track of every trial with the template body (subsampled to <= ~300 frames each).
+    normals = shape.vertex_normals(betas)
+    pts, _, _ = geometry(betas, anchors, tang, normals)
+    rig = build_marker_rig(shape, betas, anchors, pts)
+    tracks, subs = [], []
+    # the quick track only picks and seeds calibration frames on the template body: no restarts there
+    quick = dataclasses.replace(cfg, key_stride=8, refine_iters=0, restart_out_of_range=False)
+    for inp in inputs:
+        step = max(1, int(np.ceil(len(inp.times) / 300)))
+        idx = np.arange(0, len(inp.times), step)
+        tr = track_frames(rig, inp.obs[idx], inp.vis[idx], inp.times[idx], prior, quick)
+        tracks.append(tr)
+        subs.append(idx)
+    picks = _select_frames(inputs, tracks, cfg)
+    if not picks:
+        raise ValueError("no frame has enough markers for calibration")
+    frames = tuple((i, int(subs[i][k])) for i, k in picks)
+    R = np.stack([tracks[i].R[k] for i, k in picks])
+    tr = np.stack([tracks[i].trans[k] for i, k in picks])
+    obs = np.stack([inputs[i].obs[f] for i, f in frames])
+    vis = np.stack([inputs[i].vis[f] for i, f in frames])
+    obs0 = np.where(vis[..., None], obs, 0.0)
+    F, J = R.shape[:2]
+    n = 3 * J + 3
+    G = S + 3 * M
+    inv_s2 = 1.0 / cfg.data_sigma_m ** 2
+    sub = _sub(prior)
+    diag = np.arange(n)
+
+    def total(rig, R, tr, w, betas, tang, surf, lay_pts, a):
+        x = rig.forward(R, tr)
+        r = np.where(vis[..., None], x - obs0, 0.0)
+        c = np.einsum("fm,fmc,fmc->", w * inv_s2, r, r)
+        theta = rotmat_to_rotvec(R)[:, 1:]
+        d = theta - sub.mean
+        c += a * cfg.pose_prior_weight * np.einsum("fji,jik,fjk->", d, sub.precision, d)
+        c += a * cfg.betas_weight * betas @ betas
+        c += a * np.sum((surf - lay_pts) ** 2) / cfg.drift_sigma_m ** 2
+        return c + np.sum(tang[:, 2] ** 2) / cfg.skin_sigma_m ** 2
+
+    for a in cfg.anneal:
+        normals = shape.vertex_normals(betas)
+        lam = 1e-3
+        for _ in range(cfg.calib_iters):
+            pts, surf, basis = geometry(betas, anchors, tang, normals)
+            lay_pts = shape.rest_vertices(betas, lay)
+            rig = build_marker_rig(shape, betas, anchors, pts)
+            x = rig.forward(R, tr)
+            res = np.linalg.norm(np.where(vis[..., None], x - obs0, 0.0), axis=-1)
+            w = robust_weights(res, vis, cfg.robust_sigma_m, rig.neighbors)
+            wd = w * inv_s2
+            H, g, _, r = assemble(rig, R, tr, obs0, vis, wd, sub, cfg, np.full(F, a), None)
+            # Dense frame Jacobian (F, 3M, n) for the cross terms with the globals.
+            Ju = np.zeros((F, M, 3, n))
+            _, bones = rig.forward(R, tr, with_bones=True)
+            for mids, ids, jac in rig.jacobian_blocks(bones):
+                Ju[:, mids[:, None, None], np.arange(3)[None, :, None], ids[None, None, :]] = jac
+            # Global Jacobian (F, M, 3, G) by central differences.
+            Jg = np.zeros((F, M, 3, G))
+            eps_b, eps_t = 1e-3, 1e-4
+            for s in range(S):
+                e = np.zeros(S)
+                e[s] = eps_b
+                xs = []
+                for sign in (1.0, -1.0):
+                    p2, _, _ = geometry(betas + sign * e, anchors, tang, normals)
+                    rg = dataclasses.replace(rig, rest_joints=shape.rest_joints(betas + sign * e), points=p2)
+                    xs.append(rg.forward(R, tr))
+                Jg[..., s] = (xs[0] - xs[1]) / (2 * eps_b)
+            for c in range(3):
+                e = np.zeros((M, 3))
+                e[:, c] = eps_t
+                xp = dataclasses.replace(rig, points=geometry(betas, anchors, tang + e, normals)[0]).forward(R, tr)
+                xm = dataclasses.replace(rig, points=geometry(betas, anchors, tang - e, normals)[0]).forward(R, tr)
+                dx = (xp - xm) / (2 * eps_t)                       # (F, M, 3): marker m w.r.t. its own t_c
+                Jg[:, np.arange(M), :, S + 3 * np.arange(M) + c] = np.swapaxes(dx, 0, 1)
+            Ju = Ju.reshape(F, 3 * M, n)
+            Jg = Jg.reshape(F, 3 * M, G)
+            wr = np.repeat(wd, 3, axis=1)
+            Hug = np.einsum("fri,fr,frk->fik", Ju, wr, Jg)
+            Hgg = np.einsum("fri,fr,frk->ik", Jg, wr, Jg)
+            gg = np.einsum("fri,fr,fr->i", Jg, wr, r.reshape(F, -1))
+            # priors on the globals
+            Hgg[np.arange(S), np.arange(S)] += a * cfg.betas_weight
+            gg[:S] += a * cfg.betas_weight * betas
+            drift = surf - lay_pts                                 # (M, 3)
+            ds = a / cfg.drift_sigma_m ** 2
+            for c in range(2):
+                col = S + 3 * np.arange(M) + c
+                gg[col] += ds * np.einsum("mk,mk->m", basis[:, :, c], drift)
+            bb = np.einsum("mkc,mkd->mcd", basis, basis)
+            for c in range(2):
+                for d2 in range(2):
+                    Hgg[S + 3 * np.arange(M) + c, S + 3 * np.arange(M) + d2] += ds * bb[:, c, d2]
+            # skin distance: pulled to the layout's value (markers on wands / wrist bars sit higher)
+            ks = 1.0 / cfg.skin_sigma_m ** 2
+            col = S + 3 * np.arange(M) + 2
+            gg[col] += ks * tang[:, 2]
+            Hgg[col, col] += ks
+            cost0 = total(rig, R, tr, w, betas, tang, surf, lay_pts, a)
+            for _attempt in range(4):
+                Hf = H.copy()
+                Hf[:, diag, diag] *= 1.0 + lam
+                Hf[:, diag, diag] += 1e-9
+                Hinv_ug = np.linalg.solve(Hf, np.concatenate([Hug, g[..., None]], axis=2))
+                A = Hgg * 1.0
+                A[np.arange(G), np.arange(G)] *= 1.0 + lam
+                A[np.arange(G), np.arange(G)] += 1e-9
+                A -= np.einsum("fik,fil->kl", Hug, Hinv_ug[..., :G])
+                bg = gg - np.einsum("fik,fi->k", Hug, Hinv_ug[..., G])
+                dg = -np.linalg.solve(A, bg)
+                du = -(Hinv_ug[..., G] + np.einsum("fik,k->fi", Hinv_ug[..., :G], dg))
+                b2, t2 = betas + dg[:S], tang + dg[S:].reshape(M, 3)
+                t2[:, 2] = np.maximum(t2[:, 2], -skin)
+                R2 = R @ rotvec_to_rotmat(du[:, : 3 * J].reshape(F, J, 3))
+                tr2 = tr + du[:, 3 * J:]
+                p2, s2, _ = geometry(b2, anchors, t2, normals)
+                rig2 = dataclasses.replace(rig, rest_joints=shape.rest_joints(b2), points=p2)
+                cost1 = total(rig2, R2, tr2, w, b2, t2, s2, shape.rest_vertices(b2, lay), a)
+                if cost1 <= cost0:
+                    betas, tang, R, tr = b2, t2, R2, tr2
+                    lam = max(lam / 3.0, 1e-7)
+                    break
+                lam = min(lam * 5.0, 1e4)
+        # Re-anchor each marker to the vertex nearest its slid surface point.
+        _, surf, _ = geometry(betas, anchors, tang, normals)
+        verts = shape.rest_vertices(betas)
+        new = np.argmin(((verts[None] - surf[:, None]) ** 2).sum(axis=2), axis=1)
+        normals = shape.vertex_normals(betas)
+        basis = _tangent_basis(normals[new])
+        tang = np.concatenate([np.einsum("mct,mc->mt", basis, surf - verts[new]), tang[:, 2:]], axis=1)
+        anchors = new
+
+    normals = shape.vertex_normals(betas)
+    pts, surf, _ = geometry(betas, anchors, tang, normals)
+    rig = build_marker_rig(shape, betas, anchors, pts)
+    res = np.linalg.norm(rig.forward(R, tr) - obs0, axis=-1)[vis]
+    drift = np.linalg.norm(surf - shape.rest_vertices(betas, lay), axis=1)
+    return SubjectCalibration(
+        betas=betas, labels=tuple(labels), anchors=anchors, points=pts, layout_vertex_ids=lay, skin_m=skin + tang[:, 2],
+        drift_m=drift, frames=frames, residual_mm=float(np.median(res) * 1000), seconds=time.perf_counter() - t_start,
+    )

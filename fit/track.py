@@ -1,0 +1,383 @@
+"""Stage 2: per-frame pose + trans for one trial (betas and markers fixed), warm-started and batched.
+
+Order of work inside a chunk of frames (all frames with enough markers; the others stay NaN):
+1. key frames every `key_stride` usable frames are tracked one after another (constant-velocity
+   extrapolation as start and temporal term) in segments of `segment_keys` keys that run side by side in
+   one batch (a tail shorter than half a segment extends the last one); a segment starts cold (rigid
+   alignment, four heading hypotheses, `cold_iters`), except the first segment of a later chunk, which
+   continues from the previous chunk's last two frames (`Carry`: this is what makes a resumed fit equal to
+   an uninterrupted one); a key whose robust residual says the track was lost is re-initialized cold and
+   the better solution kept; a key with a joint far outside its limits (`restart_out_of_range`) is re-solved
+   from the previous key's pose without the temporal term and the restart kept where it is in range and
+   costs less;
+2. the frames between solved ones are filled in by bisection: every midpoint of every gap is solved in one
+   batch, started from and pulled toward the geodesic interpolation of its two solved neighbours; on the
+   last levels (gaps <= `interp_max_gap`) a midpoint whose interpolated pose already fits its markers as
+   well as its neighbours fit theirs (robust RMS within `interp_tol_mm`) keeps it without a solve;
+3. `refine_iters` batched sweeps re-solve every frame with both neighbours as the temporal term.
+Each step is a batched `solve_frames` call, so the cost is a handful of big array operations per level.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from fit.config import FitConfig
+from fit.prior import PosePrior
+from body.kinematics import MarkerRig, ancestry
+from body.rotations import interpolate_rotmats, rotmat_to_rotvec, rotvec_to_rotmat
+from fit.solver import Prediction, marker_residuals, solve_frames
+
+__all__ = ["Carry", "TrackResult", "track_frames", "usable_frames", "rigid_init"]
+
+_BATCH = 256  # frames per solver call (keeps the normal matrices in cache)
+
+
+@dataclass(frozen=True, eq=False)
+class Carry:
+    """The last two solved frames before a chunk: R (2, J, 3, 3), trans (2, 3), time (2,) s (older first)."""
+
+    R: np.ndarray
+    trans: np.ndarray
+    time: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class TrackResult:
+    """R (T, J, 3, 3) and trans (T, 3), NaN where not valid; valid (T,) bool."""
+
+    R: np.ndarray
+    trans: np.ndarray
+    valid: np.ndarray
+
+    def carry(self, times: np.ndarray) -> Carry | None:
+        idx = np.flatnonzero(self.valid)
+        if len(idx) == 0:
+            return None
+        idx = idx[-2:] if len(idx) >= 2 else np.array([idx[0], idx[0]])
+        return Carry(self.R[idx], self.trans[idx], times[idx])
+
+
+def usable_frames(vis: np.ndarray, cfg: FitConfig) -> np.ndarray:
+    """(T,) bool: frames with at least `min_markers` visible markers."""
+    return vis.sum(axis=1) >= cfg.min_markers
+
+
+def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R and translation t minimizing sum w |R src + t - dst|^2; src, dst (N, 3), w (N,)."""
+    w = w / w.sum()
+    cs, cd = w @ src, w @ dst
+    Hm = (src - cs).T @ ((dst - cd) * w[:, None])
+    U, _, Vt = np.linalg.svd(Hm)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return R, cd - R @ cs
+
+
+def rigid_init(rig: MarkerRig, obs: np.ndarray, vis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Root rotation (4, 3, 3) and trans (4, 3) hypotheses for one frame: Kabsch of the rest markers, yawed 0/90/180/270."""
+    J = rig.num_joints
+    rest = rig.forward(np.broadcast_to(np.eye(3), (1, J, 3, 3)).copy(), np.zeros((1, 3)))[0]
+    # Markers skinned to the trunk move least between poses: they dominate the alignment.
+    trunk = np.zeros(J)
+    trunk[[j for j in (0, 3, 6, 9, 12, 13, 14) if j < J]] = 1.0
+    wt = 0.1 + (rig.bone_w * trunk[rig.bones]).sum(axis=1)
+    m = vis
+    R, t = _kabsch(rest[m], obs[m], wt[m])
+    # The rig rotates the root about its rest pelvis p0: x = R0 (p - p0) + p0 + trans, so trans = R p0 + t - p0
+    # puts the pelvis where the alignment put it, whatever the heading.
+    p0 = rig.rest_joints[0]
+    trans = R @ p0 + t - p0
+    Rs = [R @ rotvec_to_rotmat(np.array([0.0, yaw, 0.0])) for yaw in (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi)]
+    return np.stack(Rs), np.repeat(trans[None], 4, axis=0)
+
+
+def hidden_share(rig: MarkerRig, vis: np.ndarray) -> np.ndarray:
+    """(T, J) share (0..1) of what a joint's rotation is measured by that is not visible; vis (T, M) bool.
+
+    A joint's rotation is seen through the markers it moves (skinned to it or below it) against the markers
+    of its ancestors' own segments. When the markers below go (occlusion) nothing but the prior constrains it;
+    when the ancestors' go (a diver's trunk under water, only the legs seen) the visible markers still show the
+    limb's world orientation, but not how it splits between this joint and those above it. Either way the
+    prior's mean pose is the wrong answer for a joint that was elsewhere a frame ago: the tracker makes the
+    joint keep its last pose (its velocity fades) and tightens its temporal term. The ancestor side counts in
+    proportion to the share of the whole body that is hidden, so that a few gaps in a well-seen frame (one
+    pelvis marker occluded in a tuck) leave the hips free while a body under water holds its shape.
+    """
+    anc = ancestry(rig.parents)                                                       # (J, J) a is b or above b
+    bw = rig.bone_w.astype(np.float64)
+    infl = np.einsum("mk,jmk->mj", bw, anc[:, rig.bones].astype(np.float64))           # (M, J) j moves m
+    own = np.zeros((len(bw), len(rig.parents)))                                        # (M, J) m on j's segment
+    np.add.at(own, (np.repeat(np.arange(len(bw)), bw.shape[1]), rig.bones.ravel()), bw.ravel())
+    above = (anc & ~np.eye(len(rig.parents), dtype=bool)).astype(np.float64)          # strict ancestors
+    v = vis.astype(np.float64)
+
+    def share(weights: np.ndarray) -> np.ndarray:
+        total = weights.sum(axis=0)
+        seen = v @ weights
+        return np.clip(np.where(total > 0, 1.0 - seen / np.where(total > 0, total, 1.0), 0.0), 0.0, 1.0)
+
+    below = share(infl)
+    chain = share(own @ above)                                                          # (T, J); 0 for the root
+    return np.maximum(below, chain * below[:, :1])
+
+
+def _robust_cost(rig, R, trans, obs, vis) -> np.ndarray:
+    """(B,) mean of min(residual, 5 cm)^2 over visible markers (m^2): a track-loss score."""
+    res = np.nan_to_num(marker_residuals(rig, R, trans, obs, vis), nan=0.0)
+    n = np.maximum(vis.sum(axis=1), 1)
+    return (np.minimum(res, 0.05) ** 2 * vis).sum(axis=1) / n
+
+
+OUT_OF_RANGE_RAD = 0.3  # past a joint's soft limit by this much: a wrong basin, not a body
+
+
+def _limit_excess(R: np.ndarray, prior: PosePrior) -> np.ndarray:
+    """(B, J, 3) rad by which each rotation-vector component lies outside the prior's limits (0 inside)."""
+    return np.nan_to_num(np.abs(prior.limit_violation(rotmat_to_rotvec(R))), nan=0.0)
+
+
+def out_of_range(R: np.ndarray, prior: PosePrior) -> np.ndarray:
+    """(B,) frames with a joint more than OUT_OF_RANGE_RAD outside its limits; R (B, J, 3, 3)."""
+    return _limit_excess(R, prior).max(axis=(1, 2)) > OUT_OF_RANGE_RAD
+
+
+def _limited_cost(rig, R, trans, obs, vis, prior: PosePrior, cfg: FitConfig) -> np.ndarray:
+    """(B,) robust marker cost in units of data_sigma_m, summed over visible markers, plus the limit term."""
+    data = _robust_cost(rig, R, trans, obs, vis) * np.maximum(vis.sum(axis=1), 1) / cfg.data_sigma_m ** 2
+    over = _limit_excess(R, prior)
+    return data + cfg.limit_weight * np.einsum("bji,bji->b", over, over)
+
+
+def _threads() -> int:
+    return max(1, min(os.cpu_count() or 1, int(os.environ.get("SPORTSCAP_FIT_THREADS", "2"))))
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _solve_batched(rig, R, trans, obs, vis, prior, cfg, iters, pred, stiff):
+    """solve_frames over batches of <= _BATCH frames; big levels run on a small thread pool (numpy releases
+    the GIL in the heavy calls). Batches are independent, so the result does not depend on the threading."""
+    global _POOL
+    outR, outT = np.empty_like(R), np.empty_like(trans)
+
+    def one(s):
+        sl = slice(s, s + _BATCH)
+        p = None if pred is None else Prediction(pred.R[sl], pred.trans[sl], pred.sig_rot[sl], pred.sig_trans[sl])
+        outR[sl], outT[sl] = solve_frames(rig, R[sl], trans[sl], obs[sl], vis[sl], prior, cfg, iters,
+                                          pred=p, stiff=stiff[sl])
+
+    starts = list(range(0, len(R), _BATCH))
+    if len(starts) > 1 and _threads() > 1:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(_threads(), thread_name_prefix="fit")
+        list(_POOL.map(one, starts))
+    else:
+        for s in starts:
+            one(s)
+    return outR, outT
+
+
+def _sigmas(dt: np.ndarray, cfg: FitConfig) -> tuple[np.ndarray, np.ndarray]:
+    dt = np.abs(np.asarray(dt, dtype=np.float64))
+    return np.maximum(cfg.temporal_rot_rad_s * dt, 0.01), np.maximum(cfg.temporal_trans_m_s * dt, 0.003)
+
+
+def _extrapolate(R0, t0, tm0, R1, t1, tm1, tm2):
+    """Constant-velocity prediction at time tm2 from frames (tm0, tm1) (batched over the first axis)."""
+    span = tm1 - tm0
+    ratio = np.where(np.abs(span) > 0, (tm2 - tm1) / np.where(span == 0, 1.0, span), 0.0)
+    ratio = np.clip(ratio, -1.0, 1.0)
+    vel = rotmat_to_rotvec(np.swapaxes(R0, -1, -2) @ R1)
+    Rp = R1 @ rotvec_to_rotmat(vel * ratio[:, None, None])
+    return Rp, t1 + (t1 - t0) * ratio[:, None]
+
+
+def track_frames(
+    rig: MarkerRig,
+    obs: np.ndarray,
+    vis: np.ndarray,
+    times: np.ndarray,
+    prior: PosePrior,
+    cfg: FitConfig,
+    carry: Carry | None = None,
+) -> TrackResult:
+    """Fit T frames. obs (T, M, 3) m (NaN where missing), vis (T, M) bool, times (T,) s."""
+    T, M = vis.shape
+    J = rig.num_joints
+    obs = np.where(vis[..., None], obs, 0.0)
+    valid = usable_frames(vis, cfg)
+    R_out = np.full((T, J, 3, 3), np.nan)
+    t_out = np.full((T, 3), np.nan)
+    vidx = np.flatnonzero(valid)
+    if len(vidx) == 0:
+        return TrackResult(R_out, t_out, valid)
+    stiff_all = np.minimum(M / np.maximum(vis.sum(axis=1), 1), cfg.prior_stiff_max).astype(np.float64)
+    hidden_v = hidden_share(rig, vis[vidx])                                      # (n, J)
+    hscale_v = 1.0 / (1.0 + cfg.temporal_hidden_gain * hidden_v)                  # temporal sigma factor
+    n = len(vidx)
+    keys = list(range(0, n, cfg.key_stride))
+    if keys[-1] != n - 1:
+        keys.append(n - 1)
+    keys = np.array(keys)
+    solved = np.zeros(n, dtype=bool)
+    R_v = np.full((n, J, 3, 3), np.nan)
+    t_v = np.full((n, 3), np.nan)
+
+    rms_v = np.full(n, np.nan)  # robust RMS residual (m) of solved frames, for the interpolation test
+
+    def solve_at(pos, R0, T0, pred, iters):
+        f = vidx[pos]
+        R1, T1 = _solve_batched(rig, R0, T0, obs[f], vis[f], prior, cfg, iters, pred, stiff_all[f])
+        R_v[pos], t_v[pos] = R1, T1
+        solved[pos] = True
+        rms_v[pos] = np.nan
+
+    # 1. key frames: several segments tracked side by side (one batch), each sequentially from its start
+    seg = max(2, cfg.segment_keys)
+    segs = [keys[i:i + seg] for i in range(0, len(keys), seg)]
+    if len(segs) > 1 and len(segs[-1]) < seg // 2:
+        # a short tail would buy little parallelism for one more cold start (3x less accurate than a warm
+        # one, and at a trial's end, e.g. a diver's entry, often on few markers): it extends the last segment
+        segs[-2:] = [np.concatenate(segs[-2:])]
+    obs_v, vis_v = obs[vidx], vis[vidx]
+    tim_v = times[vidx]
+
+    def cold(pos):
+        """Rigid init + four heading hypotheses, many iterations; best robust cost per frame."""
+        P = len(pos)
+        R0 = np.broadcast_to(np.eye(3), (4 * P, J, 3, 3)).copy()
+        T0 = np.zeros((4 * P, 3))
+        for i, p in enumerate(pos):
+            Rr, tr = rigid_init(rig, obs_v[p], vis_v[p])
+            R0[4 * i:4 * i + 4, 0], T0[4 * i:4 * i + 4] = Rr, tr
+        rep = np.repeat(np.asarray(pos), 4)
+        Rc, Tc = _solve_batched(rig, R0, T0, obs_v[rep], vis_v[rep], prior, cfg, cfg.cold_iters, None,
+                                stiff_all[vidx[rep]])
+        cost = _robust_cost(rig, Rc, Tc, obs_v[rep], vis_v[rep]).reshape(P, 4)
+        best = np.argmin(cost, axis=1) + 4 * np.arange(P)
+        return Rc[best], Tc[best], cost.min(axis=1)
+
+    hist: list[list[int]] = [[] for _ in segs]
+    cold_segs = [i for i in range(len(segs)) if i != 0 or carry is None]
+    if cold_segs:
+        pos = np.array([segs[i][0] for i in cold_segs])
+        Rc, Tc, _ = cold(pos)
+        R_v[pos], t_v[pos] = Rc, Tc
+        solved[pos] = True
+        for i in cold_segs:
+            hist[i].append(int(segs[i][0]))
+    for step in range(max(len(sg) for sg in segs)):
+        todo = [(i, int(sg[step])) for i, sg in enumerate(segs) if step < len(sg) and not solved[sg[step]]]
+        if not todo:
+            continue
+        Rp_l, tp_l, dt_l = [], [], []
+        for i, pos in todo:
+            tm2 = tim_v[pos]
+            h = hist[i]
+            if not h:  # segment 0 after a carry
+                c = carry
+                Rp, tp = _extrapolate(c.R[:1], c.trans[:1], c.time[:1], c.R[1:], c.trans[1:], c.time[1:],
+                                      np.array([tm2]))
+                Rp, tp, dt = Rp[0], tp[0], tm2 - c.time[1]
+            elif len(h) == 1:
+                Rp, tp, dt = R_v[h[-1]], t_v[h[-1]], tm2 - tim_v[h[-1]]
+            else:
+                a, b = h[-2], h[-1]
+                Rp, tp = _extrapolate(R_v[a][None], t_v[a][None], tim_v[a:a + 1], R_v[b][None], t_v[b][None],
+                                      tim_v[b:b + 1], np.array([tm2]))
+                Rp, tp, dt = Rp[0], tp[0], tm2 - tim_v[b]
+            Rp_l.append(Rp), tp_l.append(tp), dt_l.append(dt)
+        pos = np.array([p for _, p in todo])
+        Rp, tp = np.stack(Rp_l), np.stack(tp_l)
+        # A hidden joint's velocity was measured by frames that saw it: it keeps the seen share of it, and
+        # at least a part that fades with hidden_velocity_tau_s (limbs decelerate; a constant velocity
+        # would carry a joint through its range, stopping it at once leaves it where it was last seen).
+        last = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
+        Rlast = np.where((last >= 0)[:, None, None, None], R_v[np.maximum(last, 0)],
+                         carry.R[1][None] if carry is not None else Rp)
+        dt = np.array(dt_l)
+        fade = np.exp(-np.abs(dt) / max(cfg.hidden_velocity_tau_s, 1e-6))
+        hold = np.minimum(hidden_v[pos], 1.0 - fade[:, None])
+        Rp = interpolate_rotmats(Rlast, Rp, 1.0 - hold)
+        sr, st = _sigmas(dt, cfg)
+        solve_at(pos, Rp, tp, Prediction(Rp, tp, sr[:, None] * hscale_v[pos], st), cfg.chain_iters)
+        # Lost track (fast turn, long gap, bad start)? Re-initialize those keys cold and keep the better.
+        cost = _robust_cost(rig, R_v[pos], t_v[pos], obs_v[pos], vis_v[pos])
+        lost = cost > (cfg.lost_mm / 1000.0) ** 2
+        if np.any(lost):
+            Rc, Tc, cc = cold(pos[lost])
+            better = cc < cost[lost]
+            lp = pos[lost][better]
+            R_v[lp], t_v[lp] = Rc[better], Tc[better]
+        # A joint far past its limits is a basin the temporal term would hold on to (a fast forearm twist
+        # at a tennis contact wound the elbow through 180 deg, which then reads as hyperextended): re-solve
+        # those keys from the last key's pose with no temporal pull; keep it where it is in range and costs
+        # less (markers plus limits).
+        if cfg.restart_out_of_range:
+            bad = out_of_range(R_v[pos], prior) & (last >= 0)
+            if np.any(bad):
+                pb = pos[bad]
+                R_keep, t_keep = R_v[pb].copy(), t_v[pb].copy()
+                c_keep = _limited_cost(rig, R_keep, t_keep, obs_v[pb], vis_v[pb], prior, cfg)
+                solve_at(pb, R_v[last[bad]], t_v[last[bad]], None, cfg.cold_iters)
+                worse = out_of_range(R_v[pb], prior) | (
+                    _limited_cost(rig, R_v[pb], t_v[pb], obs_v[pb], vis_v[pb], prior, cfg) > c_keep)
+                R_v[pb[worse]], t_v[pb[worse]] = R_keep[worse], t_keep[worse]
+        for i, p in todo:
+            hist[i].append(p)
+
+    # 2. bisection fill-in between solved frames
+    while not solved.all():
+        s = np.flatnonzero(solved)
+        if not solved[0] or not solved[-1]:  # cannot happen: keys include both ends
+            raise RuntimeError("tracker left an end frame unsolved")
+        a, b = s[:-1], s[1:]
+        gap = (b - a) >= 2
+        a, b = a[gap], b[gap]
+        mid = (a + b) // 2
+        ta, tb, tm = times[vidx[a]], times[vidx[b]], times[vidx[mid]]
+        frac = (tm - ta) / np.where(tb > ta, tb - ta, 1.0)
+        Ri = interpolate_rotmats(R_v[a], R_v[b], np.broadcast_to(frac[:, None], (len(a), J)))
+        ti = t_v[a] + (t_v[b] - t_v[a]) * frac[:, None]
+        sr, st = _sigmas(np.minimum(tm - ta, tb - tm), cfg)
+        # wide gaps (few frames, rough interpolation) get the key-frame iterations, the last levels fewer
+        gapw = np.median(b - a)
+        iters = cfg.level_iters + 1 if gapw > 4 else (cfg.level_iters if gapw > 2 else max(1, cfg.level_iters - 1))
+        todo = np.ones(len(mid), dtype=bool)
+        if cfg.interp_tol_mm >= 0 and gapw <= cfg.interp_max_gap:
+            # A midpoint whose interpolated pose already fits its markers as well as its two solved neighbours
+            # fit theirs (within interp_tol_mm robust RMS) keeps the interpolation: one forward pass instead
+            # of a solve. Only the data decides; fast or jerky frames fail the test and are solved.
+            need = np.unique(np.concatenate([a, b])[np.isnan(rms_v[np.concatenate([a, b])])])
+            if len(need):
+                rms_v[need] = np.sqrt(_robust_cost(rig, R_v[need], t_v[need], obs_v[need], vis_v[need]))
+            rms_i = np.sqrt(_robust_cost(rig, Ri, ti, obs_v[mid], vis_v[mid]))
+            keep = rms_i <= np.maximum(rms_v[a], rms_v[b]) + cfg.interp_tol_mm / 1000.0
+            R_v[mid[keep]], t_v[mid[keep]] = Ri[keep], ti[keep]
+            solved[mid[keep]] = True
+            rms_v[mid[keep]] = rms_i[keep]
+            todo = ~keep
+        if todo.any():
+            m2 = mid[todo]
+            solve_at(m2, Ri[todo], ti[todo], Prediction(Ri[todo], ti[todo], sr[todo, None] * hscale_v[m2], st[todo]),
+                     iters)
+
+    # 3. refinement sweeps with both neighbours fixed (Jacobi)
+    for _ in range(cfg.refine_iters):
+        if n < 3:
+            break
+        p = np.arange(1, n - 1)
+        ta, tb, tm = times[vidx[p - 1]], times[vidx[p + 1]], times[vidx[p]]
+        frac = (tm - ta) / np.where(tb > ta, tb - ta, 1.0)
+        Ri = interpolate_rotmats(R_v[p - 1], R_v[p + 1], np.broadcast_to(frac[:, None], (len(p), J)))
+        ti = t_v[p - 1] + (t_v[p + 1] - t_v[p - 1]) * frac[:, None]
+        sr, st = _sigmas(np.minimum(tm - ta, tb - tm), cfg)
+        solve_at(p, R_v[p], t_v[p], Prediction(Ri, ti, sr[:, None] * hscale_v[p], st), 1)
+
+    R_out[vidx], t_out[vidx] = R_v, t_v
+    return TrackResult(R_out, t_out, valid)

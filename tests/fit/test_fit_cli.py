@@ -1,0 +1,91 @@
+"""`sportscap fit` through cli.main: default-run form, idempotency, show, export (toy model, synthetic C3D)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import cli
+from body.testing import make_toy_smpl_arrays
+from mocap_ingest.c3d_write import write_c3d
+from fit.synthetic import make_synthetic_trial
+
+FAST = {"calib_frames": 10, "calib_iters": 3, "anneal": (1.0, 0.25)}
+
+
+@pytest.fixture
+def fast_config(monkeypatch):
+    from fit import config
+
+    defaults = config.FitConfig.__init__.__defaults__
+    names = [f for f in config.FitConfig.__dataclass_fields__]
+    new = tuple(FAST.get(n, d) for n, d in zip(names, defaults))
+    monkeypatch.setattr(config.FitConfig.__init__, "__defaults__", new)
+
+
+@pytest.fixture
+def stored(tmp_path, fast_config):
+    model = make_toy_smpl_arrays(num_betas=4)
+    npz = tmp_path / "toy.npz"
+    np.savez(npz, v_template=model.v_template, shapedirs=model.shapedirs, J_regressor=model.J_regressor,
+             weights=model.weights, kintree_table=np.stack([model.parents, np.arange(24)]), f=model.faces)
+    st = make_synthetic_trial(model, frames=90, noise_m=0.001, seed=11)
+    c3d = tmp_path / "walk.c3d"
+    write_c3d(c3d, st.trial.markers, list(st.trial.labels), st.trial.rate_hz, subject="Synth")
+    from body.loaders import load_body_arrays
+    from body.markers import MarkerLayout, save_layout
+
+    arrays = load_body_arrays(str(npz))  # a layout file names the model it was made for
+    layout = save_layout(MarkerLayout("toy", tuple(st.trial.labels), np.asarray(st.vertex_ids, np.int64),
+                                      np.full(len(st.vertex_ids), 0.0095), ("",) * len(st.vertex_ids),
+                                      arrays.model_id, arrays.digest()), tmp_path / "toy-layout.json")
+    store = tmp_path / "store"
+    assert cli.main(["ingest", str(c3d), "--store", str(store)]) == 0
+    from mocap_ingest.store import Store
+
+    with Store.open(store) as s:
+        rec = s.trials()[0]
+    return {"store": str(store), "npz": str(npz), "layout": str(layout), "trial": rec.trial_id,
+            "session": rec.session_id, "tmp": tmp_path}
+
+
+def test_fit_run_show_export(stored, capsys):
+    args = ["--store", stored["store"], "--body-model", stored["npz"], "--layout", stored["layout"]]
+    assert cli.main(["fit", stored["trial"], *args]) == 0
+    out = capsys.readouterr().out
+    assert "fitted" in out
+    fit_id = out.split("-> ")[1].split()[0]
+    assert cli.main(["fit", "run", stored["trial"], *args]) == 0  # explicit form, same config: nothing recomputed
+    assert "unchanged" in capsys.readouterr().out
+    assert cli.main(["fit", stored["session"], *args]) == 0  # a session id fits (here: finds) all its trials
+    assert f"{stored['trial']}: unchanged -> {fit_id}" in capsys.readouterr().out
+    assert cli.main(["fit", "show", fit_id, "--store", stored["store"]]) == 0
+    shown = capsys.readouterr().out
+    assert "residual_median_mm" in shown and "height_m" in shown and "flagged_markers" in shown
+    amass = stored["tmp"] / "fit.npz"
+    assert cli.main(["fit", "export", fit_id, "--out", str(amass), "--store", stored["store"],
+                     "--body-model", stored["npz"]]) == 0
+    with np.load(amass) as d:
+        assert d["poses"].shape == (90, 156) and d["trans"].shape == (90, 3)
+        assert float(d["mocap_framerate"]) == 120.0 and float(d["mocap_frame_rate"]) == 120.0
+        assert {"betas", "gender", "surface_model_type"} <= set(d.files)
+    c3d = stored["tmp"] / "virtual.c3d"
+    assert cli.main(["fit", "export", fit_id, "--format", "c3d", "--out", str(c3d), "--store", stored["store"],
+                     "--body-model", stored["npz"]]) == 0
+    from mocap_ingest.c3d_read import read_trial
+
+    back = read_trial(c3d)
+    assert back.num_frames == 90 and back.num_markers == len(json.loads(open(stored["layout"]).read())["labels"])
+
+
+def test_fit_errors_are_one_line(stored, capsys):
+    assert cli.main(["fit", "no-such-trial", "--store", stored["store"], "--body-model", stored["npz"],
+                     "--layout", stored["layout"]]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("sportscap: error:") and "no-such-trial" in err and len(err.strip().splitlines()) == 1
+    assert cli.main(["fit", "show", "fit-nope", "--store", stored["store"]]) == 1
+    assert cli.main(["fit", "export", "fit-nope", "--out", "x.npz", "--store", stored["store"]]) == 1
+    assert cli.main(["fit", "export", "fit-nope", "--format", "bvh", "--out", "x", "--store", stored["store"]]) == 2
+    assert cli.main(["fit", stored["trial"], "--store", stored["store"], "--device", "cuda",
+                     "--body-model", stored["npz"], "--layout", stored["layout"]]) == 2
