@@ -46,3 +46,81 @@ def render_progress(label: str) -> Iterator[Callable[[int, int], None]]:
             bar.update(task, completed=done, total=total)
 
         yield update
+
+
+def warn(message: str) -> None:
+    """A warning for the person at the terminal: one `sportscap: warning: ...` line on stderr."""
+    typer.echo(f"sportscap: warning: {' '.join(str(message).split())}", err=True)
+
+
+class Rate:
+    """Items per second since the first report (a step's first report is its start); `clock` for tests."""
+
+    def __init__(self, clock: Callable[[], float] | None = None):
+        import time
+
+        self._clock = clock or time.monotonic
+        self._first: tuple[float, int] | None = None
+
+    def __call__(self, done: int) -> float | None:
+        now = self._clock()
+        if self._first is None:
+            self._first = (now, done)
+            return None
+        t0, d0 = self._first
+        return (done - d0) / (now - t0) if done > d0 and now > t0 else None
+
+
+class Steps:
+    """Progress of a command's long steps on stderr.
+
+    On a terminal: one live bar per step, kept when it ends (`transient` drops it). Elsewhere (a log file, a
+    pipe, a test): each step's line once when it starts and, if `finish` is given one, once when it ends; no
+    bars, so a log stays readable. `enabled=False` (e.g. with --json) shows nothing.
+    """
+
+    def __init__(self, *, enabled: bool = True, transient: bool = False, console=None):
+        from rich.console import Console
+
+        self._console = console or Console(stderr=True)
+        self._enabled = enabled
+        self._live = enabled and self._console.is_terminal
+        self._transient = transient
+        self._bar = None
+        self._tasks: dict[str, int] = {}
+
+    def __enter__(self) -> "Steps":
+        if self._live:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self._bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                                 TimeRemainingColumn(), console=self._console, transient=self._transient)
+            self._bar.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+    def _line(self, text: str) -> None:
+        if self._enabled and not self._live:
+            self._console.print(text, markup=False, highlight=False, soft_wrap=True)
+
+    def start(self, key: str, text: str, total: int, info: str = "") -> None:
+        self._line(text)
+        if self._bar is not None:
+            self._tasks[key] = self._bar.add_task(text, total=total, info=info)
+
+    def update(self, key: str, done: int, *, info: str | None = None, text: str | None = None) -> None:
+        if self._bar is not None and key in self._tasks:
+            fields = {} if info is None else {"info": info}
+            self._bar.update(self._tasks[key], completed=done, **({"description": text} if text else {}), **fields)
+
+    def finish(self, key: str, text: str | None = None, info: str | None = None) -> None:
+        if text:
+            self._line(text)
+        if self._bar is not None and key in self._tasks:
+            task = self._tasks.pop(key)
+            total = self._bar.tasks[[t.id for t in self._bar.tasks].index(task)].total
+            self._bar.update(task, completed=total, **({"description": text} if text else {}),
+                             **({} if info is None else {"info": info}))

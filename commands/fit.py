@@ -5,14 +5,13 @@
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 from typer.core import TyperGroup
 
-from commands._common import BodyModelOption, JsonOption, StoreOption
+from commands._common import BodyModelOption, JsonOption, Rate, Steps, StoreOption
 
 HELP = "Fit SMPL shape and per-frame pose to stored trials."
 
@@ -39,28 +38,32 @@ def run(
     as_json: JsonOption = False,
 ) -> None:
     """Fit the trial(s); resumes an interrupted fit; an identical earlier fit is reused (says 'unchanged')."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
     from mocap_ingest.fit import FitConfig, fit_store
 
     cfg = FitConfig(device=device)
-    tasks: dict[str, int] = {}
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("{task.fields[fps]} frames/s"), TimeRemainingColumn(), disable=as_json,
-                  transient=False) as bar:
-        first: dict[str, tuple[float, int]] = {}   # trial -> (time, frames done) of its first report
+    with Steps(enabled=not as_json) as steps:
+        rates: dict[str, Rate] = {}
+        calib = {"n": 0}
 
         def progress(trial_id: str, done: int, total: int) -> None:
-            now = time.monotonic()
-            if trial_id not in tasks:
-                tasks[trial_id] = bar.add_task(f"fit {trial_id}", total=total, fps="-")
-                first[trial_id] = (now, done)
-            t0, d0 = first[trial_id]
-            # the rate since the first report (the first may come after a whole chunk: no rate from it alone)
-            fps = f"{(done - d0) / (now - t0):,.0f}" if done > d0 and now > t0 else "-"
-            bar.update(tasks[trial_id], completed=done, fps=fps)
+            if trial_id not in rates:
+                rates[trial_id] = Rate()
+                again = f" (resumed: {done} done before)" if done else ""
+                steps.start(trial_id, f"fitting {trial_id}: {total} frames{again}", total)
+            steps.update(trial_id, done, info=_frames_info(done, total, rates[trial_id](done)))
 
-        outcomes = fit_store(store, target, body_model=body_model, layout=layout, cfg=cfg, progress=progress)
+        def calibration(text: str, done: int, total: int) -> None:
+            key = f"calibration {calib['n']}"
+            if done == 0:
+                steps.start(key, text, total, info=f"step 0/{total}")
+            elif done < total:
+                steps.update(key, done, info=f"step {done}/{total}")
+            else:
+                steps.finish(key, text, info=f"step {done}/{total}")
+                calib["n"] += 1
+
+        outcomes = fit_store(store, target, body_model=body_model, layout=layout, cfg=cfg, progress=progress,
+                             calibration=calibration)
     if as_json:
         typer.echo(json.dumps([o.__dict__ for o in outcomes], indent=2, default=str))
         return
@@ -72,6 +75,11 @@ def run(
         typer.echo(f"{o.trial_id}: {o.status} -> {o.fit_id} ({o.frames} frames{speed}; residual median "
                    f"{_mm(s.get('residual_median_mm'))}, p95 {_mm(s.get('residual_p95_mm'))}; layout {s.get('layout')}"
                    + (f" from {s['layout_source']})" if s.get("layout_source") else ")"))
+
+
+def _frames_info(done: int, total: int, fps: float | None) -> str:
+    """'600/1200 frames, 523 frames/s' (no rate before a step has moved)."""
+    return f"{done}/{total} frames" + (f", {fps:,.0f} frames/s" if fps else "")
 
 
 def _mm(v) -> str:

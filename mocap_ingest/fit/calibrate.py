@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from mocap_ingest.fit.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 from mocap_ingest.fit.solver import _sub, assemble, robust_weights
 from mocap_ingest.fit.track import track_frames
 
-__all__ = ["CalibrationInput", "SubjectCalibration", "calibrate_subject", "marker_rig"]
+__all__ = ["CalibrationInput", "SubjectCalibration", "calibrate_subject", "calibration_steps", "marker_rig"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +60,11 @@ class SubjectCalibration:
     frames: tuple[tuple[int, int], ...]
     residual_mm: float
     seconds: float
+
+
+def calibration_steps(num_trials: int, cfg: FitConfig) -> int:
+    """The steps `calibrate_subject` reports: one quick track per trial, then every Gauss-Newton iteration."""
+    return num_trials + len(cfg.anneal) * cfg.calib_iters
 
 
 def marker_rig(shape: BodyShape, calib: SubjectCalibration) -> MarkerRig:
@@ -110,9 +116,19 @@ def calibrate_subject(
     skin_m: np.ndarray,
     prior: PosePrior,
     cfg: FitConfig,
+    progress: Callable[[int, int], None] | None = None,
 ) -> SubjectCalibration:
-    """Fit betas, marker placement and F frames' poses; see the module docstring."""
+    """Fit betas, marker placement and F frames' poses; see the module docstring.
+    progress(done, total): after each trial's quick track and each Gauss-Newton iteration (`calibration_steps`)."""
     t_start = time.perf_counter()
+    total_steps = calibration_steps(len(inputs), cfg)
+    done = 0
+
+    def advance() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, total_steps)
     S = shape.num_betas
     M = len(labels)
     lay = np.asarray(layout_vertex_ids, dtype=np.int64)
@@ -139,6 +155,7 @@ def calibrate_subject(
         tr = track_frames(rig, inp.obs[idx], inp.vis[idx], inp.times[idx], prior, quick)
         tracks.append(tr)
         subs.append(idx)
+        advance()
     picks = _select_frames(inputs, tracks, cfg)
     if not picks:
         raise ValueError("no frame has enough markers for calibration")
@@ -250,6 +267,7 @@ def calibrate_subject(
                     lam = max(lam / 3.0, 1e-7)
                     break
                 lam = min(lam * 5.0, 1e4)
+            advance()
         # Re-anchor each marker to the vertex nearest its slid surface point.
         _, surf, _ = geometry(betas, anchors, tang, normals)
         verts = shape.rest_vertices(betas)

@@ -20,9 +20,11 @@ import numpy as np
 from body.arrays import SMPLArrays
 from core.atomic import atomic_path, atomic_write_bytes
 from core.errors import NotFoundError, SportscapError, UserInputError
+from core.text import count
 from core.version import __version__
 from mocap_ingest.fit.bodies import BodyGroups, group_bodies, rigid_distances
-from mocap_ingest.fit.calibrate import CalibrationInput, SubjectCalibration, calibrate_subject, marker_rig
+from mocap_ingest.fit.calibrate import (CalibrationInput, SubjectCalibration, calibrate_subject, calibration_steps,
+                                        marker_rig)
 from mocap_ingest.fit.config import FitConfig
 from mocap_ingest.fit.prior import PosePrior, default_pose_prior
 from mocap_ingest.fit.result import Fit, quality_summary
@@ -204,20 +206,30 @@ def fit_trial(
     t0 = time.perf_counter()
     computed = 0
     C = cfg.chunk_frames
+    told = -1  # the last `done` reported
     for c, s in enumerate(range(0, T, C)):
         e = min(T, s + C)
         path = work_dir / f"chunk-{c:05d}.npz" if work_dir is not None else None
         tr = _load_chunk(path) if path is not None and path.is_file() else None
         if tr is None or len(tr.valid) != e - s:
-            tr = track_frames(rig, obs[s:e], vis[s:e], times[s:e], prior, cfg, carry)
+            within = None
+            if progress is not None:
+                # Reports start at the first computed chunk (resumed chunks before it do not count towards a
+                # rate), move within the chunk and reach its end only once it is saved (a kill loses no report).
+                progress(s, T)
+                within = lambda k, n, s=s, e=e: progress(s + min(e - s - 1, (e - s) * k // max(n, 1)), T)
+            tr = track_frames(rig, obs[s:e], vis[s:e], times[s:e], prior, cfg, carry, progress=within)
             computed += e - s
             if path is not None:
                 _save_chunk(path, tr)
+            if progress is not None:
+                progress(e, T)
+                told = e
         R[s:e], trans[s:e], valid[s:e] = tr.R, tr.trans, tr.valid
         nxt = tr.carry(times[s:e])
         carry = nxt if nxt is not None else carry
-        if progress is not None:
-            progress(e, T)
+    if progress is not None and told != T:  # the last chunks were resumed from disk
+        progress(T, T)
     seconds = time.perf_counter() - t0
     x = np.full((T, M, 3), np.nan)
     if valid.any():
@@ -248,8 +260,9 @@ def fit_trial(
 
 
 def calibrate_trials(shape: BodyShape, trials: Sequence[Trial], layout: LayoutSpec, prior: PosePrior,
-                     cfg: FitConfig, static: Sequence[bool] | None = None) -> SubjectCalibration:
-    """Stage 1 over one subject's trials (static ones flagged in `static`)."""
+                     cfg: FitConfig, static: Sequence[bool] | None = None,
+                     progress: Progress | None = None) -> SubjectCalibration:
+    """Stage 1 over one subject's trials (static ones flagged in `static`); progress as `calibrate_subject`'s."""
     V = shape.model.num_vertices
     if len(layout.vertex_ids) and (layout.vertex_ids.min() < 0 or layout.vertex_ids.max() >= V):
         raise UserInputError(f"layout {layout.name!r} names vertices up to {int(layout.vertex_ids.max())} but body "
@@ -262,7 +275,8 @@ def calibrate_trials(shape: BodyShape, trials: Sequence[Trial], layout: LayoutSp
         raise UserInputError(f"no marker of layout {layout.name!r} is present in the trial(s)",
                              hint="pick the layout with --layout")
     try:
-        return calibrate_subject(shape, inputs, layout.labels, layout.vertex_ids, layout.skin_m, prior, cfg)
+        return calibrate_subject(shape, inputs, layout.labels, layout.vertex_ids, layout.skin_m, prior, cfg,
+                                 progress=progress)
     except ValueError as exc:
         raise UserInputError(f"cannot calibrate the subject: {exc}") from None
 
@@ -346,8 +360,13 @@ def fit_store(
     prior: PosePrior | None = None,
     progress: Callable[[str, int, int], None] | None = None,
     model: SMPLArrays | None = None,
+    calibration: Callable[[str, int, int], None] | None = None,
 ) -> list[FitOutcome]:
     """Fit a stored trial or every trial of a stored session; returns one outcome per trial.
+
+    progress(trial_id, frames done, frames) reports stage 2 (`fit_trial`); calibration(text, done, total) reports
+    each stage-1 calibration that runs (one at a time): done 0 opens it with 'calibrating Athlete01: 3 trials,
+    939 frames', done == total closes it with what came out ('calibrated Athlete01: ... 24 key frames ...').
 
     Same trial revisions, body model, layout and config as a stored fit = nothing recomputed
     (status "unchanged"). Subject calibrations and finished stage-2 chunks live under STORE/fitwork/.
@@ -384,13 +403,17 @@ def fit_store(
             subject_recs = [r for r in store.trials(session_id) if subject_key(r) == subject]
             loaded = {r.trial_id: store.load_trial(r.trial_id) for r in subject_recs}
             split = split_bodies(subject_recs, loaded, subject)
-            for members in split.groups:
+            for k, members in enumerate(split.groups):
                 body = [subject_recs[i] for i in members]   # store order, as before the split
                 ids = {r.trial_id for r in body}
                 recs = [r for r in asked if r.trial_id in ids]
                 if recs:
-                    work_items.append((session_id, body, recs, {r.trial_id: loaded[r.trial_id] for r in body}, split.notes))
-        for session_id, allrecs, recs, trials, notes in work_items:
+                    who = subject or f"the trials of session {session_id} without a subject id"
+                    if len(split.groups) > 1:
+                        who += f" (body {k + 1} of {len(split.groups)})"
+                    work_items.append((session_id, body, recs, {r.trial_id: loaded[r.trial_id] for r in body},
+                                       split.notes, who))
+        for session_id, allrecs, recs, trials, notes, who in work_items:
             group = tuple(r.trial_id for r in allrecs)
             marker_set = recs[0].marker_set
             folder = (_session_folder(store.session(session_id).manifest, allrecs)
@@ -419,9 +442,19 @@ def fit_store(
             cpath = work / f"calib-{calib_key}.h5"
             calib = read_calibration(cpath) if cpath.is_file() else None
             if calib is None:
+                said = None
+                if calibration is not None:
+                    # one step more than stage 1 reports: the last report is the result, after it is saved
+                    steps = calibration_steps(len(allrecs), cfg) + 1
+                    said = f"calibrating {who}: {count(len(allrecs), 'trial')}, {sum(r.frames for r in allrecs)} frames"
+                    calibration(said, 0, steps)
                 calib = calibrate_trials(shape, [trials[r.trial_id] for r in allrecs], spec, prior, cfg,
-                                         [r.kind == "static" for r in allrecs])
+                                         [r.kind == "static" for r in allrecs],
+                                         progress=(lambda d, n: calibration(said, d, n + 1)) if said else None)
                 write_calibration(cpath, calib)
+                if said is not None:
+                    calibration(f"calibrated {who}: {count(len(allrecs), 'trial')}, {len(calib.frames)} key frames, residual "
+                                f"median {calib.residual_mm:.1f} mm, {calib.seconds:.1f} s", steps, steps)
             for r in todo:
                 wdir = work / f"{r.trial_id}-{chash[:16]}"
                 wdir.mkdir(parents=True, exist_ok=True)

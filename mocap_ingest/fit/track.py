@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -205,8 +206,10 @@ def track_frames(
     prior: PosePrior,
     cfg: FitConfig,
     carry: Carry | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> TrackResult:
-    """Fit T frames. obs (T, M, 3) m (NaN where missing), vis (T, M) bool, times (T,) s."""
+    """Fit T frames. obs (T, M, 3) m (NaN where missing), vis (T, M) bool, times (T,) s.
+    progress(solved, usable): after each key-frame step and each fill-in level (frames with a pose so far)."""
     T, M = vis.shape
     J = rig.num_joints
     obs = np.where(vis[..., None], obs, 0.0)
@@ -330,6 +333,8 @@ def track_frames(
                 R_v[pb[worse]], t_v[pb[worse]] = R_keep[worse], t_keep[worse]
         for i, p in todo:
             hist[i].append(p)
+        if progress is not None:
+            progress(int(solved.sum()), n)
 
     # 2. bisection fill-in between solved frames
     while not solved.all():
@@ -366,6 +371,8 @@ def track_frames(
             m2 = mid[todo]
             solve_at(m2, Ri[todo], ti[todo], Prediction(Ri[todo], ti[todo], sr[todo, None] * hscale_v[m2], st[todo]),
                      iters)
+        if progress is not None:
+            progress(int(solved.sum()), n)
 
     # 3. refinement sweeps with both neighbours fixed (Jacobi)
     for _ in range(cfg.refine_iters):

@@ -89,3 +89,30 @@ def test_fit_errors_are_one_line(stored, capsys):
     assert cli.main(["fit", "export", "fit-nope", "--format", "bvh", "--out", "x", "--store", stored["store"]]) == 2
     assert cli.main(["fit", stored["trial"], "--store", stored["store"], "--device", "cuda",
                      "--body-model", stored["npz"], "--layout", stored["layout"]]) == 2
+
+
+def test_fit_shows_stage1_and_stage2_progress_lines(stored, capsys):
+    """Not on a terminal (a log, this test): one line per long step when it starts, the calibration's result
+    when it ends."""
+    args = ["--store", stored["store"], "--body-model", stored["npz"], "--layout", stored["layout"]]
+    assert cli.main(["fit", stored["trial"], *args]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == "calibrating Synth: 1 trial, 90 frames", err
+    assert err[1].startswith("calibrated Synth: 1 trial, 10 key frames, residual median ") and err[1].endswith(" s")
+    assert err[2] == f"fitting {stored['trial']}: 90 frames"
+    assert cli.main(["fit", stored["trial"], *args, "--json"]) == 0  # --json: nothing but the JSON
+    assert capsys.readouterr().err == ""
+
+
+def test_fit_bar_rate_counts_from_the_first_report():
+    from commands._common import Rate
+    from commands.fit import _frames_info
+
+    now = [100.0]
+    rate = Rate(clock=lambda: now[0])
+    assert rate(200) is None  # the first report (e.g. after resumed chunks) starts the clock
+    now[0] = 102.0
+    assert rate(1200) == 500.0
+    now[0] = 104.0
+    assert _frames_info(1200, 3600, rate(1200)) == "1200/3600 frames, 250 frames/s"
+    assert _frames_info(0, 3600, None) == "0/3600 frames"
