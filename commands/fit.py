@@ -12,6 +12,7 @@ import typer
 from typer.core import TyperGroup
 
 from commands._common import BodyModelOption, JsonOption, Rate, Steps, StoreOption
+from core.text import plain
 
 HELP = "Fit SMPL shape and per-frame pose to stored trials."
 
@@ -99,8 +100,8 @@ def show(
     if as_json:
         typer.echo(json.dumps(summary, indent=2, default=str))
         return
-    for key, value in summary.items():
-        typer.echo(f"{key:28s} {value}")
+    for key, value in summary.items():  # plain values: lists as 'a, b' ('none'), floats rounded, no reprs
+        typer.echo(f"{key:28s} {plain(value)}")
 
 
 @app.command("export")
@@ -113,11 +114,39 @@ def export(
         "--pose-width", help="AMASS poses: 156 (SMPL-H order, zero hands) or 72 (SMPL's 24 joints).")] = 156,
     store: StoreOption = None,
     body_model: BodyModelOption = "default",
+    as_json: JsonOption = False,
 ) -> None:
     """Export a fit as AMASS .npz (Z-up, SMPL-H poses) or as C3D of the fitted virtual markers."""
     from mocap_ingest.fit.cli_support import export_fit
 
-    typer.echo(f"wrote {export_fit(store, fit_id, fmt, out, body_model, pose_width=pose_width)}")
+    path = export_fit(store, fit_id, fmt, out, body_model, pose_width=pose_width)
+    info = _exported(fit_id, path)
+    if as_json:
+        typer.echo(json.dumps(info, indent=2))
+        return
+    if info["format"] == "amass":
+        what = (f"AMASS, {info['frames']} frames at {info['rate_hz']:g} Hz, poses {info['frames']}x{info['pose_width']}, "
+                f"{info['betas']} betas of {info['surface_model_type']}, gender {info['gender']}")
+    else:
+        what = f"C3D, {info['frames']} frames at {info['rate_hz']:g} Hz, {info['markers']} virtual markers"
+    typer.echo(f"wrote {path} ({what})")
+
+
+def _exported(fit_id: str, path: Path) -> dict:
+    """Paths and figures of an exported file, read back from it (what another tool will see)."""
+    if path.suffix.lower() == ".c3d":
+        from mocap_ingest.c3d_read import read_trial
+
+        t = read_trial(path)
+        return {"fit_id": fit_id, "format": "c3d", "path": str(path), "frames": t.num_frames,
+                "rate_hz": float(t.rate_hz), "markers": t.num_markers}
+    import numpy as np
+
+    with np.load(path, allow_pickle=False) as d:
+        return {"fit_id": fit_id, "format": "amass", "path": str(path), "frames": int(d["poses"].shape[0]),
+                "rate_hz": float(d["mocap_framerate"]), "pose_width": int(d["poses"].shape[1]),
+                "betas": int(d["betas"].shape[-1]), "gender": str(d["gender"]),
+                "surface_model_type": str(d["surface_model_type"])}
 
 
 def register(root: typer.Typer, name: str) -> None:

@@ -116,3 +116,31 @@ def test_fit_bar_rate_counts_from_the_first_report():
     now[0] = 104.0
     assert _frames_info(1200, 3600, rate(1200)) == "1200/3600 frames, 250 frames/s"
     assert _frames_info(0, 3600, None) == "0/3600 frames"
+
+
+def test_fit_show_and_export_read_as_plain_text_and_json(stored, capsys):
+    import re
+
+    args = ["--store", stored["store"], "--body-model", stored["npz"], "--layout", stored["layout"]]
+    assert cli.main(["fit", stored["trial"], *args]) == 0
+    fit_id = capsys.readouterr().out.split("-> ")[1].split()[0]
+    assert cli.main(["fit", "show", fit_id, "--store", stored["store"]]) == 0
+    shown = capsys.readouterr().out
+    rows = dict(line.split(None, 1) for line in shown.splitlines())
+    assert not re.search(r"[\[\]{}']", shown), shown  # no Python list / dict reprs
+    assert not re.search(r"\d\.\d{5,}", shown), shown  # no 16-digit floats
+    assert rows["markers_never_seen"] == "none" and "," in rows["betas"]
+    assert cli.main(["fit", "show", fit_id, "--store", stored["store"], "--json"]) == 0
+    assert isinstance(json.loads(capsys.readouterr().out)["betas"], list)
+
+    amass = stored["tmp"] / "fit.npz"
+    assert cli.main(["fit", "export", fit_id, "--out", str(amass), "--store", stored["store"],
+                     "--body-model", stored["npz"], "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["path"] == str(amass) and info["format"] == "amass" and info["frames"] == 90
+    assert info["rate_hz"] == 120.0 and info["pose_width"] == 156
+    c3d = stored["tmp"] / "virtual.c3d"
+    assert cli.main(["fit", "export", fit_id, "--out", str(c3d), "--store", stored["store"],
+                     "--body-model", stored["npz"]]) == 0
+    line = capsys.readouterr().out.strip()
+    assert line.startswith(f"wrote {c3d} (C3D, 90 frames at 120 Hz, ") and line.endswith(" virtual markers)")
