@@ -66,9 +66,13 @@ def list_(store: StoreOption = None, as_json: JsonOption = False) -> None:
         recs = st.sessions()
     if as_json:
         return _echo_json([r.to_json() for r in recs])
-    for r in recs:
-        typer.echo(f"{r.session_id:<32} {r.date or '-':<10} {r.athlete or '-':<8} {r.sport or '-':<12} "
-                   f"{r.marker_set or '-':<18} {r.trials} trials")
+    if not recs:
+        typer.echo("no sessions in the store ('sportscap ingest FOLDER' adds one)")
+        return
+    rows = [("session", "date", "athlete", "sport", "marker set", "trials")]
+    rows += [(r.session_id, r.date or "-", r.athlete or "-", r.sport or "-", r.marker_set or "-", str(r.trials))
+             for r in recs]
+    _echo_table(rows, right=(5,))
 
 
 @app.command("show")
@@ -92,11 +96,20 @@ def show(session_id: Annotated[str, typer.Argument(help="Session id (see 'sessio
         frames.setdefault((d.get("up_axis_found", "?"), how), []).append(t.name)
     for (axis, how), names in frames.items():
         typer.echo(f"  up axis {axis} ({how})" + (f": {', '.join(dict.fromkeys(names))}" if len(frames) > 1 else ""))
+    rows = [("trial", "rev", "kind", "frames", "rate", "markers", "missing", "subject", "sha256")]
     for t in trials:
         d = t.summary.get("details", {})
-        who = d.get("subject_id", t.subject)
-        typer.echo(f"  {t.trial_id:<40} r{t.revision} {t.kind:<6} {t.frames:>6} frames @ {t.rate_hz:g} Hz  "
-                   f"{t.markers} markers  {100 * t.missing:.1f}% missing  subject {who or '-'}  sha256 {t.sha256[:12]}")
+        rows.append((t.trial_id, f"r{t.revision}", t.kind, str(t.frames), f"{t.rate_hz:g} Hz", str(t.markers),
+                     f"{100 * t.missing:.1f}%", d.get("subject_id", t.subject) or "-", t.sha256[:12]))
+    _echo_table(rows, right=(3, 4, 5, 6), indent="  ")
+
+
+def _echo_table(rows: list[tuple[str, ...]], right: tuple[int, ...] = (), indent: str = "") -> None:
+    """Plain columns, the first row a header; as wide as the widest cell (a long trial id keeps them aligned)."""
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for r in rows:
+        cells = [c.rjust(w) if i in right else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))]
+        typer.echo(indent + "  ".join(cells).rstrip())
 
 
 def register(root: typer.Typer, name: str) -> None:

@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 from commands._common import BodyModelOption, JsonOption, group
+from core.text import count
 
 HELP = "Simulate capture sessions with ground truth."
 app = group(HELP)
@@ -41,8 +42,12 @@ def session(
            if faults else FaultConfig.clean())
     sim = simulate_session(out, sport, athletes, trials, seed, marker_set=marker_set, faults=cfg,
                            body_model=body_model, static=static, overwrite=force)
+    from mocap_ingest.manifest import read_manifest
+
+    ids = [read_manifest(d / "session.toml", check_files=False).session_id for d in sim.session_dirs]
     if json_out:
         typer.echo(json.dumps({"out": str(sim.out_dir), "sessions": [str(p) for p in sim.session_dirs],
+                               "session_ids": ids,
                                "frames": sim.num_frames, "seconds": round(sim.seconds, 2),
                                "trials": [{"trial": t.trial, "move": t.move, "frames": t.num_frames,
                                            "c3d": str(t.c3d), "truth": str(t.truth), "gap_rate": round(t.gap_rate, 4),
@@ -52,8 +57,12 @@ def session(
     for t in sim.trials:
         typer.echo(f"{t.trial:<22} {t.move:<40} {t.num_frames:>5} frames  gaps {100 * t.gap_rate:4.1f}%  "
                    f"swaps {len(t.swaps)}  ghosts {t.ghost_count}")
-    typer.echo(f"{len(sim.trials)} trials, {sim.num_frames} frames in {sim.seconds:.1f} s -> "
-               f"{len(sim.session_dirs)} session folders under {sim.out_dir}")
+    typer.echo(f"{count(len(sim.trials), 'trial')}, {sim.num_frames} frames in {sim.seconds:.1f} s -> "
+               f"{count(len(sim.session_dirs), 'session folder')} under {sim.out_dir}")
+    typer.echo("session ids (for 'sportscap fit ID' and 'sportscap session show ID' once ingested):")
+    for sid, folder in zip(ids, sim.session_dirs):
+        typer.echo(f"  {sid}  {folder}")
+    typer.echo(f"next: sportscap ingest {' '.join(str(d) for d in sim.session_dirs)}")
 
 
 @app.command("preview")

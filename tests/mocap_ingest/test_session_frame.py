@@ -113,7 +113,10 @@ def test_dives_without_a_static_are_decided_jointly(tmp_path, model, axis, capsy
     assert main(["session", "show", sid, "--store", str(tmp_path / "store")]) == 0
     out = capsys.readouterr().out
     assert f"  up axis {axis} (jointly over 3 trials: the upright frames of 3 of 3 agree" in out
-    assert out.count("up axis") == 1 and "subject Athlete01" in out
+    header = next(line for line in out.splitlines() if line.split()[:1] == ["trial"])
+    rows = [line for line in out.splitlines() if line.startswith(f"  {sid}/")]
+    assert out.count("up axis") == 1 and len(rows) == 3
+    assert all(row[header.index("subject"):].split()[0] == "Athlete01" for row in rows)  # the subject column
 
 
 def test_static_ingested_later_in_the_same_session_is_used(tmp_path, model):
