@@ -7,7 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from commands._common import BodyModelOption, JsonOption, RegistryOption, StoreOption, group
+from commands._common import BodyModelOption, JsonOption, RegistryOption, StoreOption, group, warn
+from core.text import ordinal, plain
 
 HELP = "Build, publish, inspect and pull motion priors."
 app = group(HELP)
@@ -64,10 +65,28 @@ def build(
     for m, s in d["spaces"].items():
         explained = "n/a" if s["explained"] is None else f"{s['explained']:.3f}"
         typer.echo(f"  {m:>{width}}: K={s['k']:<3} frames={s['n_frames']:<8} explained={explained}")
-    typer.echo(f"  dropped frames: {d['binning']['dropped']}")
+    typer.echo("  " + _frames_line(d["binning"], stride))
     typer.echo(format_evaluation(res.artifact.evaluation))
     for w in res.warnings:
-        typer.echo(f"warning: {w}", err=True)
+        warn(w)
+
+
+# why binning leaves a frame out, as `priors build` says it (BinningReport.dropped's keys)
+_DROPPED = {"nan": "without a pose (NaN)", "invalid": "the fit marks invalid",
+            "residual": "over --max-residual-mm", "outliers": "over --max-outlier-frac",
+            "unlabeled": "without a sub-motion label"}
+
+
+def _frames_line(binning: dict, stride: int) -> str:
+    """'frames: 579 read, 568 kept; dropped: 11 without a pose (NaN)' (no dict repr, zero counts left out)."""
+    dropped = binning.get("dropped", {})
+    total = int(binning.get("total_frames", 0))
+    kept = total - sum(int(n) for n in dropped.values())
+    parts = [f"{n} {_DROPPED.get(k, k)}" for k, n in dropped.items() if n and k != "stride"]
+    if dropped.get("stride"):
+        parts.append(f"{dropped['stride']} between strides (every {ordinal(stride)} frame kept)")
+    mirrored = " (+ as many mirrored)" if binning.get("mirrored") else ""
+    return f"frames: {total} read, {kept} kept{mirrored}; dropped: {', '.join(parts) or 'none'}"
 
 
 @app.command("list")
@@ -78,9 +97,14 @@ def list_(registry: RegistryOption = None, as_json: JsonOption = False) -> None:
     recs = Registry(registry).records()
     if as_json:
         return _echo_json([r.to_dict() for r in recs])
+    if not recs:
+        typer.echo("no priors published in this registry ('sportscap priors build' publishes one)")
+        return
+    width = max(len(r.spec) for r in recs)
+    typer.echo(f"{'prior':<{width}}  {'representation':<14}  {'digest':<19}  published")
     for r in recs:
         dep = f"  DEPRECATED: {r.deprecated}" if r.deprecated else ""
-        typer.echo(f"{r.spec:<28} {r.representation:<12} {r.content_digest[:19]}  {r.published_utc}{dep}")
+        typer.echo(f"{r.spec:<{width}}  {r.representation:<14}  {r.content_digest[:19]}  {r.published_utc}{dep}")
 
 
 @app.command("show")
@@ -94,7 +118,7 @@ def show(spec: SpecArg, registry: RegistryOption = None, as_json: JsonOption = F
         return _echo_json(d)
     for key in ("name", "version", "digest", "schema_version", "representation", "units", "origin",
                 "body_model_id", "body_model_digest", "taxonomy", "code_version", "created_utc", "parent_version"):
-        typer.echo(f"{key:<18} {d[key]}")
+        typer.echo(f"{key:<18} {plain(d[key])}")
     width = max([18] + [len(m) + 7 for m in d["spaces"]])  # a long sub-motion name keeps the columns
     for m, s in d["spaces"].items():
         typer.echo(f"{'space ' + m:<{width}} K={s['k']:<3} frames={s['n_frames']:<8} eigenvalues={s['eigenvalue_kind']}")

@@ -156,12 +156,13 @@ def format_evaluation(evaluation: dict, max_rows: int = 12) -> str:
     lines = _table(evaluation, "bin", "error", units, max_rows)
     first = next(iter(evaluation["per_bin_vs_general"].values()))
     if first.get("bin_mm"):
-        lines += _table(evaluation, "bin_mm", "error_mm", "mm (joints through the body model)", max_rows)
+        lines += _table(evaluation, "bin_mm", "error_mm", "mm, joints through the body model", max_rows)
     for m in in_taxonomy_order(evaluation, evaluation["summary"]):
         s = evaluation["summary"][m]
+        own = s["k_bin_for_same_error"]
+        reach = f"reaches it with K={own}" if own is not None else f"does not reach it up to K={max(evaluation['k'])}"
         lines.append(f"{m}: general space needs K={s['k_general']} for {s['general_error_at_k_general']:.3f} {units}; "
-                     f"the {m} space reaches it with K={s['k_bin_for_same_error']} "
-                     f"(its variance-threshold K={s['k_bin_selected']})")
+                     f"the {m} space {reach} (its variance-threshold K={s['k_bin_selected']})")
     return "\n".join(lines)
 
 

@@ -123,7 +123,7 @@ def test_a_damaged_record_hides_only_itself(three, tmp_path, capsys, damage):
     reg = str(three.root)
     code = cli.main(["priors", "list", "--registry", reg])
     out = capsys.readouterr()
-    assert code == 0 and [line.split()[0] for line in out.out.splitlines()] == ["a@1.0.0", "a@1.1.0"]
+    assert code == 0 and [line.split()[0] for line in out.out.splitlines()] == ["prior", "a@1.0.0", "a@1.1.0"]
     assert str(rec) in out.err and "damaged registry record" in out.err and len(out.err.strip().splitlines()) == 1
     for args in (["show", "a@latest"], ["pull", "a@1.0.0", "--to", str(tmp_path / "p")]):
         assert cli.main(["priors", *args, "--registry", reg]) == 0, capsys.readouterr().err
