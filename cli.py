@@ -71,7 +71,17 @@ class _StderrHandler(logging.StreamHandler):
         pass
 
 
-def _configure_logging() -> None:
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Python warnings (numpy, h5py, ours) as `sportscap: warning: ...` too, with where they came from."""
+    logging.getLogger("py.warnings").warning("%s (%s at %s:%s)", message, category.__name__,
+                                             os.path.basename(filename), lineno)
+
+
+def _configure_logging(own_process: bool = False) -> None:
+    if own_process:  # not when called in-process by a test or a tool: their warning capture stays theirs
+        import warnings
+
+        warnings.showwarning = _show_warning
     root = logging.getLogger()
     if any(isinstance(h, _StderrHandler) for h in root.handlers):
         return
@@ -83,7 +93,7 @@ def _configure_logging() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point. Returns the exit code (0 ok, 1 user error, 2 usage error, 130 interrupted)."""
-    _configure_logging()
+    _configure_logging(own_process=argv is None)
     command = typer.main.get_command(app)
     args = sys.argv[1:] if argv is None else list(argv)
     try:

@@ -9,6 +9,7 @@ from typing import Annotated, Optional
 import typer
 
 from commands._common import BodyModelOption, JsonOption, StoreOption, group
+from core.text import plain
 
 HELP = "Sync box, Vicon trigger, cameras, calibration, paired export."
 app = group(HELP)
@@ -81,7 +82,7 @@ def probe(
         typer.echo(json.dumps(res, indent=2))
         return
     for key, value in res.items():
-        typer.echo(f"{key:<16} {value}")
+        typer.echo(f"{key:<16} {plain(value)}")
 
 
 @app.command("record")
@@ -120,7 +121,7 @@ def record(
     typer.echo(f"dropped frames: {res['dropped']['n_dropped']} in {len(res['dropped']['gaps'])} gap(s)")
     if res.get("box"):
         b = res["box"]
-        typer.echo(f"box: {b['pulses']} pulses, drift {b['drift_ppm']:.1f} ppm, faults {b['faults'] or 'none'}")
+        typer.echo(f"box: {b['pulses']} pulses, drift {b['drift_ppm']:.1f} ppm, faults {plain(b['faults'])}")
     if res.get("vicon"):
         v = res["vicon"]
         if v["mode"] == "trigger":
@@ -199,7 +200,7 @@ def align(
                f"{s['mocap_frames'][0]:.2f}..{s['mocap_frames'][1]:.2f}" if s["mocap_frames"] else
                f"0/{s['frames']} frames inside the capture")
     typer.echo(f"pulses {s['n_pulses']} at {s['pulse_rate_hz']:.4f} Hz (box clock), drift {s['drift_ppm']:.1f} ppm, "
-               f"faults {s['faults'] or 'none'}")
+               f"faults {plain(s['faults'])}")
     typer.echo(f"wrote {path}")
 
 

@@ -85,3 +85,37 @@ def test_bare_group_prints_its_help(capsys):
 def test_demo_prints_version_and_stages():
     res = run_cli("demo", "--help")
     assert res.returncode == 0
+
+
+def test_every_warning_reads_sportscap_warning():
+    """Library log warnings and Python warnings (numpy's, ours) alike: one `sportscap: warning:` line each."""
+    code = ("import logging, sys, warnings\n"
+            "import numpy as np\n"
+            "import cli\n"
+            "cli._configure_logging(own_process=True)\n"
+            "logging.getLogger('priors.space').warning('prior %s records no body model\\ndigest', 'x@1')\n"
+            "warnings.warn('the file is\\n  almost full')\n"
+            "np.array([0.0]) / 0.0\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    lines = res.stderr.splitlines()
+    assert lines == ["sportscap: warning: prior x@1 records no body model digest",
+                     "sportscap: warning: the file is almost full (UserWarning at <string>:6)",
+                     "sportscap: warning: invalid value encountered in divide (RuntimeWarning at <string>:7)"]
+
+
+def test_ordinal_words():
+    from core.text import count, ordinal
+
+    got = [ordinal(n) for n in (1, 2, 3, 4, 11, 12, 13, 21, 22, 23, 101, 111, 112)]
+    assert got == ["1st", "2nd", "3rd", "4th", "11th", "12th", "13th", "21st", "22nd", "23rd", "101st", "111th",
+                   "112th"]
+    assert (count(1, "trial"), count(3, "trial"), count(0, "trial")) == ("1 trial", "3 trials", "0 trials")
+
+
+def test_plain_values_have_no_python_reprs():
+    from core.text import plain
+
+    assert plain(["LASI", "RASI"]) == "LASI, RASI" and plain([]) == "none" and plain({"crc": 2}) == "crc 2"
+    assert plain(1.4865548654566056) == "1.487" and plain(524.3) == "524.3" and plain(123456.7) == "123,457"
+    assert plain(None) == "-" and plain("") == "-" and plain(True) == "yes" and plain(3) == "3"
