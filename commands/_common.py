@@ -29,21 +29,14 @@ BodyModelOption = Annotated[
 
 
 @contextlib.contextmanager
-def render_progress(label: str) -> Iterator[Callable[[int, int], None]]:
-    """A rich progress bar on stderr; yields `update(done, total)`. Silent when stderr is not a terminal."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    console = Console(stderr=True)
-    if not console.is_terminal:
-        yield lambda done, total: None
-        return
-    with Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                  console=console, transient=True) as bar:
-        task = bar.add_task(label, total=None)
-
+def render_progress(label: str, enabled: bool = True) -> Iterator[Callable[[int, int], None]]:
+    """Progress of one long step on stderr (`Steps`: a bar on a terminal, else the label once); yields
+    `update(done, total)`."""
+    with Steps(enabled=enabled, transient=True) as steps:
         def update(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
+            if not steps.started(label):
+                steps.start(label, label, total)
+            steps.update(label, done, info=f"{done}/{total}")
 
         yield update
 
@@ -88,6 +81,7 @@ class Steps:
         self._transient = transient
         self._bar = None
         self._tasks: dict[str, int] = {}
+        self._seen: set[str] = set()
 
     def __enter__(self) -> "Steps":
         if self._live:
@@ -106,7 +100,11 @@ class Steps:
         if self._enabled and not self._live:
             self._console.print(text, markup=False, highlight=False, soft_wrap=True)
 
+    def started(self, key: str) -> bool:
+        return key in self._seen
+
     def start(self, key: str, text: str, total: int, info: str = "") -> None:
+        self._seen.add(key)
         self._line(text)
         if self._bar is not None:
             self._tasks[key] = self._bar.add_task(text, total=total, info=info)
@@ -121,6 +119,6 @@ class Steps:
             self._line(text)
         if self._bar is not None and key in self._tasks:
             task = self._tasks.pop(key)
-            total = self._bar.tasks[[t.id for t in self._bar.tasks].index(task)].total
+            total = next(t.total for t in self._bar.tasks if t.id == task)
             self._bar.update(task, completed=total, **({"description": text} if text else {}),
                              **({} if info is None else {"info": info}))

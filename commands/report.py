@@ -1,12 +1,14 @@
 """`sportscap report`: render trial and prior reports (images, video, HTML) a technician reads at a glance."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
-from commands._common import BodyModelOption, RegistryOption, StoreOption, group, render_progress
+from commands._common import BodyModelOption, JsonOption, RegistryOption, StoreOption, group, render_progress
+from core.text import count
 
 HELP = "Render trial and prior reports (images, HTML)."
 app = group(HELP)
@@ -21,15 +23,24 @@ def trial(
     out: OutOption = None,
     body_model: BodyModelOption = "default",
     video_frames: Annotated[int, typer.Option(min=0, help="Frames in the turntable video, WebM (0: none).")] = 90,
+    as_json: JsonOption = False,
 ) -> None:
     """Verdict (OK / check / redo) and what to do, contact sheet of the frames that matter, residual heatmap,
     turntable video (WebM), shape summary."""
-    from reports.actions import report_trial
+    from reports.actions import report_json, report_trial
 
-    with render_progress("render") as update:
+    with render_progress(f"rendering the report of {fit_or_trial}", enabled=not as_json) as update:
         rep = report_trial(fit_or_trial, store=store, out=out, body_model=body_model, video_frames=video_frames,
                            progress=update)
-    typer.echo(f"wrote {rep.html} ({len(rep.images)} images{', 1 video' if rep.video else ''})")
+    if as_json:
+        typer.echo(json.dumps(report_json(rep), indent=2))
+        return
+    # the verdict first: what a technician reads to decide; each finding's what-to-do is on the page
+    typer.echo(f"verdict {rep.verdict.headline}")
+    for f in rep.verdict.findings:
+        typer.echo(f"  {f.level}: {f.what}")
+    typer.echo(f"wrote {rep.html} ({count(len(rep.images), 'image')}{', 1 video' if rep.video else ''})"
+               + (" - what to do about each finding is at the top of the page" if rep.verdict.findings else ""))
 
 
 @app.command("prior")
@@ -38,13 +49,17 @@ def prior(
     registry: RegistryOption = None,
     out: OutOption = None,
     body_model: BodyModelOption = "default",
+    as_json: JsonOption = False,
 ) -> None:
     """Principal components at mean +-1 sd, explained variance vs general, held-out error vs K, frame counts."""
-    from reports.actions import report_prior
+    from reports.actions import report_json, report_prior
 
-    with render_progress("render") as update:
+    with render_progress(f"rendering the report of {spec}", enabled=not as_json) as update:
         rep = report_prior(spec, registry=registry, out=out, body_model=body_model, progress=update)
-    typer.echo(f"wrote {rep.html} ({len(rep.images)} images)")
+    if as_json:
+        typer.echo(json.dumps(report_json(rep), indent=2))
+        return
+    typer.echo(f"wrote {rep.html} ({count(len(rep.images), 'image')})")
 
 
 def register(root: typer.Typer, name: str) -> None:

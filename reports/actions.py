@@ -8,6 +8,19 @@ from reports.prior_report import PriorReport, write_prior_report
 from reports.trial_report import TrialReport, write_trial_report
 
 
+def report_json(rep: TrialReport | PriorReport) -> dict:
+    """What `sportscap report ... --json` prints: the files written and, for a trial, the verdict and the
+    contact sheet's frames with why each was picked."""
+    out = {"html": str(rep.html), "images": [str(p) for p in rep.images]}
+    if isinstance(rep, TrialReport):
+        v = rep.verdict
+        out.update(video=None if rep.video is None else str(rep.video),
+                   verdict={"level": v.level, "headline": v.headline,
+                            "findings": [{"level": f.level, "what": f.what, "todo": f.todo} for f in v.findings]},
+                   key_frames=[{"frame": int(k.frame), "reasons": list(k.reasons)} for k in rep.key_frames])
+    return out
+
+
 def _safe(name: str) -> str:
     return name.replace("/", "__").replace("@", "-")
 
