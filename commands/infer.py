@@ -1,12 +1,13 @@
 """`sportscap infer`: Run a trained network on a video or images: per-frame SMPL parameters, 2D joints, overlay."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
-from commands._common import RegistryOption
+from commands._common import JsonOption, RegistryOption
 
 HELP = "Run a trained network on a video or images."
 
@@ -21,14 +22,19 @@ def infer(
     prior: Annotated[Optional[str], typer.Option("--prior", help="Refuse unless the run was trained with this prior.")] = None,
     no_overlay: Annotated[bool, typer.Option("--no-overlay", help="Skip the overlay video.")] = False,
     registry: RegistryOption = None,
+    as_json: JsonOption = False,
 ) -> None:
     """Run a trained network on a video or images."""
     from trainer import infer as run_inference
 
     res = run_inference(source, run, out, submotion=submotion, device=device, checkpoint=checkpoint, prior=prior,
                         registry=None if registry is None else str(registry), overlay=not no_overlay)
+    if as_json:
+        typer.echo(json.dumps({"npz": str(res.npz), "overlay": None if res.overlay is None else str(res.overlay),
+                               "frames": res.frames, "submotions": dict(res.submotions)}, indent=2))
+        return
     typer.echo(f"{res.frames} frames -> {res.npz}" + (f", {res.overlay}" if res.overlay else ""))
-    typer.echo("sub-motions: " + ", ".join(f"{k} {v}" for k, v in res.submotions.items() if v))
+    typer.echo("frames per sub-motion: " + (", ".join(f"{k} {v}" for k, v in res.submotions.items() if v) or "none"))
 
 
 def register(root: typer.Typer, name: str) -> None:

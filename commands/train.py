@@ -2,12 +2,14 @@
 synthetic paired dataset from a prior's sub-motion spaces)."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from commands._common import BodyModelOption, RegistryOption
+from commands._common import BodyModelOption, JsonOption, RegistryOption, Steps
+from core.text import count
 
 HELP = "Train the motion embedding network on a prior."
 SYNTH_HELP = "Render a synthetic paired dataset from a prior."
@@ -37,10 +39,9 @@ def train(
     val_every: Annotated[int, typer.Option("--val-every", help="Validate every N epochs.")] = 1,
     body_model: BodyModelOption = "default",
     registry: RegistryOption = None,
+    as_json: JsonOption = False,
 ) -> None:
     """Train the motion embedding network on a prior."""
-    import json
-
     from trainer import LossWeights, TrainConfig
     from trainer import train as run_training
 
@@ -48,16 +49,49 @@ def train(
                       backbone=backbone, width=width, device=device, seed=seed, no_prior_loss=no_prior_loss,
                       space=space, prior_target=prior_target, augment=not no_augment,
                       weights=LossWeights(prior=w_prior, data=w_data, smpl=w_smpl, cls=w_cls), val_every=val_every,
-                      body_model=body_model, registry=None if registry is None else str(registry))
+                      body_model=body_model, registry=None if registry is None else str(registry),
+                      progress=not as_json)
     res = run_training(cfg)
+    if as_json:
+        typer.echo(json.dumps(_train_json(res), indent=2))
+        return
+    for line in _train_lines(res):
+        typer.echo(line)
+
+
+def _train_json(res) -> dict:
+    """Paths (run, checkpoints, metrics file) and the held-out figures of a training run."""
+    ck = res.run / "checkpoints"
+    return {"run": str(res.run), "steps": res.steps, "epochs_done": res.epochs_done, "finished": res.finished,
+            "seconds_per_step": round(res.seconds_per_step, 4),
+            "checkpoints": {n: str(ck / f"{n}.pt") if (ck / f"{n}.pt").is_file() else None for n in ("best", "last")},
+            "metrics_file": str(res.run / "metrics.json"), "metrics": res.metrics, "baseline": res.baseline}
+
+
+def _train_lines(res) -> list[str]:
     m, b = res.metrics, res.baseline
-    typer.echo(f"run {res.run}: {res.steps} steps, {res.seconds_per_step:.3f} s/step")
-    typer.echo(f"held-out PCK@0.3 {m.get('pck@0.3', float('nan')):.3f}  PCK@0.5 {m.get('pck@0.5', float('nan')):.3f}  "
-               f"(mean-pose baseline {b.get('pck@0.3', float('nan')):.3f} / {b.get('pck@0.5', float('nan')):.3f})")
-    for key in ("mpjpe_mm", "submotion_accuracy"):
-        if key in m:
-            typer.echo(f"{key} {m[key]:.3f}")
-    typer.echo(json.dumps({k: v for k, v in m.get("per_submotion", {}).items()}, sort_keys=True))
+    nan = float("nan")
+    lines = [f"run {res.run}: {res.steps} steps, {count(res.epochs_done, 'epoch')}"
+             f"{'' if res.finished else ' (stopped before the last epoch: run it again to resume)'}, "
+             f"{res.seconds_per_step:.3f} s/step",
+             f"held-out PCK@0.3 {m.get('pck@0.3', nan):.3f}  PCK@0.5 {m.get('pck@0.5', nan):.3f}  "
+             f"(mean-pose baseline {b.get('pck@0.3', nan):.3f} / {b.get('pck@0.5', nan):.3f})"]
+    more = []
+    if "mpjpe_mm" in m:
+        more.append(f"MPJPE {m['mpjpe_mm']:.1f} mm" + (f" (after Procrustes {m['pa_mpjpe_mm']:.1f} mm)"
+                                                        if "pa_mpjpe_mm" in m else ""))
+    if "submotion_accuracy" in m:
+        more.append(f"sub-motion accuracy {100 * m['submotion_accuracy']:.1f} %")
+    if more:
+        lines.append("held-out " + ", ".join(more))
+    per = m.get("per_submotion", {})
+    if per:
+        width = max(len("sub-motion"), *(len(k) for k in per))
+        lines.append(f"  {'sub-motion':<{width}}  frames  PCK@0.3  PCK@0.5")
+        for k, v in per.items():
+            lines.append(f"  {k:<{width}}  {v.get('n', 0):>6}  {v.get('pck@0.3', nan):>7.3f}  {v.get('pck@0.5', nan):>7.3f}")
+    lines.append(f"checkpoints in {res.run / 'checkpoints'}, figures in {res.run / 'metrics.json'}")
+    return lines
 
 
 def synth(
@@ -72,6 +106,7 @@ def synth(
     body_model: BodyModelOption = "default",
     registry: RegistryOption = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace a dataset already in --out.")] = False,
+    as_json: JsonOption = False,
 ) -> None:
     """Render a synthetic paired dataset from a prior: images, 2D/3D joints, visibility, SMPL truth."""
     import priors
@@ -83,10 +118,21 @@ def synth(
         refuse_existing_pairs(out)
     space = priors.load(prior, registry=registry)
     model = load_body_model(body_model)
-    data = make_synthetic(space, model, SynthConfig(n=n, size=size, seed=seed, held_out=held_out, yaw_range=yaw,
-                                                           pitch_range=pitch))
+    cfg = SynthConfig(n=n, size=size, seed=seed, held_out=held_out, yaw_range=yaw, pitch_range=pitch)
+    with Steps(enabled=not as_json) as steps:
+        what = f"rendering {count(n, 'synthetic pair')} ({size}x{size} px) from {space.name}@{space.version}"
+        steps.start("render", what, n, info=f"0/{n} pairs")
+        data = make_synthetic(space, model, cfg, progress=lambda d, t: steps.update("render", d, info=f"{d}/{t} pairs"))
     path = write_pairs(out, data, overwrite=overwrite)
-    typer.echo(f"wrote {len(data)} pairs ({size}x{size}, sub-motions: {', '.join(data.submotions)}) to {path}")
+    held = int((data.split == 1).sum())
+    if as_json:
+        typer.echo(json.dumps({"path": str(path), "pairs": len(data), "size": size, "held_out": held,
+                               "prior": f"{space.name}@{space.version}", "submotions": {
+                                   m: int((data.submotion == i).sum()) for i, m in enumerate(data.submotions)}},
+                              indent=2))
+        return
+    per = ", ".join(f"{m} {int((data.submotion == i).sum())}" for i, m in enumerate(data.submotions))
+    typer.echo(f"wrote {count(len(data), 'pair')} ({size}x{size} px, {held} held out; sub-motions: {per}) to {path}")
 
 
 def register(root: typer.Typer, name: str) -> None:
