@@ -18,6 +18,7 @@ import numpy as np
 
 from body.arrays import SMPLArrays
 from body.render import OffscreenRenderer, PointSet, View
+from core.text import ordinal
 from core.video import write_webm
 from reports import figures
 from reports.html import HtmlReport
@@ -222,7 +223,7 @@ def write_trial_report(fit, trial, model: SMPLArrays, out_dir: str | Path, *, n_
                 step = max(1, fit.num_frames // max(len(vframes), 1))
                 page.heading("Fit over time (camera turning)")
                 page.video(video.name, f"{len(vframes)} frames of the trial"
-                                       + (f", every {step} frames" if step > 1 else "")
+                                       + (f", every {ordinal(step)} frame" if step > 1 else "")
                                        + f", played at {video_fps:.0f} frames/s")
         finally:
             if own:

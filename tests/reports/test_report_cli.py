@@ -96,3 +96,13 @@ def test_report_prior_json_lists_the_files(tmp_path, capsys):
     assert doc["html"] == str(out / "index.html") and len(doc["images"]) >= 3
     assert cli.main(["report", "prior", str(h5), "--body-model", str(npz), "--out", str(out)]) == 0
     assert capsys.readouterr().out == f"wrote {out / 'index.html'} ({len(doc['images'])} images)\n"
+
+
+def test_video_caption_says_every_3rd_frame(fitted_store, capsys):
+    s = fitted_store
+    out = s["tmp"] / "rep-video"
+    assert cli.main(["report", "trial", s["trial"], "--store", s["store"], "--body-model", s["npz"], "--out",
+                     str(out), "--video-frames", "20"]) == 0
+    assert ", 1 video)" in capsys.readouterr().out
+    html = (out / "index.html").read_text()
+    assert "20 frames of the trial, every 3rd frame" in html and "3th" not in html  # 60 frames / 20
