@@ -397,8 +397,13 @@ class _Progress:
             from rich.console import Console
             from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+            console = Console(stderr=True)
+            if not console.is_terminal:  # a log or a pipe: one line, not a bar's last frame
+                console.print(f"training: {total} steps" + (f", resuming at step {done}" if done else ""),
+                              markup=False, highlight=False)
+                return
             self._p = Progress(TextColumn("train"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                               TextColumn("{task.fields[info]}"), console=Console(stderr=True), transient=False)
+                               TextColumn("{task.fields[info]}"), console=console, transient=False)
             self._p.start()
             self._task = self._p.add_task("train", total=total, completed=done, info="")
 

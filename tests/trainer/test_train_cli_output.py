@@ -51,7 +51,10 @@ def test_train_and_infer_print_tables_and_json(inputs, capsys):
     args = ["train", "--prior", prior, "--body-model", model, "--data", str(tmp / "pairs"), "--epochs", "1",
             "--batch-size", "6", "--width", "8"]
     assert cli.main(args + ["--out", str(tmp / "run")]) == 0
-    out = capsys.readouterr().out
+    out, err = capsys.readouterr()
+    *warnings, progress = err.splitlines()
+    assert progress == "training: 3 steps"  # not on a terminal: one line, not a progress bar's last frame
+    assert all(w.startswith("sportscap: warning: ") for w in warnings), err  # (the toy prior names no model)
     assert "{" not in out and not re.search(r"\d\.\d{5,}", out), out  # no JSON line, no 16-digit floats
     lines = out.splitlines()
     assert lines[0].startswith(f"run {tmp / 'run'}: 3 steps, 1 epoch, ")
