@@ -41,7 +41,8 @@ def _summary_lines(evaluation: dict) -> list[str]:
 def _truth_sequences(sim, rate_hz: float):
     """The simulator's ground-truth poses as PoseSequences, labelled from the same annotation intervals."""
     from mocap_ingest.simulate.session import load_truth
-    from priors.sources import Interval, make_sequence
+    from mocap_ingest.annotation import Interval
+    from priors.sources import make_sequence
 
     seqs = []
     for t in sim.trials:

@@ -92,7 +92,8 @@ def main(argv=None) -> int:
     from priors.artifact import write_artifact
     from priors.build import BuildConfig, build_prior
     from priors.evaluate import format_evaluation
-    from priors.sources import Interval, sequence_from_fit
+    from mocap_ingest.annotation import Interval
+    from priors.sources import sequence_from_fit
     from priors.taxonomy import GENERAL, load_taxonomy
 
     if not args.c3d.is_file():

@@ -275,7 +275,7 @@ def export_pairs(video: str | Path, alignment: FrameAlignment, camera: CameraMod
 
 def submotion_labels(num_frames: int, intervals) -> tuple[np.ndarray, tuple[str, ...]]:
     """Per-fit-frame labels from intervals [(start, end, label)] in fit frames, end INCLUSIVE (the
-    project's annotation convention, `priors.sources.load_annotation`) -> (labels (T,) int64, -1 outside
+    project's annotation convention, `mocap_ingest.annotation`) -> (labels (T,) int64, -1 outside
     every interval; names in order of first appearance)."""
     labels = np.full(num_frames, -1, dtype=np.int64)
     names: list[str] = []

@@ -227,7 +227,7 @@ def export_pairs(
     from core.errors import NotFoundError, UserInputError
     from mocap_ingest.fit.fit_io import read_fit
     from mocap_ingest.store import Store
-    from priors.sources import load_annotation
+    from mocap_ingest.annotation import load_annotation
 
     if (fit is None) == (trial is None):
         raise UserInputError("give exactly one of --fit FIT_ID or --trial TRIAL_ID")
@@ -238,13 +238,11 @@ def export_pairs(
                 raise NotFoundError(f"trial {trial!r} has no fit in the store", hint="run `sportscap fit` first")
             fit = latest.fit_id
         f = read_fit(st.fit_path(fit))
-        labels = labels or (Path(p) if (p := st.trial(f.trial_id).annotation_path) else None)
+        ann = load_annotation(labels) if labels is not None else st.trial(f.trial_id).annotation
     arrays = FitArrays(f.betas, f.poses, f.trans, f.rate_hz, f.frame_valid, source=fit)
     sub, names = None, ()
-    if labels is not None:
-        intervals, whole = load_annotation(labels)
-        spans = [(i.start, i.end, i.label) for i in intervals] if intervals else [(0, f.num_frames - 1, whole)]
-        sub, names = submotion_labels(f.num_frames, spans)
+    if ann is not None:
+        sub, names = submotion_labels(f.num_frames, ann.spans(f.num_frames))
     res = export_session(session, camera or Path(session) / "camera.json", arrays, load_body_model(body_model), out,
                          first_pulse=first_pulse, submotion=sub, submotions=names, crop_size=crop, every=every,
                          overwrite=overwrite)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from core.errors import NotFoundError, SportscapError, UserInputError
 
-__all__ = ["C3DFormatError", "ManifestError", "StoreError", "StoreVersionError", "NotFoundError"]
+__all__ = ["AnnotationError", "C3DFormatError", "ManifestError", "StoreError", "StoreVersionError", "NotFoundError"]
 
 
 class C3DFormatError(SportscapError):
@@ -12,6 +12,10 @@ class C3DFormatError(SportscapError):
 
 class ManifestError(UserInputError):
     """A session.toml is malformed or inconsistent (exit code 2: the user wrote it)."""
+
+
+class AnnotationError(UserInputError):
+    """A per-trial annotation file is malformed (bad columns, overlapping or out-of-range intervals)."""
 
 
 class StoreError(SportscapError):

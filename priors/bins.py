@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from core.errors import UserInputError
-from priors.errors import AnnotationError, PriorError
+from mocap_ingest.errors import AnnotationError
+from priors.errors import PriorError
 from priors.rotations import mirror_poses
 from priors.sources import PoseSequence
 from priors.taxonomy import Taxonomy, normalize_submotion

@@ -12,10 +12,6 @@ class TaxonomyError(UserInputError):
     """A sub-motion label is not in the sport's taxonomy, or a taxonomy file is malformed."""
 
 
-class AnnotationError(UserInputError):
-    """A per-trial annotation file is malformed (bad columns, overlapping or out-of-range intervals)."""
-
-
 class ArtifactFormatError(PriorError):
     """A file is not a prior artifact, or is damaged."""
 
@@ -47,7 +43,6 @@ class IncompatibleBodyModelError(PriorError):
 __all__ = [
     "PriorError",
     "TaxonomyError",
-    "AnnotationError",
     "ArtifactFormatError",
     "ArtifactVersionError",
     "ArtifactIntegrityError",

@@ -1,14 +1,13 @@
 """Inputs of a prior build: `PoseSequence` (one fitted trial) and loaders that make them.
 
-A build never waits for the fitter: anything that yields `PoseSequence`s can feed it. Loaders here:
-- `load_annotation(path)`: a per-trial label file (CSV or JSON intervals, or a whole-trial JSON label);
+A build never waits for the fitter: anything that yields `PoseSequence`s can feed it. Annotation files are
+read by `mocap_ingest.annotation` (the one parser; the store keeps them parsed at ingest). Loaders here:
 - `sequences_from_npz_folder(folder)`: AMASS-style `.npz` fits with optional side files;
 - `sequences_from_store(store_dir, sport)`: the fitter's fits in the lab store;
 - `sequence_from_fit(fit, ...)`: one in-memory `Fit` (or a slice of it).
 """
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
 import io
@@ -20,21 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import MissingFileError
+from mocap_ingest.annotation import Interval, load_annotation
+from mocap_ingest.errors import AnnotationError
 from mocap_ingest.trial import Event
-from priors.errors import AnnotationError, PriorError
+from priors.errors import PriorError
 
 log = logging.getLogger(__name__)
 
 NUM_SMPL_JOINTS = 24
-
-
-@dataclass(frozen=True)
-class Interval:
-    """A labeled frame range of one trial: frames start..end, both inclusive, 0 = first stored frame."""
-
-    start: int
-    end: int
-    label: str
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,72 +97,7 @@ def make_sequence(poses: np.ndarray, *, athlete: str, trial_id: str, rate_hz: fl
                         trial_id=trial_id, fit_id=fit_id or trial_id, **kw)
 
 
-# ---------------------------------------------------------------------------------------------- annotations
-
-def _interval(start, end, label, path: Path, row: int) -> Interval:
-    try:
-        s, e = int(start), int(end)
-    except (TypeError, ValueError):
-        raise AnnotationError(f"row {row}: start and end must be integer frames, got {start!r}, {end!r}", path=path)
-    if not label or not str(label).strip():
-        raise AnnotationError(f"row {row}: empty label", path=path)
-    if s < 0 or e < s:
-        raise AnnotationError(f"row {row}: interval {s}..{e} is empty or negative", path=path)
-    return Interval(s, e, str(label).strip())
-
-
-def load_annotation(path: str | Path) -> tuple[tuple[Interval, ...] | None, str | None]:
-    """Read a per-trial label file -> (intervals or None, whole-trial label or None).
-
-    CSV: a header with start/start_frame, end/end_frame, label columns; one interval per row, frames inclusive.
-    Files with another suffix (store objects) are read as JSON when they start with '[' or '{', else as CSV.
-    JSON: a list of {"start", "end", "label"} objects, {"intervals": [...]}, or {"label": "twist"} for the
-    whole trial. Overlapping intervals are an error.
-    """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise MissingFileError("annotation file not found", path=path)
-    intervals: list[Interval] = []
-    kind = path.suffix.lower()
-    if kind not in (".json", ".csv"):  # e.g. a content-addressed store object: decide by the content
-        kind = ".json" if text.lstrip()[:1] in ("[", "{") else ".csv"
-    if kind == ".json":
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise AnnotationError(f"not valid JSON: {exc}", path=path)
-        if isinstance(data, dict) and "label" in data and "intervals" not in data:
-            return None, str(data["label"])
-        items = data.get("intervals") if isinstance(data, dict) else data
-        if not isinstance(items, list):
-            raise AnnotationError("expected a list of intervals or {'intervals': [...]} or {'label': ...}", path=path)
-        for i, it in enumerate(items):
-            if not isinstance(it, dict):
-                raise AnnotationError(f"interval {i} is not an object", path=path)
-            start = it.get("start", it.get("start_frame"))
-            end = it.get("end", it.get("end_frame"))
-            intervals.append(_interval(start, end, it.get("label"), path, i))
-    else:
-        reader = csv.DictReader(io.StringIO(text))
-        cols = {(c or "").strip().lower(): c for c in (reader.fieldnames or [])}
-        need = {"start": ("start", "start_frame"), "end": ("end", "end_frame"), "label": ("label", "submotion")}
-        found = {}
-        for key, names in need.items():
-            col = next((cols[n] for n in names if n in cols), None)
-            if col is None:
-                raise AnnotationError(f"CSV header lacks a '{key}' column (has {sorted(cols)})", path=path)
-            found[key] = col
-        for i, row in enumerate(reader, start=2):
-            intervals.append(_interval(row[found["start"]], row[found["end"]], row[found["label"]], path, i))
-    intervals.sort(key=lambda iv: iv.start)
-    for a, b in zip(intervals, intervals[1:]):
-        if b.start <= a.end:
-            raise AnnotationError(f"intervals {a.start}..{a.end} ({a.label}) and {b.start}..{b.end} ({b.label}) "
-                                  "overlap", path=path)
-    return tuple(intervals), None
-
+# ---------------------------------------------------------------------------------------------- events side files
 
 def _load_events(path: Path) -> tuple[Event, ...]:
     try:
@@ -245,7 +172,8 @@ def read_npz_fit(path: str | Path, root: str | Path | None = None, body_model_di
     intervals, label = None, None
     ann = _side_file(path, "labels")
     if ann is not None:
-        intervals, label = load_annotation(ann)
+        a = load_annotation(ann)
+        intervals, label = a.intervals, a.label
     if label is None and "submotion" in data:
         label = str(data["submotion"])
     ev = _side_file(path, "events")
@@ -292,8 +220,8 @@ def sequences_from_store(store_dir: str | Path, sport: str, *, session_id: str |
 
     One fit per trial: the newest (a trial fitted with several configs would otherwise count twice); static
     (calibration) trials are left out.
-    Labels: the trial's annotation file from its session manifest (CSV or JSON, as `load_annotation`), else
-    the fit's C3D events. Per-frame gate inputs: `frame_valid`, the mean residual over visible non-outlier
+    Labels: the trial's annotation from its session manifest (as parsed at ingest, `TrialRecord.annotation`),
+    else the fit's C3D events. Per-frame gate inputs: `frame_valid`, the mean residual over visible non-outlier
     markers (mm) and the outlier share among visible markers.
     """
     from mocap_ingest.fit import read_fit
@@ -321,9 +249,8 @@ def sequences_from_store(store_dir: str | Path, sport: str, *, session_id: str |
 
 def _sequence_from_fit(rec, trial, fit) -> PoseSequence:
     """Adapter from the store's FitRecord + TrialRecord and the fitter's `Fit` to a PoseSequence."""
-    intervals, label = None, None
-    if trial.annotation_path:
-        intervals, label = load_annotation(trial.annotation_path)
+    ann = trial.annotation
+    intervals, label = (ann.intervals, ann.label) if ann is not None else (None, None)
     return sequence_from_fit(fit, athlete=str(trial.athlete or fit.subject or trial.subject or trial.session_id),
                              session_id=rec.session_id, trial_id=rec.trial_id, fit_id=rec.fit_id,
                              content_hash=rec.sha256, body_model_digest=rec.body_model_digest,
@@ -362,11 +289,9 @@ def sequence_from_fit(fit, *, athlete: str, trial_id: str, session_id: str = "",
 
 
 __all__ = [
-    "Interval",
     "PoseSequence",
     "make_sequence",
     "sequence_from_fit",
-    "load_annotation",
     "read_npz_fit",
     "sequences_from_npz_folder",
     "sequences_from_store",

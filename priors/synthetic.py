@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocap_ingest.annotation import Interval
 from mocap_ingest.trial import Event
-from priors.sources import Interval, PoseSequence, make_sequence
+from priors.sources import PoseSequence, make_sequence
 
 
 def make_synthetic_sequences(submotions: tuple[str, ...] = ("take-off", "somersault", "twist", "entry"), *,

@@ -4,6 +4,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from mocap_ingest.annotation import Annotation, load_annotation
+from mocap_ingest.errors import AnnotationError
+
 __all__ = ["SessionRecord", "TrialRecord", "FitRecord", "IngestResult", "VerifyReport"]
 
 
@@ -48,10 +51,26 @@ class TrialRecord:
     annotation_path: str | None
     ingested_at: str
     summary: dict[str, Any] = field(default_factory=dict)
+    annotation_name: str | None = None  # the annotation file's name when it was stored
 
     @property
     def rate(self) -> float:
         return self.rate_hz
+
+    @property
+    def annotation(self) -> Annotation | None:
+        """The trial's sub-motion annotation as parsed at ingest (`summary["annotation"]`), None without one.
+        Revisions stored before ingest parsed annotations hold only the raw object: it is parsed here."""
+        if "annotation" in self.summary:
+            return Annotation.from_json(self.summary["annotation"])
+        if self.annotation_path is None:
+            return None
+        try:
+            return load_annotation(self.annotation_path, name=self.annotation_name)
+        except AnnotationError as exc:
+            raise AnnotationError(exc.message, path=exc.path, hint=(
+                f"stored by an older sportscap from {self.annotation_name or 'an annotation file'} of trial "
+                f"{self.trial_id}, unchecked: fix that file and ingest the trial again")) from None
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)

@@ -32,6 +32,7 @@ from typing import Any, Iterable, Iterator
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError, NotFoundError, SportscapError, UserInputError
 from core.paths import default_store_dir
+from mocap_ingest.annotation import Annotation, parse_annotation
 from mocap_ingest.axes import (AxisEvidence, SessionAxis, in_session_frame, parse_axis, session_up_axis,
                                trial_axis_evidence)
 from mocap_ingest.errors import StoreError, StoreVersionError
@@ -129,6 +130,15 @@ class ParsedFile:
 def _summary_evidence(summary: dict[str, Any]) -> AxisEvidence | None:
     d = summary.get("details", {}).get("axis_evidence")
     return AxisEvidence.from_json(d) if isinstance(d, dict) else None
+
+
+def _read_annotation(path: Path) -> tuple[Annotation, bytes]:
+    """A trial's annotation file, parsed (errors name `path`, the user's file), and its bytes."""
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise MissingFileError(f"annotation file cannot be read: {exc.strerror or exc}", path=path) from None
+    return replace(parse_annotation(data, path), source=display_text(str(path.resolve()))), data
 
 
 def _crash_point(name: str) -> None:
@@ -309,6 +319,20 @@ class Store:
             raise
         return Path(tmp), h.hexdigest()
 
+    def _stage_bytes(self, data: bytes) -> Path:
+        """Write `data` to a temp file in tmp/ (fsync); returns its path."""
+        fd, tmp = tempfile.mkstemp(prefix="stage.", suffix=".bin", dir=self.root / "tmp")
+        try:
+            with os.fdopen(fd, "wb") as out:
+                out.write(data)
+                out.flush()
+                os.fsync(out.fileno())
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            raise
+        return Path(tmp)
+
     def _commit_object(self, staged: Path, sha: str) -> None:
         dest = self.objects.path(sha)
         if dest.is_file():
@@ -478,6 +502,9 @@ class Store:
         ann_path = Path(annotation) if annotation is not None else None
         if ann_path is not None and not ann_path.is_file():
             raise MissingFileError("annotation file does not exist", path=ann_path)
+        # parsed before anything is read or written, so a bad file is refused naming the user's file and line;
+        # the bytes parsed are the bytes stored
+        ann, ann_bytes = _read_annotation(ann_path) if ann_path is not None else (None, b"")
         session: SessionAxis | None = None
         if isinstance(up_axis, SessionAxis):   # decided for the whole session by the caller (`ingest.session_axes`)
             session = up_axis
@@ -490,7 +517,7 @@ class Store:
         # at once make one revision, and two files cannot both take one free trial name.
         with self._locked():
             sha = sha256_file(src)
-            ann_sha = sha256_file(ann_path) if ann_path is not None else None
+            ann_sha = hashlib.sha256(ann_bytes).hexdigest() if ann_path is not None else None
             name = trial_name or self._trial_name(sid, src)
             prev = self._latest(sid, name)
             if session is None:
@@ -525,8 +552,7 @@ class Store:
                     staged.unlink()
             sha = staged_sha
             if ann_path is not None:
-                staged_ann, ann_sha = self._stage(ann_path)
-                self._commit_object(staged_ann, ann_sha)
+                self._commit_object(self._stage_bytes(ann_bytes), ann_sha)
             _crash_point("after_object")
 
             opts = _options(session.axis, allow_truncated, label_map)
@@ -573,6 +599,8 @@ class Store:
                         {"label": e.label, "context": e.context, "frame": e.frame, "time_s": e.time_s} for e in t.events]}
                     if last:
                         summary["reason"] = reason or "ingest options changed"
+                    if ann is not None:
+                        summary["annotation"] = ann.to_json()
                     con.execute(
                         "INSERT INTO revisions (trial_id, revision, sha256, source_path, array_path, frames, rate_hz, "
                         "markers, missing, annotation_sha256, summary, ingested_at) "
@@ -640,7 +668,8 @@ class Store:
 
     _TRIAL_SQL = ("SELECT t.trial_id, t.session_id, t.name, t.subject, t.kind, r.revision, r.sha256, r.source_path, "
                   "r.array_path, r.frames, r.rate_hz, r.markers, r.missing, r.annotation_sha256, r.summary, "
-                  "r.ingested_at, s.athlete, s.sport, s.sex, s.marker_set "
+                  "r.ingested_at, s.athlete, s.sport, s.sex, s.marker_set, "
+                  "(SELECT f.first_name FROM files f WHERE f.sha256 = r.annotation_sha256) AS annotation_name "
                   "FROM trials t JOIN revisions r ON r.trial_id = t.trial_id "
                   "JOIN sessions s ON s.session_id = t.session_id ")
 
@@ -653,7 +682,7 @@ class Store:
             marker_set=r["marker_set"], array_path=str(self.root / r["array_path"]),
             raw_path=str(self.objects.path(r["sha256"])),
             annotation_path=str(self.objects.path(r["annotation_sha256"])) if r["annotation_sha256"] else None,
-            ingested_at=r["ingested_at"], summary=json.loads(r["summary"]))
+            ingested_at=r["ingested_at"], summary=json.loads(r["summary"]), annotation_name=r["annotation_name"])
 
     def trials(self, session_id: str | None = None, *, all_revisions: bool = False) -> list[TrialRecord]:
         """Trials (latest revision each, or every revision), sorted by trial id and revision."""

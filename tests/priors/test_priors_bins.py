@@ -1,16 +1,16 @@
 """Sub-motion labels (precedence, events, unknown labels), the quality gate, stride, mirroring, athlete split."""
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
 from mocap_ingest.trial import Event
 from priors.bins import BinningConfig, GateConfig, bin_sequences, label_frames, quality_gate, split_held_out
-from priors.errors import AnnotationError, TaxonomyError
+from priors.errors import TaxonomyError
+from mocap_ingest.errors import AnnotationError
 from priors.rotations import mirror_poses
-from priors.sources import Interval, load_annotation, make_sequence
+from priors.sources import make_sequence
+from mocap_ingest.annotation import Interval
 from priors.taxonomy import load_taxonomy
 
 
@@ -55,21 +55,10 @@ def test_unknown_labels_are_named(diving):
         label_frames(seq(trial_label="swim"), diving)
 
 
-def test_annotation_files(tmp_path, diving):
-    csv = tmp_path / "a.labels.csv"
-    csv.write_text("start_frame,end_frame,label\n0,9,Take Off\n10,19,tuck\n")
-    iv, lab = load_annotation(csv)
-    assert lab is None and [(i.start, i.end) for i in iv] == [(0, 9), (10, 19)]
+def test_annotation_intervals_label_frames(diving):
+    """The file parser's tests: tests/mocap_ingest/test_annotation.py; here what binning makes of intervals."""
+    iv = (Interval(0, 9, "Take Off"), Interval(10, 19, "tuck"))
     assert set(names(label_frames(seq(T=20, intervals=iv), diving), diving)[10:]) == {"somersault"}  # alias
-    js = tmp_path / "b.labels.json"
-    js.write_text(json.dumps({"label": "entry"}))
-    assert load_annotation(js) == (None, "entry")
-    js.write_text(json.dumps([{"start": 0, "end": 10, "label": "a"}, {"start": 5, "end": 12, "label": "b"}]))
-    with pytest.raises(AnnotationError, match="overlap"):
-        load_annotation(js)
-    csv.write_text("begin,label\n0,x\n")
-    with pytest.raises(AnnotationError, match="'start' column"):
-        load_annotation(csv)
     with pytest.raises(AnnotationError, match="past the last frame"):
         label_frames(seq(T=5, intervals=(Interval(0, 9, "twist"),)), diving)
 

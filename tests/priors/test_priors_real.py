@@ -17,14 +17,15 @@ def test_phase_spaces_need_fewer_components_on_real_serves(c3d_dir):
     from mocap_ingest.c3d_read import read_trial
     from mocap_ingest.fit import fit_trials
     from priors.build import BuildConfig, build_prior
-    from priors.sources import Interval, load_annotation, sequence_from_fit
+    from priors.sources import sequence_from_fit
+    from mocap_ingest.annotation import Interval, load_annotation
     from priors.taxonomy import load_taxonomy
 
     trial = read_trial(c3d_dir / "kineticstoolkit" / "kinematics_tennis_serve.c3d")
     model = load_body_arrays("default")
     (fit,) = fit_trials(model, [trial])
     assert fit.frame_valid.all() and np.nanmedian(fit.marker_residual_mm) < 10.0
-    intervals, _ = load_annotation(ANNOTATION)
+    intervals = load_annotation(ANNOTATION).intervals
     tax = load_taxonomy("tennis")
     assert [iv.label for iv in intervals[:4]] == list(tax.submotions)
     seqs = []

@@ -86,3 +86,29 @@ def test_sequence_from_a_slice_of_a_fit():
     assert np.allclose(s.residual_mm, 4.0) and not np.isnan(s.outlier_frac).any()
     whole = sequence_from_fit(fit, athlete="solo", trial_id="long")
     assert whole.residual_mm[0] == 80.0 and len(whole.events) == 2
+
+
+def test_labels_come_from_the_intervals_parsed_at_ingest(store):
+    """The build reads what ingest parsed, not the stored file; old revisions (raw object only) are parsed on read."""
+    import sqlite3
+    from pathlib import Path
+
+    want = [s.intervals for s in sequences_from_store(store, "diving")]
+    assert all(want)
+    with Store.open(store, create=False) as st:
+        objects = {Path(t.annotation_path) for t in st.trials()}
+    kept = {p: p.read_bytes() for p in objects}
+    for p in objects:
+        p.chmod(0o644)
+        p.write_text("not an annotation")
+    assert [s.intervals for s in sequences_from_store(store, "diving")] == want
+    for p, data in kept.items():
+        p.write_bytes(data)
+    con = sqlite3.connect(store / "catalog.sqlite")   # as an older sportscap wrote them
+    for rowid, summary in con.execute("SELECT rowid, summary FROM revisions").fetchall():
+        doc = json.loads(summary)
+        del doc["annotation"]
+        con.execute("UPDATE revisions SET summary = ? WHERE rowid = ?", (json.dumps(doc), rowid))
+    con.commit()
+    con.close()
+    assert [s.intervals for s in sequences_from_store(store, "diving")] == want
