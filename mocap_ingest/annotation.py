@@ -1,6 +1,6 @@
 """Sub-motion annotations of a trial: labelled frame intervals, or one label for the whole trial.
 
-The one parser of annotation files (format: docs/taxonomy-format.md "Labels of a trial"):
+The one parser of annotation files (spec: docs/taxonomy-format.md, "Labels of a trial"):
 - CSV: a header with start|start_frame, end|end_frame and label|submotion columns; one interval per row;
 - JSON: a list of {"start", "end", "label"} objects (or start_frame/end_frame), {"intervals": [...]}, or
   {"label": "twist"} for the whole trial;
