@@ -230,15 +230,15 @@ def test_export_pairs_command_reads_the_fit_from_the_store(day, tmp_path, capsys
     (tmp_path / "lab").mkdir()
     c3d = write_c3d(tmp_path / "lab" / "trial.c3d", np.random.default_rng(0).normal(0, 0.3, (T, 4, 3)) + [0, 1, 0],
                     labels, 120.0)
+    (tmp_path / "labels.csv").write_text("start,end,label\n0,99,run\n100,479,jump\n")  # frames, end inclusive
     with Store.open(tmp_path / "store") as st:
-        rec = st.ingest_file(c3d).trials[0]
+        rec = st.ingest_file(c3d, annotation=tmp_path / "labels.csv").trials[0]
         f = Fit(trial_id=rec.trial_id, subject=None, rate_hz=120.0, betas=fit.betas, poses=fit.poses, trans=fit.trans,
                 frame_valid=fit.valid, marker_labels=tuple(labels), marker_residual_mm=np.full((T, 4), 3.0),
                 outlier=np.zeros((T, 4), bool), marker_anchors=np.arange(4), marker_points=np.zeros((4, 3)),
                 marker_drift_mm=np.zeros(4), layout_vertex_ids=np.arange(4), layout_name="test",
                 body_model_id="toy", body_model_digest="d" * 64)
         st.add_fit(rec.trial_id, write_fit(tmp_path / "f.h5", f), {"k": 1}, {}, "d" * 64)
-    (tmp_path / "labels.csv").write_text("start,end,label\n0,99,run\n100,479,jump\n")  # frames, end inclusive
     out = tmp_path / "ds"
     args = ["capture", "export-pairs", str(session), "--store", str(tmp_path / "store"), "--trial", rec.trial_id,
             "--out", str(out), "--body-model", str(body_file), "--labels", str(tmp_path / "labels.csv")]
@@ -252,3 +252,11 @@ def test_export_pairs_command_reads_the_fit_from_the_store(day, tmp_path, capsys
     no_fit = [a for a in args if a not in ("--trial", rec.trial_id)]
     assert cli.main(no_fit[:-6] + ["--out", str(tmp_path / "x")] + no_fit[-4:]) == 2  # neither --fit nor --trial
     assert "exactly one of --fit" in capsys.readouterr().err
+    # without --labels: the trial's annotation as parsed at ingest (the stored file is not parsed again)
+    from pathlib import Path
+
+    Path(rec.annotation_path).chmod(0o644)
+    Path(rec.annotation_path).write_text("not an annotation")
+    assert cli.main(args[:-2] + ["--out", str(tmp_path / "ds2")]) == 0, capsys.readouterr().err
+    with h5py.File(out / "pairs.h5", "r") as a, h5py.File(tmp_path / "ds2" / "pairs.h5", "r") as b:
+        assert np.array_equal(a["submotion"][()], b["submotion"][()]) and a.attrs["submotions"] == b.attrs["submotions"]
