@@ -42,3 +42,23 @@ class MissingFileError(SportscapError):
 
 class NotFoundError(SportscapError):
     """A named thing (trial id, prior name@version, body model) does not exist."""
+
+
+class FormatVersionError(SportscapError):
+    """A file's format version is one this sportscap does not read (usually: a newer sportscap wrote it).
+
+    Each stage's version error derives from it and from the stage's format error, so
+    `except FormatVersionError` catches every such refusal and the stage's own `except` keeps working."""
+
+
+def newer_version_error(what: str, found, readable: str, *, path: str | Path | None,
+                        cls: type[FormatVersionError] = FormatVersionError) -> FormatVersionError:
+    """The one refusal of a file (or record) `what` whose version `found` is newer than the `readable` ones."""
+    return cls(f"{what} version {found} is not supported: it is newer than this sportscap, which reads {readable}",
+               path=path, hint="upgrade sportscap")
+
+
+def unknown_version_error(what: str, found, readable: str, *, path: str | Path | None,
+                          cls: type[FormatVersionError] = FormatVersionError) -> FormatVersionError:
+    """A version that is not newer but still not readable (0, negative, a withdrawn one)."""
+    return cls(f"{what} version {found} is not supported: this sportscap reads {readable}", path=path)

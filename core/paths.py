@@ -1,8 +1,18 @@
-"""Default locations of the lab store and the prior registry (overridable by environment variables)."""
+"""Default locations of the lab store and the prior registry (overridable by environment variables), and the
+one way a free text (a folder or file name) becomes a name part (`slug`)."""
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
+
+_SLUG = re.compile(r"[^A-Za-z0-9._-]+")
+
+
+def slug(text: str, fallback: str = "x") -> str:
+    """`text` as a file/id name part: each run of characters other than letters, digits, '.', '_', '-' becomes
+    one '-', leading and trailing '-' and '.' are dropped; `fallback` when nothing is left."""
+    return _SLUG.sub("-", str(text)).strip("-.") or fallback
 
 
 def _user_data_dir() -> Path:

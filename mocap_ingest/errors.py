@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 from core.errors import NotFoundError, SportscapError, UserInputError
+from core.errors import FormatVersionError
 
-__all__ = ["C3DFormatError", "ManifestError", "StoreError", "StoreVersionError", "NotFoundError"]
+__all__ = ["C3DFormatError", "ManifestError", "ManifestVersionError", "StoreError", "StoreVersionError", "NotFoundError"]
 
 
 class C3DFormatError(SportscapError):
@@ -18,5 +19,9 @@ class StoreError(SportscapError):
     """The lab store is damaged or inconsistent (verify failed, missing object, bad catalog)."""
 
 
-class StoreVersionError(StoreError):
+class StoreVersionError(StoreError, FormatVersionError):
     """A store or array file has a format version this sportscap does not know."""
+
+
+class ManifestVersionError(ManifestError, FormatVersionError):
+    """A session.toml says a manifest version newer than this sportscap reads (exit code 2, as ManifestError)."""

@@ -219,7 +219,7 @@ def _displayable(res: IngestResult) -> IngestResult:
 def _remove_leftovers(store, path: Path) -> None:
     """After a failed file: remove its raw object and arrays if no catalog row refers to them (under the
     store's write lock, so a concurrent ingest of the same bytes cannot be between object and catalog)."""
-    from mocap_ingest.store.objects import sha256_file
+    from core.identity import sha256_file
 
     with contextlib.suppress(Exception):
         sha = sha256_file(path)

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from core.atomic import atomic_path
+from core.h5format import H5Format, check_stamp, write_stamp
 from mocap_ingest.errors import StoreError, StoreVersionError
 from mocap_ingest.trial import Event, Trial, display_text
 
@@ -21,6 +22,8 @@ __all__ = ["TRIAL_ENCODING", "TRIAL_VERSION", "write_trial_h5", "read_trial_h5",
 
 TRIAL_ENCODING = "sportscap.trial"
 TRIAL_VERSION = 1
+TRIAL_FORMAT = H5Format(TRIAL_ENCODING, str(TRIAL_VERSION), "sportscap trial file",
+                        readable=tuple(range(1, TRIAL_VERSION + 1)))
 
 
 def _strings(group, name: str, values) -> None:
@@ -52,8 +55,7 @@ def write_trial_h5(path: str | Path, trial: Trial, *, attrs: dict[str, Any] | No
     comp = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
-            f.attrs["encoding-type"] = TRIAL_ENCODING
-            f.attrs["encoding-version"] = str(TRIAL_VERSION)
+            write_stamp(f.attrs, TRIAL_FORMAT)
             f.attrs["units"] = "m"
             f.attrs["up_axis"] = "+Y"
             # text is decoded at the reader (UTF-8, else Latin-1); display_text is the backstop for a
@@ -101,19 +103,11 @@ def _open_checked(path: Path):
         f = h5py.File(path, "r")
     except (OSError, FileNotFoundError) as exc:
         raise StoreError(f"cannot open trial arrays ({' '.join(str(exc).split())})", path=path) from None
-    kind = f.attrs.get("encoding-type", "")
-    version = f.attrs.get("encoding-version", "")
-    if kind != TRIAL_ENCODING:
-        f.close()
-        raise StoreError(f"not a sportscap trial file (encoding-type {kind!r})", path=path)
     try:
-        v = int(version)
-    except (TypeError, ValueError):
-        v = -1
-    if v < 1 or v > TRIAL_VERSION:
+        check_stamp(f.attrs, TRIAL_FORMAT, path=path, format_error=StoreError, version_error=StoreVersionError)
+    except BaseException:
         f.close()
-        raise StoreVersionError(f"trial file version {version!r} is not supported (this sportscap reads "
-                                f"1..{TRIAL_VERSION})", path=path, hint="upgrade sportscap")
+        raise
     return f
 
 

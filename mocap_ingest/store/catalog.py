@@ -9,6 +9,7 @@ from __future__ import annotations
 import sqlite3
 from pathlib import Path
 
+from core.errors import newer_version_error
 from mocap_ingest.errors import StoreError, StoreVersionError
 
 __all__ = ["CATALOG_VERSION", "connect"]
@@ -97,8 +98,7 @@ def connect(path: Path, *, create: bool) -> sqlite3.Connection:
         raise StoreError(f"catalog is not readable ({exc})", path=path) from None
     if version > CATALOG_VERSION:
         con.close()
-        raise StoreVersionError(f"catalog version {version} is newer than this sportscap ({CATALOG_VERSION})",
-                                path=path, hint="upgrade sportscap")
+        raise newer_version_error("catalog", version, str(CATALOG_VERSION), path=path, cls=StoreVersionError)
     if version == 0:
         con.execute("BEGIN IMMEDIATE")
         for stmt in SCHEMA.split(";"):

@@ -17,28 +17,30 @@ can leave behind are unreferenced files (`verify` lists them as orphans; re-inge
 from __future__ import annotations
 
 import contextlib
-import datetime as _dt
 import hashlib
 import json
 import os
 import re
 import shutil
 import sqlite3
-import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError, NotFoundError, SportscapError, UserInputError
+from core.errors import newer_version_error
+from core.identity import copy_hashed, sha256_file
 from core.paths import default_store_dir
+from core.paths import slug
+from core.timestamps import utc_now
 from mocap_ingest.axes import (AxisEvidence, SessionAxis, in_session_frame, parse_axis, session_up_axis,
                                trial_axis_evidence)
 from mocap_ingest.errors import StoreError, StoreVersionError
 from mocap_ingest.manifest import SessionManifest
 from mocap_ingest.store import arrays as _arrays
 from mocap_ingest.store.catalog import connect
-from mocap_ingest.store.objects import ObjectStore, sha256_file
+from mocap_ingest.store.objects import ObjectStore
 from mocap_ingest.store.records import FitRecord, IngestResult, SessionRecord, TrialRecord, VerifyReport
 from mocap_ingest.trial import Trial, display_text
 
@@ -49,15 +51,6 @@ STORE_FORMAT = "sportscap.store"
 STORE_VERSION = 1
 READER_VERSION = 2  # bump when c3d_read changes what it makes of the same bytes (2: plausibility checks,
                     # Latin-1 text, medial copies by POINT:DESCRIPTIONS, more vendor aliases)
-_SLUG = re.compile(r"[^A-Za-z0-9._-]+")
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-
-
-def _slug(text: str) -> str:
-    return _SLUG.sub("-", text).strip("-.") or "x"
 
 
 def config_hash(config: dict[str, Any]) -> str:
@@ -80,7 +73,7 @@ def _options_hash(axis: str | None, allow_truncated: bool, label_map: dict[str, 
 
 def session_id_for(path: str | Path, manifest: SessionManifest | None = None, session_id: str | None = None) -> str:
     """The session a file goes to: `session_id`, else the manifest's id, else its folder's name."""
-    return session_id or (manifest.session_id if manifest else _slug(Path(path).resolve().parent.name))
+    return session_id or (manifest.session_id if manifest else slug(Path(path).resolve().parent.name))
 
 
 def default_kind(path: str | Path) -> str:
@@ -202,7 +195,7 @@ class Store:
     def __init__(self, root: Path, con: sqlite3.Connection):
         self.root = root
         self._con = con
-        self.objects = ObjectStore(root / "objects", root / "tmp")
+        self.objects = ObjectStore(root / "objects")
 
     # ---------------------------------------------------------------- opening
     @classmethod
@@ -228,8 +221,8 @@ class Store:
         if info.get("format") != STORE_FORMAT:
             raise StoreError(f"not a sportscap store (format {info.get('format')!r})", path=root)
         if int(info.get("version", 0)) > STORE_VERSION:
-            raise StoreVersionError(f"store version {info.get('version')} is newer than this sportscap "
-                                    f"({STORE_VERSION})", path=root, hint="upgrade sportscap")
+            raise newer_version_error("store", info.get("version"), str(STORE_VERSION), path=root,
+                                      cls=StoreVersionError)
         for sub in ("objects", "arrays", "fits", "tmp"):
             (root / sub).mkdir(parents=True, exist_ok=True)
         store = cls(root, connect(root / "catalog.sqlite", create=True))
@@ -293,21 +286,7 @@ class Store:
     # ---------------------------------------------------------------- ingest
     def _stage(self, src: Path) -> tuple[Path, str]:
         """Copy `src` into tmp/ hashing as we go; returns (temp path, sha256)."""
-        tmpdir = self.root / "tmp"
-        fd, tmp = tempfile.mkstemp(prefix="stage.", suffix=".c3d", dir=tmpdir)
-        h = hashlib.sha256()
-        try:
-            with os.fdopen(fd, "wb") as out, open(src, "rb") as inp:
-                for chunk in iter(lambda: inp.read(1 << 20), b""):
-                    h.update(chunk)
-                    out.write(chunk)
-                out.flush()
-                os.fsync(out.fileno())
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            raise
-        return Path(tmp), h.hexdigest()
+        return copy_hashed(src, self.root / "tmp", prefix="stage.", suffix=".c3d")
 
     def _commit_object(self, staged: Path, sha: str) -> None:
         dest = self.objects.path(sha)
@@ -328,7 +307,7 @@ class Store:
         """An ad-hoc file's trial name: its slugged stem, unless another recording (another file name) holds
         that name in the session already; then the stem with -2, -3, ... (as `session init` de-duplicates).
         So `a b.c3d` and `a-b.c3d` are two trials, and a revision is only ever a newer copy of one file name."""
-        base = _slug(src.stem)
+        base = slug(src.stem)
         name, n = base, 2
         while True:
             row = self._con.execute(
@@ -536,8 +515,8 @@ class Store:
             multi = len(trials) > 1
             written = []
             for t, ev in zip(trials, own_evs):
-                tid = f"{sid}/{name}" + (f"/{_slug(t.subject or 'none')}" if multi else "")
-                rel = Path("arrays") / sha[:2] / sha / f"{_slug(t.subject or '_')}-{opt_hash}.h5"
+                tid = f"{sid}/{name}" + (f"/{slug(t.subject or 'none')}" if multi else "")
+                rel = Path("arrays") / sha[:2] / sha / f"{slug(t.subject or '_')}-{opt_hash}.h5"
                 mine = ev.guess()
                 if mine is not None and mine[0] != session.axis:
                     who = name + (f" [{t.subject}]" if multi else "")
@@ -555,7 +534,7 @@ class Store:
             _crash_point("after_arrays")
 
             status = "ingested"
-            now = _now()
+            now = utc_now()
             with self._transaction() as con:
                 self._upsert_session(con, sid, manifest)
                 for s, k, n in ((sha, "c3d", display_text(src.name)),) + (
@@ -599,7 +578,7 @@ class Store:
                             details=tuple(r.summary.get("details", {}) for r in recs))
 
     def _upsert_session(self, con: sqlite3.Connection, sid: str, manifest: SessionManifest | None) -> None:
-        now = _now()
+        now = utc_now()
         row = con.execute("SELECT * FROM sessions WHERE session_id = ?", (sid,)).fetchone()
         if manifest is None:
             if row is None:
@@ -723,7 +702,7 @@ class Store:
                 con.execute("INSERT OR IGNORE INTO fits (fit_id, trial_id, revision, config_hash, config, summary, "
                             "body_model_digest, path, sha256, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                             (fit_id, rec.trial_id, rec.revision, chash, json.dumps(config, sort_keys=True, default=str),
-                             json.dumps(summary, default=str), body_model_digest, rel.as_posix(), sha, _now()))
+                             json.dumps(summary, default=str), body_model_digest, rel.as_posix(), sha, utc_now()))
         return fit_id
 
     def find_fit(self, trial_id: str, config_hash: str) -> str | None:
@@ -775,7 +754,7 @@ class Store:
         with self._locked(), self._transaction() as con:
             for f in ids:
                 con.execute("INSERT OR IGNORE INTO prior_provenance (prior, fit_id, detail, created_at) "
-                            "VALUES (?, ?, ?, ?)", (prior, f, json.dumps(detail or {}, default=str), _now()))
+                            "VALUES (?, ?, ?, ?)", (prior, f, json.dumps(detail or {}, default=str), utc_now()))
 
     def prior_provenance(self, prior: str) -> list[str]:
         return [r["fit_id"] for r in self._con.execute(
