@@ -40,8 +40,11 @@ from pathlib import Path
 from typing import Any
 
 from core.atomic import atomic_write_text
+from core.errors import newer_version_error
+from core.paths import slug
 from mocap_ingest.axes import parse_axis
 from mocap_ingest.errors import ManifestError
+from mocap_ingest.errors import ManifestVersionError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -197,7 +200,9 @@ def _manifest_from_dict(data: dict[str, Any], where: Path) -> SessionManifest:
     if fmt != MANIFEST_FORMAT:
         raise ManifestError(f"format {fmt!r} is not {MANIFEST_FORMAT!r}", path=where)
     version = data.get("version", MANIFEST_VERSION)
-    if not isinstance(version, int) or version > MANIFEST_VERSION or version < 1:
+    if isinstance(version, int) and version > MANIFEST_VERSION:
+        raise newer_version_error("manifest", version, str(MANIFEST_VERSION), path=where, cls=ManifestVersionError)
+    if not isinstance(version, int) or version < 1:
         raise ManifestError(f"manifest version {version!r} is not supported (this sportscap reads 1)", path=where,
                             hint="upgrade sportscap")
     s = data.get("session")
@@ -285,7 +290,7 @@ def scan_session_folder(folder: str | Path, *, session_id: str | None = None, da
     trials = []
     used: set[str] = set()
     for p in c3ds:
-        name = re.sub(r"[^A-Za-z0-9._-]+", "-", p.stem).strip("-.") or "trial"
+        name = slug(p.stem, "trial")
         base, n = name, 2
         while name in used:
             name, n = f"{base}-{n}", n + 1
@@ -295,7 +300,7 @@ def scan_session_folder(folder: str | Path, *, session_id: str | None = None, da
         ann = next((f"{p.stem}.{kind_}.{ext}" for kind_, exts in ANNOTATION_SUFFIXES for ext in exts
                     if (folder / f"{p.stem}.{kind_}.{ext}").is_file()), None)
         trials.append(ManifestTrial(name=name, files=(p.name,), kind=kind, annotation=ann))
-    sid = session_id or re.sub(r"[^A-Za-z0-9._-]+", "-", folder.resolve().name).strip("-.") or "session"
+    sid = session_id or slug(folder.resolve().name, "session")
     m = SessionManifest(session_id=sid, date=date or _dt.date.today().isoformat(), athlete=athlete, sex=sex,
                         sport=sport, marker_set=marker_set, trials=tuple(trials), up_axis=up_axis, folder=folder)
     return m.validate(where=folder / MANIFEST_NAME)

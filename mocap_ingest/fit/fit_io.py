@@ -11,19 +11,26 @@ import numpy as np
 
 from core.atomic import atomic_path
 from core.errors import MissingFileError, SportscapError
+from core.errors import FormatVersionError
+from core.h5format import H5Format, check_stamp, write_stamp
 from mocap_ingest.fit.result import Fit
 from mocap_ingest.trial import Event
 
-__all__ = ["FIT_ENCODING", "FIT_VERSION", "FitFormatError", "write_fit", "read_fit"]
+__all__ = ["FIT_ENCODING", "FIT_VERSION", "FitFormatError", "FitVersionError", "write_fit", "read_fit"]
 
 FIT_ENCODING = "sportscap.fit"
 FIT_VERSION = 1
+FIT_FORMAT = H5Format(FIT_ENCODING, FIT_VERSION, "fit file", keys=("encoding", "version"), readable=(1,))
 _ARRAYS = ("betas", "poses", "trans", "frame_valid", "marker_residual_mm", "outlier", "marker_anchors",
            "marker_points", "marker_drift_mm", "layout_vertex_ids")
 
 
 class FitFormatError(SportscapError):
     """A fit file is damaged, not a fit, or from a newer sportscap."""
+
+
+class FitVersionError(FitFormatError, FormatVersionError):
+    """A fit file's format version is not one this sportscap reads."""
 
 
 def _json(obj: Any) -> str:
@@ -35,8 +42,7 @@ def write_fit(path: str | Path, fit: Fit) -> Path:
     path = Path(path)
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
-            f.attrs["encoding"] = FIT_ENCODING
-            f.attrs["version"] = FIT_VERSION
+            write_stamp(f.attrs, FIT_FORMAT)
             for name in ("trial_id", "layout_name", "body_model_id", "body_model_digest", "code_version"):
                 f.attrs[name] = getattr(fit, name)
             f.attrs["subject"] = fit.subject if fit.subject is not None else ""
@@ -63,15 +69,7 @@ def read_fit(path: str | Path) -> Fit:
     except OSError:
         raise FitFormatError("not an HDF5 file (damaged or truncated fit)", path=path) from None
     with f:
-        enc = f.attrs.get("encoding")
-        if enc != FIT_ENCODING:
-            raise FitFormatError(f"not a fit file (encoding {enc!r}, expected {FIT_ENCODING!r})", path=path)
-        ver = int(f.attrs.get("version", 0))
-        if ver > FIT_VERSION:
-            raise FitFormatError(f"fit format version {ver} is newer than this sportscap reads ({FIT_VERSION})",
-                                 path=path, hint="upgrade sportscap")
-        if ver < 1:
-            raise FitFormatError(f"unknown fit format version {ver}", path=path)
+        check_stamp(f.attrs, FIT_FORMAT, path=path, format_error=FitFormatError, version_error=FitVersionError)
         try:
             arrays = {name: f[name][()] for name in _ARRAYS}
             labels = tuple(s.decode() if isinstance(s, bytes) else str(s) for s in f["marker_labels"][()])

@@ -20,6 +20,7 @@ import numpy as np
 from body.arrays import SMPLArrays
 from core.atomic import atomic_path, atomic_write_bytes
 from core.errors import NotFoundError, SportscapError, UserInputError
+from core.h5format import H5Format, check_stamp, write_stamp
 from core.version import __version__
 from mocap_ingest.fit.bodies import BodyGroups, group_bodies, rigid_distances
 from mocap_ingest.fit.calibrate import CalibrationInput, SubjectCalibration, calibrate_subject, marker_rig
@@ -309,11 +310,13 @@ def split_bodies(recs: Sequence[Any], trials: dict[str, Trial], subject: str | N
 
 
 # ---------------------------------------------------------------- calibration cache files
+CALIBRATION_FORMAT = H5Format("sportscap.fit-calibration", 1, "fit calibration cache", keys=("encoding", "version"))
+
+
 def write_calibration(path: Path, calib: SubjectCalibration) -> None:
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
-            f.attrs["encoding"] = "sportscap.fit-calibration"
-            f.attrs["version"] = 1
+            write_stamp(f.attrs, CALIBRATION_FORMAT)
             for name in ("betas", "anchors", "points", "layout_vertex_ids", "skin_m", "drift_m"):
                 f.create_dataset(name, data=np.asarray(getattr(calib, name)))
             f.attrs["labels"] = json.dumps(list(calib.labels))
@@ -325,14 +328,13 @@ def write_calibration(path: Path, calib: SubjectCalibration) -> None:
 def read_calibration(path: Path) -> SubjectCalibration | None:
     try:
         with h5py.File(path, "r") as f:
-            if f.attrs.get("encoding") != "sportscap.fit-calibration" or int(f.attrs["version"]) != 1:
-                return None
+            check_stamp(f.attrs, CALIBRATION_FORMAT, path=path, format_error=SportscapError)
             arr = {n: f[n][()] for n in ("betas", "anchors", "points", "layout_vertex_ids", "skin_m", "drift_m")}
             return SubjectCalibration(labels=tuple(json.loads(f.attrs["labels"])),
                                       frames=tuple(tuple(x) for x in json.loads(f.attrs["frames"])),
                                       residual_mm=float(f.attrs["residual_mm"]), seconds=float(f.attrs["seconds"]),
                                       **arr)
-    except (OSError, KeyError, ValueError):
+    except (OSError, KeyError, ValueError, SportscapError):  # any doubt is a cache miss: calibrate again
         return None
 
 

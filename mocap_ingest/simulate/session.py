@@ -123,7 +123,7 @@ def load_truth(path: str | Path) -> TrialTruth:
     import zipfile
 
     from core.errors import MissingFileError
-    from mocap_ingest.errors import StoreVersionError
+    from core.errors import newer_version_error
 
     if not Path(path).is_file():
         raise MissingFileError("no such ground-truth file", path=path)
@@ -137,8 +137,7 @@ def load_truth(path: str | Path) -> TrialTruth:
         raise UserInputError(f"not a simulation ground-truth file (format {fmt!r})", path=path)
     version = int(arrays["version"])
     if version > TRUTH_VERSION:
-        raise StoreVersionError(f"ground-truth version {version} is newer than this sportscap reads ({TRUTH_VERSION})",
-                                path=path, hint="upgrade sportscap")
+        raise newer_version_error("ground-truth file", version, str(TRUTH_VERSION), path=path)
     return TrialTruth(arrays)
 
 
