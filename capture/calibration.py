@@ -21,8 +21,10 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from capture.errors import BoardSpecError, CalibrationError, CameraFileError
+from capture.errors import CameraFileVersionError
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError
+from core.errors import newer_version_error
 
 log = logging.getLogger(__name__)
 
@@ -134,8 +136,8 @@ class CameraModel:
         if d.get("format") != CAMERA_FORMAT:
             raise CameraFileError(f"not a camera file (format {d.get('format')!r}, expected {CAMERA_FORMAT!r})", path=source)
         if int(d.get("version", 0)) > CAMERA_VERSION:
-            raise CameraFileError(f"camera file version {d['version']} is newer than this reader ({CAMERA_VERSION})",
-                                  path=source, hint="upgrade sportscap")
+            raise newer_version_error("camera file", d["version"], str(CAMERA_VERSION), path=source,
+                                      cls=CameraFileVersionError)
         try:
             K = np.asarray(d["K"], dtype=np.float64)
             dist = np.asarray(d["dist"], dtype=np.float64).ravel()

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from core.errors import SportscapError, UserInputError
+from core.errors import FormatVersionError
 
 
 class CaptureError(SportscapError):
@@ -36,8 +37,16 @@ class CameraFileError(CaptureError):
     """A camera JSON file that is malformed or of an unknown format version."""
 
 
+class CameraFileVersionError(CameraFileError, FormatVersionError):
+    """A camera JSON file of a format version newer than this sportscap reads."""
+
+
 class AlignmentError(CaptureError):
     """A sync log or frame-stamp file from which video frames cannot be mapped to mocap frames."""
+
+
+class SyncLogVersionError(AlignmentError, FormatVersionError):
+    """A sync log of a format version newer than this sportscap reads."""
 
 
 class BoardSpecError(UserInputError):
@@ -52,7 +61,9 @@ __all__ = [
     "CalibrationError",
     "CameraError",
     "CameraFileError",
+    "CameraFileVersionError",
     "CaptureError",
     "ProtocolError",
     "SyncBoxError",
+    "SyncLogVersionError",
 ]

@@ -24,11 +24,14 @@ from capture.errors import CaptureError
 from capture.visibility import face_owner_joints, keypoint_visibility
 from core.atomic import atomic_path
 from core.errors import MissingFileError, UserInputError
+from core.h5format import H5Format, major_version, write_stamp
 
 log = logging.getLogger(__name__)
 
 ENCODING_TYPE = "sportscap-pairs"
 ENCODING_VERSION = "1.0"
+PAIRS_FORMAT = H5Format(ENCODING_TYPE, ENCODING_VERSION, "sportscap-pairs dataset",
+                        keys=("encoding_type", "encoding_version"), readable=(1,), parse=major_version)
 EXPORTER_VERSION = 1
 GL_FROM_CV = np.diag([1.0, -1.0, -1.0])  # OpenCV camera (y down, z forward) -> the dataset's (y up, z toward camera)
 
@@ -244,8 +247,7 @@ def export_pairs(video: str | Path, alignment: FrameAlignment, camera: CameraMod
     }
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(target) as tmp, h5py.File(tmp, "w") as f:
-        f.attrs["encoding_type"] = ENCODING_TYPE
-        f.attrs["encoding_version"] = ENCODING_VERSION
+        write_stamp(f.attrs, PAIRS_FORMAT)
         f.attrs["joint_format"] = "BODY_25"
         f.attrs["submotions"] = json.dumps(list(submotions))
         f.attrs["source"] = source or "capture"

@@ -28,7 +28,9 @@ import numpy as np
 
 from capture.clock import ClockFit, fit_clock
 from capture.errors import AlignmentError
+from capture.errors import SyncLogVersionError
 from core.errors import MissingFileError
+from core.errors import newer_version_error
 
 log = logging.getLogger(__name__)
 
@@ -101,8 +103,8 @@ def read_records(path: str | Path) -> list[dict]:
             raise AlignmentError(f"line {i + 1} is not a sync-log record (needs a numeric 't')", path=path)
         out.append(rec)
     if out and out[0].get("format") == LOG_FORMAT and int(out[0].get("version", 0)) > LOG_VERSION:
-        raise AlignmentError(f"sync log format version {out[0]['version']} is newer than this reader "
-                             f"({LOG_VERSION})", path=path, hint="upgrade sportscap")
+        raise newer_version_error("sync log format", out[0]["version"], str(LOG_VERSION), path=path,
+                                  cls=SyncLogVersionError)
     return out
 
 

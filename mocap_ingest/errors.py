@@ -4,7 +4,8 @@ from __future__ import annotations
 from core.errors import NotFoundError, SportscapError, UserInputError
 from core.errors import FormatVersionError
 
-__all__ = ["C3DFormatError", "ManifestError", "ManifestVersionError", "StoreError", "StoreVersionError", "NotFoundError"]
+__all__ = ["C3DFormatError", "ManifestError", "ManifestVersionError", "StoreError", "StoreVersionError",
+           "NotFoundError"]
 
 
 class C3DFormatError(SportscapError):

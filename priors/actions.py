@@ -6,7 +6,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.errors import NotFoundError, UserInputError
-from priors.artifact import PriorArtifact, check_name, file_sha256, parse_semver, read_artifact, write_artifact
+from core.identity import sha256_file
+from priors.artifact import PriorArtifact, check_name, parse_semver, read_artifact, write_artifact
 from priors.errors import ArtifactIntegrityError
 from priors.bins import BinningConfig, GateConfig
 from priors.build import BuildConfig, build_prior
@@ -176,7 +177,7 @@ def verify(path: Path, registry: Path | None = None) -> dict:
         rec = reg.resolve(f"{art.name}@{art.version}")
     except (NotFoundError, UserInputError):
         return out
-    sha = file_sha256(path)
+    sha = sha256_file(path)
     if sha != rec.sha256:
         same = "the same" if rec.content_digest == art.content_digest else "a different"
         raise ArtifactIntegrityError(

@@ -19,12 +19,19 @@ import numpy as np
 
 from core.atomic import atomic_path
 from core.errors import MissingFileError, UserInputError
+from core.h5format import H5Format, check_stamp, write_stamp
 from priors.errors import ArtifactFormatError, ArtifactIntegrityError, ArtifactVersionError, PriorError
 from priors.pca import prior_weights
 
 FORMAT = "sportscap.prior"
 SCHEMA_VERSION = 2
 READABLE_SCHEMAS = (1, 2)
+# The root stamp and each space group's, in the spelling schema 2 has always written (the content digest
+# covers attribute names: a respelling is a schema change).
+ARTIFACT_FORMAT = H5Format(FORMAT, SCHEMA_VERSION, "sportscap prior artifact", keys=("format", "schema_version"),
+                           readable=READABLE_SCHEMAS, noun="schema")
+SPACE_FORMAT = H5Format("sportscap.pca_space", str(SCHEMA_VERSION), "prior space group",
+                        keys=("encoding_type", "encoding_version"), readable=(SCHEMA_VERSION,))
 # Left out of the content digest: the digest itself, and the creation time (rebuilding the same data on
 # another day gives the same digest).
 DIGEST_EXCLUDED_ATTRS = ("content_digest", "created_utc")
@@ -225,8 +232,7 @@ def _text(group, name: str, value: Any) -> None:
 def _write_into(f, art: PriorArtifact) -> str:
     """Write `art` (schema 2) into the open h5py file `f`; returns the content digest (also stored)."""
     a = f.attrs
-    a["format"] = FORMAT
-    a["schema_version"] = SCHEMA_VERSION
+    write_stamp(a, ARTIFACT_FORMAT)
     a["name"] = art.name
     a["version"] = art.version
     a["representation"] = art.representation
@@ -252,8 +258,7 @@ def _write_into(f, art: PriorArtifact) -> str:
     u = art.units
     for key, sp in art.spaces.items():
         g = spaces.create_group(key)
-        g.attrs["encoding_type"] = "sportscap.pca_space"
-        g.attrs["encoding_version"] = str(SCHEMA_VERSION)
+        write_stamp(g.attrs, SPACE_FORMAT)
         g.attrs["n_components"] = sp.num_components
         g.attrs["n_frames"] = int(sp.n_frames)
         g.attrs["total_variance"] = float(sp.total_variance)
@@ -336,6 +341,8 @@ def _read_v2(f, path: Path) -> PriorArtifact:
     spaces = {}
     for key in json.loads(_str(a["spaces"])):
         g = f["spaces"][key]
+        check_stamp(g.attrs, SPACE_FORMAT, path=path, format_error=ArtifactFormatError,
+                    version_error=ArtifactVersionError)
         spaces[key] = Subspace(
             name=key, mean=g["mean"][()], components=g["components"][()], eigenvalues=g["eigenvalues"][()],
             weights=g["prior_weights"][()], eigenvalue_kind=_str(g.attrs["eigenvalue_kind"]),
@@ -574,19 +581,9 @@ def read_artifact(path: str | Path, *, verify: bool = True) -> PriorArtifact:
     try:
         with f:
             attrs = reader.attrs(f, "/")
-            if _str(attrs.get("format", "")) != FORMAT:
-                raise ArtifactFormatError(f"not a sportscap prior artifact (root attribute format != '{FORMAT}')",
-                                          path=path)
-            try:
-                schema = int(attrs["schema_version"])
-            except (KeyError, TypeError, ValueError):
-                raise ArtifactFormatError("prior artifact lacks an integer schema_version", path=path)
-            read = _READERS.get(schema)
-            if read is None:
-                raise ArtifactVersionError(
-                    f"prior artifact schema version {schema} is unknown to sportscap "
-                    f"(this one reads {', '.join(map(str, READABLE_SCHEMAS))})", path=path,
-                    hint="upgrade sportscap (pip install -U sportscap) to read it")
+            schema = check_stamp(attrs, ARTIFACT_FORMAT, path=path, format_error=ArtifactFormatError,
+                                 version_error=ArtifactVersionError)
+            read = _READERS[schema]
             tree = reader.root(f, schema, attrs)  # one read of everything; the digest and the reader use it
     except _H5_ERRORS as exc:
         raise ArtifactFormatError(f"damaged HDF5 file ({_one_line(exc)})", path=path)
@@ -610,14 +607,6 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())[:300] or type(exc).__name__
 
 
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 __all__ = [
     "FORMAT",
     "SCHEMA_VERSION",
@@ -630,7 +619,6 @@ __all__ = [
     "write_artifact",
     "artifact_digest",
     "read_artifact",
-    "file_sha256",
     "output_file",
     "require_file",
     "parse_semver",

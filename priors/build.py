@@ -9,7 +9,6 @@ The published spaces are fit on all athletes; the evaluation spaces on the train
 """
 from __future__ import annotations
 
-import datetime as _dt
 import logging
 from collections import defaultdict
 from dataclasses import asdict, dataclass, field
@@ -18,6 +17,7 @@ import numpy as np
 
 from body.arrays import SMPLArrays
 from core.errors import UserInputError
+from core.timestamps import utc_now
 from core.version import __version__
 from priors.artifact import PriorArtifact, Subspace, check_name, parse_semver
 from priors.bins import BinningConfig, BinningReport, bin_sequences, split_held_out
@@ -226,13 +226,9 @@ def _build(sequences, taxonomy, config, body_model, created_utc) -> BuildResult:
               "ones. Rotations are made continuous against each space's reference before PCA."
               + (f" The fits record no body model; {bm_id} ({bm_digest[:12]}), the model given to the build, is "
                  "recorded as theirs." if assumed_model else ""),
-        origin="build", code_version=__version__, created_utc=created_utc or _now(),
+        origin="build", code_version=__version__, created_utc=created_utc or utc_now(),
         parent_version=config.parent_version)
     return BuildResult(art, breport, skipped)
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
 
 __all__ = ["BuildConfig", "BuildResult", "build_prior"]

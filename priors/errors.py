@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from core.errors import NotFoundError, SportscapError, UserInputError
+from core.errors import FormatVersionError
 
 
 class PriorError(SportscapError):
@@ -20,7 +21,7 @@ class ArtifactFormatError(PriorError):
     """A file is not a prior artifact, or is damaged."""
 
 
-class ArtifactVersionError(ArtifactFormatError):
+class ArtifactVersionError(ArtifactFormatError, FormatVersionError):
     """An artifact's schema version is unknown to this reader (written by a newer sportscap)."""
 
 

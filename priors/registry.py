@@ -18,7 +18,6 @@ without the lock two racing publishers end with exactly one winner and no torn f
 """
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import logging
 import os
@@ -32,8 +31,10 @@ from filelock import FileLock
 
 from core.atomic import atomic_write_bytes, atomic_write_text
 from core.errors import MissingFileError, UserInputError
+from core.identity import sha256_file
 from core.paths import default_registry_dir
-from priors.artifact import check_name, file_sha256, output_file, parse_semver, read_artifact
+from core.timestamps import utc_now
+from priors.artifact import check_name, output_file, parse_semver, read_artifact
 from priors.errors import ArtifactIntegrityError, PriorNotFoundError, PublishConflictError, RegistryRecordError
 
 log = logging.getLogger(__name__)
@@ -96,10 +97,6 @@ def split_spec(spec: str) -> tuple[str, str]:
     return name, version
 
 
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
-
-
 class Registry:
     """A registry folder (default `core.paths.default_registry_dir()`)."""
 
@@ -118,10 +115,10 @@ class Registry:
         """Publish an artifact file (its name and version come from the file)."""
         art = read_artifact(path, verify=True)
         data = Path(path).read_bytes()
-        sha = file_sha256(path)
+        sha = sha256_file(path)
         h5, rec_path, _ = self._paths(art.name, art.version)
         h5.parent.mkdir(parents=True, exist_ok=True)
-        record = Record(art.name, art.version, sha, art.content_digest, len(data), _now(), art.representation)
+        record = Record(art.name, art.version, sha, art.content_digest, len(data), utc_now(), art.representation)
         with FileLock(str(self.root / art.name / ".lock"), timeout=60):
             _remove_stale(h5.parent.glob(".*.tmp"))
             status = "published"
@@ -130,7 +127,7 @@ class Registry:
                 os.chmod(h5, 0o444)  # published bytes are immutable; read-only guards against accidents
             except FileExistsError:
                 status = "unchanged"
-                if file_sha256(h5) != sha:
+                if sha256_file(h5) != sha:
                     existing = read_artifact(h5, verify=False)
                     if existing.content_digest != art.content_digest:
                         raise PublishConflictError(
@@ -140,7 +137,7 @@ class Registry:
             if rec_path.exists():
                 record = self._load_record(rec_path)
             else:  # first publish, or a publish interrupted between the two writes
-                record = Record(**{**record.to_dict(), "sha256": file_sha256(h5), "size": h5.stat().st_size})
+                record = Record(**{**record.to_dict(), "sha256": sha256_file(h5), "size": h5.stat().st_size})
                 atomic_write_text(rec_path, json.dumps(record.to_dict(), indent=2, sort_keys=True) + "\n",
                                   overwrite=False)
         return PublishResult(record, h5, status)
@@ -253,7 +250,7 @@ class Registry:
         h5 = self._paths(rec.name, rec.version)[0]
         if not h5.is_file():
             raise MissingFileError(f"registry record {rec.spec} has no artifact file", path=h5)
-        if check and file_sha256(h5) != rec.sha256:
+        if check and sha256_file(h5) != rec.sha256:
             raise ArtifactIntegrityError(f"{rec.spec}: file bytes do not match the published sha256 "
                                          f"{rec.sha256[:12]}; the file was modified", path=h5,
                                          hint="restore it from a backup; published artifacts are immutable")
@@ -281,7 +278,7 @@ class Registry:
             raise UserInputError("--reason must say why the version is deprecated")
         rec = self.resolve(spec)
         _, _, dep = self._paths(rec.name, rec.version)
-        atomic_write_text(dep, json.dumps({"reason": reason.strip(), "deprecated_utc": _now()}, indent=2) + "\n")
+        atomic_write_text(dep, json.dumps({"reason": reason.strip(), "deprecated_utc": utc_now()}, indent=2) + "\n")
         return self.resolve(rec.spec)
 
 

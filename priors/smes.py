@@ -25,8 +25,10 @@ import numpy as np
 
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError
+from core.identity import sha256_file
+from core.timestamps import utc_now
 from core.version import __version__
-from priors.artifact import PriorArtifact, Subspace, check_name, file_sha256, output_file, parse_semver
+from priors.artifact import PriorArtifact, Subspace, check_name, output_file, parse_semver
 from priors.errors import ArtifactFormatError, PriorError
 from priors.pca import prior_weights
 from priors.representations import REPRESENTATIONS
@@ -157,9 +159,9 @@ def read_smes(path: str | Path, *, name: str | None = None, version: str = "1.0.
     return PriorArtifact(
         name=name, version=version, representation=rep, units=units, spaces={GENERAL: space},
         body_model_id="smpl" if rep.startswith("smpl") else "", joint_names=joints,
-        sources=({"file": path.name, "sha256": file_sha256(path), "format": "SMES v1.0"},),
+        sources=({"file": path.name, "sha256": sha256_file(path), "format": "SMES v1.0"},),
         notes=ASSUMPTIONS, origin="smes-import", code_version=__version__,
-        created_utc=_now(), build_config={"smes_max_gram_error": gram_err})
+        created_utc=utc_now(), build_config={"smes_max_gram_error": gram_err})
 
 
 def smes_text(art: PriorArtifact, space: str = GENERAL) -> str:
@@ -182,12 +184,6 @@ def write_smes(art: PriorArtifact, out: str | Path, space: str = GENERAL) -> Pat
     text = smes_text(art, space)
     with output_file(out, "SMES JSON") as out:
         return atomic_write_text(out, text)
-
-
-def _now() -> str:
-    import datetime as _dt
-
-    return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
 
 __all__ = ["ASSUMPTIONS", "MAX_SMES_BYTES", "SMES_2D", "read_smes", "smes_text", "write_smes"]

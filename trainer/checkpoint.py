@@ -19,7 +19,9 @@ import zipfile
 from pathlib import Path
 
 from core.atomic import atomic_path
+from core.errors import newer_version_error
 from trainer.errors import CheckpointMismatchError, MissingFileError, TrainerError
+from trainer.errors import CheckpointVersionError
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "check_identity", "load_checkpoint", "save_checkpoint"]
 
@@ -99,8 +101,8 @@ def load_checkpoint(path: str | Path, map_location: str = "cpu") -> dict:
     if not isinstance(ck, dict) or ck.get("format") != FORMAT:
         raise TrainerError("not a sportscap checkpoint", path=path)
     if int(ck.get("format_version", 0)) > FORMAT_VERSION:
-        raise TrainerError(f"checkpoint format version {ck.get('format_version')} is newer than this sportscap "
-                           f"reads ({FORMAT_VERSION})", path=path, hint="upgrade sportscap")
+        raise newer_version_error("checkpoint format", ck.get("format_version"), str(FORMAT_VERSION), path=path,
+                                  cls=CheckpointVersionError)
     missing = [k for k in REQUIRED if k not in ck]
     if missing:
         raise TrainerError(f"incomplete checkpoint (no {', '.join(missing)})", path=path)

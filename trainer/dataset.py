@@ -22,12 +22,17 @@ from pathlib import Path
 import numpy as np
 
 from core.atomic import atomic_path
+from core.h5format import H5Format, check_stamp, major_version, write_stamp
 from trainer.errors import DatasetFormatError, MissingFileError, UserInputError
+from trainer.errors import DatasetVersionError
 
 __all__ = ["ENCODING_TYPE", "ENCODING_VERSION", "PairedData", "read_pairs", "write_pairs", "dataset_file"]
 
 ENCODING_TYPE = "sportscap-pairs"
 ENCODING_VERSION = "1.0"
+# minor versions add optional entries: every 1.x reads
+PAIRS_FORMAT = H5Format(ENCODING_TYPE, ENCODING_VERSION, "sportscap-pairs dataset",
+                        keys=("encoding_type", "encoding_version"), readable=(1,), parse=major_version)
 FILENAME = "pairs.h5"
 _OPTIONAL = ("poses", "betas", "joints3d", "split")
 
@@ -125,8 +130,7 @@ def _write_pairs_file(target: Path, data: PairedData, overwrite: bool) -> None:
     import h5py
 
     with atomic_path(target, overwrite=overwrite) as tmp, h5py.File(tmp, "w") as f:
-        f.attrs["encoding_type"] = ENCODING_TYPE
-        f.attrs["encoding_version"] = ENCODING_VERSION
+        write_stamp(f.attrs, PAIRS_FORMAT)
         f.attrs["joint_format"] = "BODY_25"
         f.attrs["submotions"] = json.dumps(list(data.submotions))
         f.attrs["source"] = data.source
@@ -156,13 +160,8 @@ def read_pairs(path: str | Path) -> PairedData:
     except OSError as exc:
         raise DatasetFormatError(f"not a readable HDF5 file ({exc})", path=target) from None
     with f:
-        kind = str(f.attrs.get("encoding_type", ""))
-        version = str(f.attrs.get("encoding_version", ""))
-        if kind != ENCODING_TYPE:
-            raise DatasetFormatError(f"encoding_type is {kind!r}, expected {ENCODING_TYPE!r}", path=target)
-        if version.split(".")[0] != ENCODING_VERSION.split(".")[0]:
-            raise DatasetFormatError(f"format version {version} is not supported (this reader knows "
-                                     f"{ENCODING_VERSION})", path=target, hint="upgrade sportscap")
+        check_stamp(f.attrs, PAIRS_FORMAT, path=target, format_error=DatasetFormatError,
+                    version_error=DatasetVersionError)
         if str(f.attrs.get("joint_format", "")) != "BODY_25":
             raise DatasetFormatError(f"joint_format must be BODY_25, got {f.attrs.get('joint_format')!r}", path=target)
         try:

@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 from core.errors import MissingFileError, SportscapError, UserInputError
+from core.errors import FormatVersionError
 
-__all__ = ["CheckpointMismatchError", "DatasetFormatError", "TrainerError", "MissingFileError", "UserInputError"]
+__all__ = ["CheckpointMismatchError", "CheckpointVersionError", "DatasetFormatError", "DatasetVersionError", "TrainerError",
+           "MissingFileError", "UserInputError"]
 
 
 class TrainerError(SportscapError):
@@ -12,6 +14,14 @@ class TrainerError(SportscapError):
 
 class DatasetFormatError(TrainerError):
     """A paired dataset is damaged, of an unknown format version, or inconsistent with the prior."""
+
+
+class DatasetVersionError(DatasetFormatError, FormatVersionError):
+    """A paired dataset's format version is not one this sportscap reads."""
+
+
+class CheckpointVersionError(TrainerError, FormatVersionError):
+    """A checkpoint's format version is newer than this sportscap reads."""
 
 
 class CheckpointMismatchError(TrainerError):

@@ -11,7 +11,6 @@ the same weights as an uninterrupted one (on the same device; CPU kernels are de
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import time
@@ -21,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from core.atomic import atomic_write_text
+from core.identity import sha256_file
 from trainer.augment import AugmentConfig, augment_batch
 from trainer.checkpoint import check_identity, load_checkpoint, save_checkpoint
 from trainer.dataset import PairedData, dataset_file, read_pairs
@@ -100,14 +100,6 @@ class TrainResult:
     metrics: dict
     baseline: dict
     seconds_per_step: float
-
-
-def _file_digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return "sha256:" + h.hexdigest()
 
 
 def _seeded(seed: int, stream: int, index: int):
@@ -257,7 +249,7 @@ def train(cfg: TrainConfig, *, space=None, body_model=None) -> TrainResult:
         body_model = load_body_model(cfg.body_model)
     space.check_compatible(body_model)
     tables = PriorTables.from_space(space, cfg.space, spec=cfg.prior)
-    data_digest = _file_digest(data_path)
+    data_digest = "sha256:" + sha256_file(data_path)  # the prefix is part of what checkpoints store
     body_id = {"model_id": str(body_model.model_id), "digest": str(body_model.digest), "spec": cfg.body_model}
 
     last = run / "checkpoints" / "last.pt"

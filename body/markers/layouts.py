@@ -26,9 +26,10 @@ from body.markers.rules import MARKER_SETS, place_markers, rules_for
 from body.markers import rules as _rules_module
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError, SportscapError, UserInputError
+from core.errors import FormatVersionError, newer_version_error
 
 __all__ = [
-    "DEFAULT_OFFSET_M", "LAYOUT_DIR", "LayoutFormatError", "LayoutMismatchError", "MarkerLayout",
+    "DEFAULT_OFFSET_M", "LAYOUT_DIR", "LayoutFormatError", "LayoutMismatchError", "LayoutVersionError", "MarkerLayout",
     "available_layouts", "best_layout_for", "check_marker_set", "derive_layout", "known_labels", "load_layout",
     "resolve_layout", "save_layout", "write_derived_layout",
 ]
@@ -42,6 +43,10 @@ DEFAULT_MODEL_ID = "default-anny-smpl24"
 
 class LayoutFormatError(SportscapError):
     """A marker-layout file is damaged, of an unknown version or inconsistent."""
+
+
+class LayoutVersionError(LayoutFormatError, FormatVersionError):
+    """A marker-layout file of a version newer than this sportscap reads."""
 
 
 class LayoutMismatchError(SportscapError):
@@ -193,7 +198,10 @@ def _read(path: Path) -> MarkerLayout:
         raise LayoutFormatError(f"not a marker layout (expected \"format\": \"{FORMAT}\")", path=path,
                                 hint="write one with 'sportscap body layout --body-model MODEL --out FILE' or "
                                      "body.markers.save_layout")
-    if doc.get("version") != VERSION:
+    version = doc.get("version")
+    if isinstance(version, int) and version > VERSION:
+        raise newer_version_error("marker-layout", version, str(VERSION), path=path, cls=LayoutVersionError)
+    if version != VERSION:
         raise LayoutFormatError(f"marker-layout version {doc.get('version')!r} is not supported (this sportscap "
                                 f"reads version {VERSION})", path=path, hint="upgrade sportscap")
     try:

@@ -8,7 +8,8 @@ import h5py
 import pytest
 
 import priors
-from priors.artifact import file_sha256, write_artifact
+from core.identity import sha256_file
+from priors.artifact import write_artifact
 from priors.errors import ArtifactIntegrityError, PriorNotFoundError, PublishConflictError
 from priors.registry import Registry
 
@@ -24,12 +25,12 @@ def files(built, tmp_path):
 def test_publish_is_immutable_and_idempotent(files, tmp_path):
     reg = Registry(tmp_path / "reg")
     first = reg.publish(files[0])
-    assert first.status == "published" and file_sha256(first.path) == file_sha256(files[0])
+    assert first.status == "published" and sha256_file(first.path) == sha256_file(files[0])
     assert not first.path.stat().st_mode & 0o222  # read-only
     assert reg.publish(files[0]).status == "unchanged"
     with pytest.raises(PublishConflictError, match="already published with other content"):
         reg.publish(files[1])
-    assert file_sha256(first.path) == file_sha256(files[0])
+    assert sha256_file(first.path) == sha256_file(files[0])
     assert [r.spec for r in reg.records()] == ["diving@1.0.0"]
 
 
@@ -37,7 +38,7 @@ def test_pull_checks_the_digest(files, tmp_path):
     reg = Registry(tmp_path / "reg")
     pub = reg.publish(files[0])
     out = reg.pull("diving@latest", tmp_path / "pulled")
-    assert file_sha256(out) == pub.record.sha256
+    assert sha256_file(out) == pub.record.sha256
     assert priors.load("diving@1.0.0", registry=tmp_path / "reg").digest == pub.record.content_digest
     pub.path.chmod(0o644)
     with h5py.File(pub.path, "r+") as f:  # someone edits the published file in place
@@ -68,7 +69,7 @@ def test_concurrent_publish_has_exactly_one_winner(built, tmp_path):
     assert sorted(statuses) == ["conflict"] * 3 + ["published"]
     winner = paths[statuses.index("published")]
     published = Registry(root).path("diving@1.0.0")
-    assert file_sha256(published) == file_sha256(winner)
+    assert sha256_file(published) == sha256_file(winner)
     priors.load(published)  # whole, readable, digest intact
     assert not [p for p in (root / "diving").iterdir() if p.name.endswith(".tmp")]
 
@@ -167,7 +168,7 @@ def test_verify_says_when_bytes_differ_from_the_published_file(files, tmp_path, 
     other = tmp_path / "other.h5"
     write_artifact(replace(read_artifact(files[0]), created_utc="2031-01-01T00:00:00Z"), other)
     assert read_artifact(other).content_digest == read_artifact(files[0]).content_digest
-    assert file_sha256(other) != file_sha256(files[0])
+    assert sha256_file(other) != sha256_file(files[0])
     code = cli.main(["priors", "verify", str(other), "--registry", str(reg.root)])
     out = capsys.readouterr()
     assert code == 1 and out.out == "" and len(out.err.strip().splitlines()) == 1
