@@ -25,4 +25,4 @@ class StoreVersionError(StoreError, FormatVersionError):
 
 
 class ManifestVersionError(ManifestError, FormatVersionError):
-    """A session.toml says a manifest version newer than this sportscap reads (exit code 2, as ManifestError)."""
+    """A session.toml says a manifest version this sportscap does not read (exit code 2, as ManifestError)."""

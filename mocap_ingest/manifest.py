@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from core.atomic import atomic_write_text
-from core.errors import newer_version_error
+from core.errors import newer_version_error, unknown_version_error
 from core.paths import slug
 from mocap_ingest.axes import parse_axis
 from mocap_ingest.errors import ManifestError
@@ -203,8 +203,8 @@ def _manifest_from_dict(data: dict[str, Any], where: Path) -> SessionManifest:
     if isinstance(version, int) and version > MANIFEST_VERSION:
         raise newer_version_error("manifest", version, str(MANIFEST_VERSION), path=where, cls=ManifestVersionError)
     if not isinstance(version, int) or version < 1:
-        raise ManifestError(f"manifest version {version!r} is not supported (this sportscap reads 1)", path=where,
-                            hint="upgrade sportscap")
+        raise unknown_version_error("manifest", repr(version), str(MANIFEST_VERSION), path=where,
+                                    cls=ManifestVersionError)
     s = data.get("session")
     if not isinstance(s, dict):
         raise ManifestError("missing [session] table", path=where)

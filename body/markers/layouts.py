@@ -26,7 +26,7 @@ from body.markers.rules import MARKER_SETS, place_markers, rules_for
 from body.markers import rules as _rules_module
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError, SportscapError, UserInputError
-from core.errors import FormatVersionError, newer_version_error
+from core.errors import FormatVersionError, newer_version_error, unknown_version_error
 
 __all__ = [
     "DEFAULT_OFFSET_M", "LAYOUT_DIR", "LayoutFormatError", "LayoutMismatchError", "LayoutVersionError", "MarkerLayout",
@@ -46,7 +46,7 @@ class LayoutFormatError(SportscapError):
 
 
 class LayoutVersionError(LayoutFormatError, FormatVersionError):
-    """A marker-layout file of a version newer than this sportscap reads."""
+    """A marker-layout file of a version this sportscap does not read (usually: a newer one)."""
 
 
 class LayoutMismatchError(SportscapError):
@@ -202,8 +202,7 @@ def _read(path: Path) -> MarkerLayout:
     if isinstance(version, int) and version > VERSION:
         raise newer_version_error("marker-layout", version, str(VERSION), path=path, cls=LayoutVersionError)
     if version != VERSION:
-        raise LayoutFormatError(f"marker-layout version {doc.get('version')!r} is not supported (this sportscap "
-                                f"reads version {VERSION})", path=path, hint="upgrade sportscap")
+        raise unknown_version_error("marker-layout", repr(version), str(VERSION), path=path, cls=LayoutVersionError)
     try:
         labels = tuple(str(x) for x in doc["labels"])
         ids = np.array([int(x) for x in doc["vertex_ids"]], dtype=np.int64)
