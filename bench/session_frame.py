@@ -46,7 +46,7 @@ def make(data: Path) -> None:
 
     from mocap_ingest.c3d_read import read_trial
     from mocap_ingest.c3d_write import write_c3d
-    from simulate import FaultConfig, simulate_session
+    from simulate import simulate_session
     from simulate.library import gymnastics as G
 
     torch.set_num_threads(1)

@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 from core.errors import NotFoundError, SportscapError, UserInputError
+from core.errors import FormatVersionError
 
-__all__ = ["AnnotationError", "C3DFormatError", "ManifestError", "StoreError", "StoreVersionError", "NotFoundError"]
+__all__ = ["AnnotationError", "C3DFormatError", "ManifestError", "ManifestVersionError", "StoreError",
+           "StoreVersionError", "NotFoundError"]
 
 
 class C3DFormatError(SportscapError):
@@ -22,5 +24,9 @@ class StoreError(SportscapError):
     """The lab store is damaged or inconsistent (verify failed, missing object, bad catalog)."""
 
 
-class StoreVersionError(StoreError):
+class StoreVersionError(StoreError, FormatVersionError):
     """A store or array file has a format version this sportscap does not know."""
+
+
+class ManifestVersionError(ManifestError, FormatVersionError):
+    """A session.toml says a manifest version this sportscap does not read (exit code 2, as ManifestError)."""

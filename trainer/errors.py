@@ -3,12 +3,17 @@ dataset is `pairs.errors.DatasetFormatError`."""
 from __future__ import annotations
 
 from core.errors import MissingFileError, SportscapError, UserInputError
+from core.errors import FormatVersionError
 
-__all__ = ["CheckpointMismatchError", "TrainerError", "MissingFileError", "UserInputError"]
+__all__ = ["CheckpointMismatchError", "CheckpointVersionError", "TrainerError", "MissingFileError", "UserInputError"]
 
 
 class TrainerError(SportscapError):
     """Base of the trainer's user errors."""
+
+
+class CheckpointVersionError(TrainerError, FormatVersionError):
+    """A checkpoint's format version is newer than this sportscap reads."""
 
 
 class CheckpointMismatchError(TrainerError):

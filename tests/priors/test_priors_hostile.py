@@ -3,7 +3,6 @@ bits. Each is refused in one line naming the file, by the library and by `priors
 and nothing is read before the declared shapes are checked."""
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys
@@ -14,7 +13,6 @@ import numpy as np
 import pytest
 
 import cli
-from core.errors import SportscapError
 from priors.artifact import PriorArtifact, Subspace, read_artifact, write_artifact
 from priors.errors import ArtifactFormatError
 from priors.pca import prior_weights

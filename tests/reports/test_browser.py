@@ -6,7 +6,6 @@ shows the check sees that, so a pass means the report's video really decodes. Ch
 """
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
