@@ -8,7 +8,8 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-# Allowed imports per package: everything earlier in the list. The stages in data-path order (DESIGN.md);
+# Allowed imports per package: everything earlier in the list. The stages in data-path order (docs/architecture.md,
+# which with the README states this same list: test_docs_state_the_same_order);
 # `reports` (renders what the stages made) sits after the stages it reads; `simulate` (simulated sessions)
 # just before `pipeline` (the demo end to end), so no product stage can import the simulator.
 ORDER = ["core", "body", "capture", "mocap_ingest", "fit", "priors", "pairs", "trainer", "reports", "simulate",
@@ -135,3 +136,18 @@ def test_import_edges_reads_every_kind_of_import(tmp_path):
         (tmp_path / rel).write_text(src[m])
     edges = import_edges({m: tmp_path / rel for m, rel in files.items()})
     assert edges == {"p": {"p.x"}, "p.x": {"p.y", "q"}, "p.y": {"p.x"}, "q": {"p.y"}}
+
+
+def stated_order(text: str) -> list[str]:
+    """The stage order a document states: the backticked list on its line that starts with `core, body`."""
+    for line in text.splitlines():
+        start = line.find("`core, body,")
+        if start >= 0:
+            return [s.strip() for s in line[start + 1:line.index("`", start + 1)].split(",")]
+    return []
+
+
+def test_docs_state_the_same_order():
+    # The README's layout rule and docs/architecture.md draw the picture this test enforces: keep them in step.
+    for doc in ("README.md", "docs/architecture.md"):
+        assert stated_order((REPO / doc).read_text()) == ORDER, f"{doc} states another stage order than ORDER"
