@@ -190,7 +190,10 @@ def build_marker_rig(shape: BodyShape, betas: np.ndarray, anchors: np.ndarray, p
         active |= np.where(bone_w[:, k:k + 1] > 0, anc[:, bones[:, k]].T, False)
     # Group markers by active joints; a set contained in a bigger one joins it (its extra columns are zero),
     # so there are only about as many groups as kinematic chains and few array calls per iteration.
-    sets = sorted({active[m].tobytes() for m in range(len(anchors))}, key=lambda k: -np.frombuffer(k, bool).sum())
+    # dict.fromkeys, not a set: first-seen (marker) order breaks ties, so the groups and their summation order
+    # do not depend on PYTHONHASHSEED (bytes hash is randomised per process).
+    sets = sorted(dict.fromkeys(active[m].tobytes() for m in range(len(anchors))),
+                  key=lambda k: -np.frombuffer(k, bool).sum())
     owners: list[np.ndarray] = []
     assign = {}
     for key in sets:
