@@ -223,30 +223,11 @@ def export_pairs(
 
     Every video frame with a fit: crop, SMPL parameters, BODY_25 2D/3D joints, visibility, sub-motion.
     """
-    from body import load_body_model
-    from pairs.export import FitArrays, export_session, submotion_labels
-    from core.errors import NotFoundError, UserInputError
-    from fit.fit_io import read_fit
-    from mocap_ingest.store import Store
-    from mocap_ingest.annotation import load_annotation
+    from pairs.actions import export_from_store
 
-    if (fit is None) == (trial is None):
-        raise UserInputError("give exactly one of --fit FIT_ID or --trial TRIAL_ID")
-    with Store.open(store, create=False) as st:
-        if fit is None:
-            latest = st.latest_fits().get(trial)
-            if latest is None:
-                raise NotFoundError(f"trial {trial!r} has no fit in the store", hint="run `sportscap fit` first")
-            fit = latest.fit_id
-        f = read_fit(st.fit_path(fit))
-        ann = load_annotation(labels) if labels is not None else st.trial(f.trial_id).annotation
-    arrays = FitArrays(f.betas, f.poses, f.trans, f.rate_hz, f.frame_valid, source=fit)
-    sub, names = None, ()
-    if ann is not None:
-        sub, names = submotion_labels(f.num_frames, ann.spans(f.num_frames))
-    res = export_session(session, camera or Path(session) / "camera.json", arrays, load_body_model(body_model), out,
-                         first_pulse=first_pulse, submotion=sub, submotions=names, crop_size=crop, every=every,
-                         overwrite=overwrite)
+    res = export_from_store(session, out, fit_id=fit, trial_id=trial, camera=camera, labels=labels, store=store,
+                            body_model=body_model, crop_size=crop, every=every, first_pulse=first_pulse,
+                            overwrite=overwrite)
     typer.echo(f"wrote {res.n_pairs} pairs to {res.path} ({res.n_outside_capture} frames outside the capture, "
                f"{res.n_without_fit} without a fit; {100 * res.visible_fraction:.0f}% of keypoints visible)")
 

@@ -22,13 +22,11 @@ from body.keypoints import BODY25_NAMES, body25_map, joint_owner_sets
 from capture.calibration import CameraModel
 from capture.errors import CaptureError
 from body.visibility import face_owner_joints, keypoint_visibility
-from core.atomic import atomic_path
 from core.errors import MissingFileError, UserInputError
+from pairs.format import PairedData, write_pairs
 
 log = logging.getLogger(__name__)
 
-ENCODING_TYPE = "sportscap-pairs"
-ENCODING_VERSION = "1.0"
 EXPORTER_VERSION = 1
 GL_FROM_CV = np.diag([1.0, -1.0, -1.0])  # OpenCV camera (y down, z forward) -> the dataset's (y up, z toward camera)
 
@@ -137,7 +135,6 @@ def export_pairs(video: str | Path, alignment: FrameAlignment, camera: CameraMod
     submotion: (T,) int per fit row, index into `submotions` (-1 unknown); nearest row is used.
     """
     import cv2
-    import h5py
 
     fit = fit.checked()
     if not camera.has_pose:
@@ -242,32 +239,20 @@ def export_pairs(video: str | Path, alignment: FrameAlignment, camera: CameraMod
         "crop_size": crop_size, "crop_margin": margin, "joints3d_frame": "camera, pelvis-centred, x right, y up, z toward camera",
         "pixel_convention": "pixel i spans [i, i+1); centre at i + 0.5",
     }
-    out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(target) as tmp, h5py.File(tmp, "w") as f:
-        f.attrs["encoding_type"] = ENCODING_TYPE
-        f.attrs["encoding_version"] = ENCODING_VERSION
-        f.attrs["joint_format"] = "BODY_25"
-        f.attrs["submotions"] = json.dumps(list(submotions))
-        f.attrs["source"] = source or "capture"
-        f.attrs["meta"] = json.dumps(meta, sort_keys=True)
-        f.attrs["body25_names"] = json.dumps(list(BODY25_NAMES))
-        f.create_dataset("images", data=images, chunks=(min(N, 64), crop_size, crop_size, 3), compression="lzf")
-        f.create_dataset("joints2d", data=j2d)
-        f.create_dataset("visibility", data=vis)
-        f.create_dataset("bbox", data=bbox)
-        f.create_dataset("submotion", data=sub.astype(np.int16))
-        f.create_dataset("poses", data=poses_cam.reshape(N, -1).astype(np.float32))
-        f.create_dataset("betas", data=np.tile(betas, (N, 1)).astype(np.float32))
-        f.create_dataset("joints3d", data=joints_cam_rel.astype(np.float32))
-        f.create_dataset("split", data=split)
-        # Extras beyond the trainer's core (readers ignore what they do not know).
-        f.create_dataset("video_frame", data=vframes.astype(np.int64))
-        f.create_dataset("mocap_frame", data=alignment.mocap_frame[idx])
-        f.create_dataset("joints2d_frame", data=j2d_frame)
-        f.create_dataset("keypoints3d_world", data=kp_world.astype(np.float32))
-        f.create_dataset("joints3d_world", data=joints.astype(np.float32))
-        f.create_dataset("poses_world", data=poses.reshape(N, -1).astype(np.float32))
-        f.create_dataset("trans_world", data=trans.astype(np.float32))
+    data = PairedData(images=images, joints2d=j2d, visibility=vis, bbox=bbox, submotion=sub.astype(np.int16),
+                      submotions=tuple(submotions), poses=poses_cam.reshape(N, -1).astype(np.float32),
+                      betas=np.tile(betas, (N, 1)).astype(np.float32), joints3d=joints_cam_rel.astype(np.float32),
+                      split=split, source=source or "capture", meta=meta)
+    # Beyond the trainer's core (readers ignore what they do not know): where each pair came from, and the
+    # 2D/3D truth in the video frame and the mocap world.
+    extras = {
+        "video_frame": vframes.astype(np.int64), "mocap_frame": alignment.mocap_frame[idx],
+        "joints2d_frame": j2d_frame, "keypoints3d_world": kp_world.astype(np.float32),
+        "joints3d_world": joints.astype(np.float32), "poses_world": poses.reshape(N, -1).astype(np.float32),
+        "trans_world": trans.astype(np.float32),
+    }
+    write_pairs(target, data, extras=extras, attrs={"body25_names": json.dumps(list(BODY25_NAMES))},
+                overwrite=overwrite)
     lab = vis > 0
     return ExportResult(target, N, int(alignment.video_frame.size), n_out, n_nofit,
                         float((vis[lab] == 2).mean()) if lab.any() else 0.0, bmap.derived)

@@ -12,12 +12,15 @@ One file `pairs.h5` per dataset folder (spec: docs/run-folder-format.md). Root a
 - optional: poses (N, 72) float32 SMPL axis-angle with the root in the camera frame (radians);
   betas (N, S) float32; joints3d (N, 24, 3) float32 metres, camera frame (x right, y up, z toward camera);
   split (N,) uint8, 0 train, 1 held out.
+Writers may add datasets and root attributes of their own (the capture export does, `pairs.export`);
+readers ignore what they do not know. This module is the format's one writer, reader and validation.
 """
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 
@@ -31,6 +34,8 @@ ENCODING_TYPE = "sportscap-pairs"
 ENCODING_VERSION = "1.0"
 FILENAME = "pairs.h5"
 _OPTIONAL = ("poses", "betas", "joints3d", "split")
+_DATASETS = {"images", "joints2d", "visibility", "bbox", "submotion", *_OPTIONAL}
+_ATTRS = {"encoding_type", "encoding_version", "joint_format", "submotions", "source", "meta"}
 
 
 @dataclass
@@ -106,32 +111,52 @@ def refuse_existing_pairs(path: str | Path) -> None:
                                   "cannot resume after that")
 
 
-def write_pairs(path: str | Path, data: PairedData, *, overwrite: bool = False) -> Path:
+def write_pairs(path: str | Path, data: PairedData, *, extras: Mapping[str, np.ndarray] | None = None,
+                attrs: Mapping[str, str] | None = None, overwrite: bool = False) -> Path:
     """Write `data` atomically as DATASET/pairs.h5 (a folder path) or to the .h5 path given; an existing
-    dataset is only replaced with `overwrite` (else UserInputError, the old file untouched)."""
+    dataset is only replaced with `overwrite` (else UserInputError, the old file untouched).
+
+    The one writer of the format (train-synth and the capture export both use it). `extras`: further
+    datasets, written as given after the core ones (readers ignore what they do not know); `attrs`: further
+    root attributes, written after `meta`. Neither may reuse a name of the format.
+    """
     data.validate()
+    extras, attrs = dict(extras or {}), dict(attrs or {})
+    clash = sorted((set(extras) & _DATASETS) | (set(attrs) & _ATTRS))
+    if clash:
+        raise ValueError(f"extras/attrs may not replace the format's own entries: {clash}")
+    ragged = sorted(k for k, a in extras.items() if np.shape(a)[:1] != (len(data),))
+    if ragged:
+        raise ValueError(f"extras must hold one row per frame ({len(data)}): {ragged}")
     target = dataset_file(path)
     if not overwrite:
         refuse_existing_pairs(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     try:
-        _write_pairs_file(target, data, overwrite)
+        _write_pairs_file(target, data, extras, attrs, overwrite)
     except FileExistsError:  # another writer finished first
         refuse_existing_pairs(target)
         raise
     return target
 
 
-def _write_pairs_file(target: Path, data: PairedData, overwrite: bool) -> None:
+def _stamp(f, data: PairedData) -> None:
+    """The root attributes that say what the file is (the one place they are written)."""
+    f.attrs["encoding_type"] = ENCODING_TYPE
+    f.attrs["encoding_version"] = ENCODING_VERSION
+    f.attrs["joint_format"] = "BODY_25"
+    f.attrs["submotions"] = json.dumps(list(data.submotions))
+    f.attrs["source"] = data.source
+    f.attrs["meta"] = json.dumps(data.meta, sort_keys=True)
+
+
+def _write_pairs_file(target: Path, data: PairedData, extras: dict, attrs: dict, overwrite: bool) -> None:
     import h5py
 
     with atomic_path(target, overwrite=overwrite) as tmp, h5py.File(tmp, "w") as f:
-        f.attrs["encoding_type"] = ENCODING_TYPE
-        f.attrs["encoding_version"] = ENCODING_VERSION
-        f.attrs["joint_format"] = "BODY_25"
-        f.attrs["submotions"] = json.dumps(list(data.submotions))
-        f.attrs["source"] = data.source
-        f.attrs["meta"] = json.dumps(data.meta, sort_keys=True)
+        _stamp(f, data)
+        for name, value in attrs.items():
+            f.attrs[name] = value
         h, w = data.image_size
         f.create_dataset("images", data=data.images, chunks=(min(len(data), 64), h, w, 3), compression="lzf")
         f.create_dataset("joints2d", data=data.joints2d.astype(np.float32))
@@ -142,6 +167,8 @@ def _write_pairs_file(target: Path, data: PairedData, overwrite: bool) -> None:
             a = getattr(data, name)
             if a is not None:
                 f.create_dataset(name, data=a.astype(np.uint8 if name == "split" else np.float32))
+        for name, a in extras.items():
+            f.create_dataset(name, data=a)
 
 
 def read_pairs(path: str | Path) -> PairedData:

@@ -30,3 +30,23 @@ def c3d_dir() -> Path:
 @pytest.fixture
 def smes_dir() -> Path:
     return require_shared(SMES_DIR)
+
+
+@pytest.fixture(scope="session")
+def pinhole_board_views():
+    """(BoardSpec, K, [12 grey uint8 views of the board]) through a pinhole camera (640x480, f 600 px, centred,
+    no distortion: the camera VTK can render, so the same one films the capture tests' "day"). Rendered once
+    per session; used by the capture and the pairs tests."""
+    import numpy as np
+
+    from capture.calibration import BoardSpec
+    from capture.synthetic import camera_rays, random_board_poses, render_board_view
+
+    size = (640, 480)
+    K = np.array([[600.0, 0, size[0] / 2 - 0.5], [0, 600.0, size[1] / 2 - 0.5], [0, 0, 1]])
+    spec = BoardSpec.parse("7x5:0.04:0.03:DICT_5X5_100")
+    rng = np.random.default_rng(11)
+    rays = camera_rays(K, np.zeros(5), size, 2)
+    views = [render_board_view(spec, K, np.zeros(5), size, r, t, rng=rng, rays=rays).image
+             for r, t in random_board_poses(spec, K, size, 12, rng)]
+    return spec, K, views

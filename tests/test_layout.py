@@ -38,6 +38,17 @@ def test_no_stage_imports_a_later_stage_or_the_cli():
     assert not problems, "layout rule broken:\n" + "\n".join(problems)
 
 
+# Earlier stages a later one still may not reach: the trainer sees captured data only as `pairs` files.
+NOT_IMPORTED = {"trainer": {"capture"}}
+
+
+def test_the_trainer_reaches_captures_only_through_pairs():
+    problems = [f"{path.relative_to(REPO)} imports {sorted(bad)}"
+                for pkg, banned in NOT_IMPORTED.items() for path in sorted((REPO / pkg).rglob("*.py"))
+                if (bad := imported_top_levels(path) & banned)]
+    assert not problems, "the trainer must read captures through pairs/:\n" + "\n".join(problems)
+
+
 def project_modules() -> dict[str, Path]:
     """Dotted name -> file of every project module (a package is its __init__.py)."""
     mods = {".".join(f.relative_to(REPO).with_suffix("").parts).removesuffix(".__init__"): f

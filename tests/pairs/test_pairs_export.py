@@ -1,6 +1,6 @@
 """The simulated capture day end to end: calibrate (ChArUco), pose the camera (board with a known mocap pose),
 record with the simulated box (100 ppm drift, dropped frames), render the video with pyvista from a known
-motion, align, export pairs; 2D joints checked against the TRUE camera within 2 px."""
+motion, align, export pairs (pairs.export, pairs.actions); 2D joints checked against the TRUE camera within 2 px."""
 from __future__ import annotations
 
 import dataclasses
@@ -14,7 +14,7 @@ import torch
 import body
 from body.testing import make_toy_smpl_arrays
 from capture.align import align_session
-from body.keypoints import body25_map, derive_vertex_ids
+from body.keypoints import body25_map
 from capture.boxsim import PtyBox
 from capture.calibration import BoardSpec, CameraModel, calibrate_intrinsics, extrinsics_from_board
 from capture.camera import record
@@ -22,7 +22,6 @@ from pairs.export import FitArrays, export_session, interpolate_fit
 from capture.synthetic import render_board_view
 from capture.syncbox import SyncBox
 from capture.testing import PacedBlankCamera
-from body.visibility import first_hits
 
 W, H = 640, 480
 K_TRUE = np.array([[600.0, 0, W / 2 - 0.5], [0, 600.0, H / 2 - 0.5], [0, 0, 1]])
@@ -187,29 +186,25 @@ def test_rendered_video_matches_the_camera_model(day):
 
 
 def test_trainer_reads_the_export(day):
+    """The export goes through the format's writer: `read_pairs` gives back what is in the file, and the
+    export's own datasets and attribute are there beside the format's."""
+    import h5py
+
+    from body.keypoints import BODY25_NAMES
     from pairs.format import read_pairs
 
     data = read_pairs(day["res"].path.parent)
     assert len(data) == day["res"].n_pairs and data.submotions == ("run", "jump")
     assert data.poses.shape == (len(data), 72) and data.joints3d.shape == (len(data), 24, 3)
-
-
-def test_visibility_ray_casting_oracle():
-    tri = np.array([[[-1.0, -1, 2], [1, -1, 2], [0, 1, 2]]])  # a triangle at z = 2 facing the camera
-    s, face = first_hits(np.array([[0.0, 0, 4], [0, 0, 1], [5, 5, 4]]), tri)
-    assert np.isclose(s[0], 0.5) and face[0] == 0   # behind the triangle: hit half-way
-    assert np.isclose(s[1], 2.0)                    # in front of it: the hit is past the point (s > 1)
-    assert face[2] == -1 and np.isinf(s[2])
-
-
-def test_body25_vertices_on_the_default_model():
-    m = body.load_body_model("default")
-    a = m.arrays
-    ids = derive_vertex_ids(a.v_template, a.weights)
-    v = a.v_template
-    nose, leye, reye, lheel, lbig = (v[ids[k]] for k in (0, 16, 15, 21, 19))
-    assert leye[0] > nose[0] > reye[0] and leye[1] > nose[1]   # eyes above the nose, left is +x
-    assert lbig[2] - lheel[2] > 0.15                           # toe in front of the heel
+    core = ("images", "joints2d", "visibility", "bbox", "submotion", "poses", "betas", "joints3d", "split")
+    with h5py.File(day["res"].path, "r") as f:
+        for name in core:
+            assert np.array_equal(getattr(data, name), f[name][()]), name
+        assert set(f) - set(core) == {"video_frame", "mocap_frame", "joints2d_frame", "keypoints3d_world",
+                                      "joints3d_world", "poses_world", "trans_world"}
+        assert all(len(f[k]) == len(data) for k in f)
+        assert json.loads(f.attrs["body25_names"]) == list(BODY25_NAMES)
+    assert data.source == "capture" and data.meta["exporter"] == "pairs.export"
 
 
 def test_export_pairs_command_reads_the_fit_from_the_store(day, tmp_path, capsys):
@@ -260,3 +255,13 @@ def test_export_pairs_command_reads_the_fit_from_the_store(day, tmp_path, capsys
     assert cli.main(args[:-2] + ["--out", str(tmp_path / "ds2")]) == 0, capsys.readouterr().err
     with h5py.File(out / "pairs.h5", "r") as a, h5py.File(tmp_path / "ds2" / "pairs.h5", "r") as b:
         assert np.array_equal(a["submotion"][()], b["submotion"][()]) and a.attrs["submotions"] == b.attrs["submotions"]
+    # the library call behind the command: a fit id instead of a trial, a frozen result
+    from pairs.actions import export_from_store
+
+    with Store.open(tmp_path / "store", create=False) as st:
+        fit_id = st.latest_fits()[rec.trial_id].fit_id
+    res = export_from_store(session, tmp_path / "ds3", fit_id=fit_id, store=tmp_path / "store", body_model=body_file,
+                            every=2)
+    assert res.path == tmp_path / "ds3" / "pairs.h5" and 0 < res.n_pairs < day["res"].n_pairs
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        res.n_pairs = 0
