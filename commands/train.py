@@ -111,9 +111,8 @@ def synth(
     """Render a synthetic paired dataset from a prior: images, 2D/3D joints, visibility, SMPL truth."""
     import priors
     from body import load_body_model
-    from pairs import write_pairs
+    from pairs.format import refuse_existing_pairs, write_pairs
     from trainer import SynthConfig, make_synthetic
-    from pairs.format import refuse_existing_pairs
 
     if not overwrite:  # before rendering: say it now, not after minutes of work
         refuse_existing_pairs(out)
