@@ -230,11 +230,12 @@ def test_calibration_cache_stamp_round_trips_and_a_newer_one_is_a_cache_miss(tmp
     assert read_calibration(path) is None   # calibrate again, never fail a fit on a cache file
 
 
-def test_both_pairs_writers_stamp_alike():
+def test_one_pairs_writer_stamps_the_format():
+    """The capture export and train-synth both write through pairs.format (one stamp, one home)."""
     import pairs.export
     import pairs.format
 
-    assert pairs.export.PAIRS_FORMAT == pairs.format.PAIRS_FORMAT
+    assert not hasattr(pairs.export, "PAIRS_FORMAT") and pairs.format.PAIRS_FORMAT.kind == "sportscap-pairs"
 
 
 def test_a_fit_file_with_a_garbage_version_is_a_format_error_not_a_traceback(tmp_path):
