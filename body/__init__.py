@@ -1,8 +1,9 @@
 """Body models in SMPL format (loaders, linear blend skinning, the built-in default) and marker layouts;
 what every stage shares about a body: numpy kinematics and the marker rig (`kinematics`), numpy rotations
-(`rotations`), BODY_25 keypoints (`keypoints`) and their self-occlusion (`visibility`).
+(`rotations`, XYZW quaternions), mirroring (`mirror`), BODY_25 keypoints (`keypoints`) and their
+self-occlusion (`visibility`). The torch steps of linear blend skinning are `body.lbs`'s (import them from there).
 
-Names that need torch (`BodyModel`, the `lbs` functions, `load_body_model`) are imported on first use,
+Names that need torch (`BodyModel`, `load_body_model`) are imported on first use,
 so `import body` stays light for code that only needs the arrays or the marker vocabulary.
 """
 from __future__ import annotations
@@ -16,11 +17,6 @@ _LAZY = {
     "vertex_normals": "body.model",
     "load_body_model": "body.loaders", "load_body_arrays": "body.loaders", "DEFAULT_MODEL_PATH": "body.loaders",
     "truncate_betas": "body.loaders",
-    # The `lbs` function itself is `body.lbs.lbs`: the name `body.lbs` is the submodule.
-    "LBSOutput": "body.lbs", "rotvec_to_rotmat": "body.lbs", "blend_shapes": "body.lbs",
-    "regress_joints": "body.lbs", "rest_joints": "body.lbs", "pose_features": "body.lbs",
-    "pose_blend_shapes": "body.lbs", "forward_kinematics": "body.lbs", "world_transforms": "body.lbs",
-    "skin_vertices": "body.lbs",
 }
 
 __all__ = ["SMPL_JOINT_NAMES", "SMPL_PARENTS", "BodyModelFormatError", "SMPLArrays", *_LAZY]

@@ -24,7 +24,7 @@ import numpy as np
 from core.errors import UserInputError
 from mocap_ingest.errors import AnnotationError
 from priors.errors import PriorError
-from priors.rotations import mirror_poses
+from body.mirror import mirror_rotvecs
 from priors.sources import PoseSequence
 from priors.taxonomy import Taxonomy, normalize_submotion
 
@@ -149,7 +149,7 @@ class BinnedSequence:
     def poses(self) -> np.ndarray:
         """(N, 24, 3) float64 radians of the kept frames (mirrored when `mirrored`)."""
         p = self.seq.poses[self.frames]
-        return mirror_poses(p) if self.mirrored else p
+        return mirror_rotvecs(p) if self.mirrored else p
 
 
 @dataclass

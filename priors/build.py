@@ -26,7 +26,7 @@ from priors.evaluate import evaluate_spaces
 from priors.pca import Moments, StreamingPCA
 from priors.representations import (DEFAULT_VIEWS, JointModel, Representation, get_representation,
                                     poses_to_features)
-from priors.rotations import ContinuityCandidates, mean_rotvec_from_scatter, rotvec_to_quat
+from priors.continuity import ContinuityCandidates, accumulate_quat_scatter, mean_rotvec_from_scatter
 from priors.sources import PoseSequence
 from priors.taxonomy import GENERAL, Taxonomy
 
@@ -100,12 +100,11 @@ def _references(binned, rep, taxonomy) -> dict[str, np.ndarray | None]:
     acc = {k: np.zeros((nj, 4, 4)) for k in keys}
     for b in binned:
         every = slice(None, None, REFERENCE_STRIDE)
-        q = rotvec_to_quat(b.poses()[every, rep.joint_slice]).transpose(1, 0, 2)  # (J, N, 4)
+        poses = b.poses()[every, rep.joint_slice]
         labels = b.labels[every]
-        acc[GENERAL] += q.transpose(0, 2, 1) @ q
+        acc[GENERAL] += accumulate_quat_scatter(poses)
         for idx in np.unique(labels):
-            qs = q[:, labels == idx]
-            acc[taxonomy.submotions[idx]] += qs.transpose(0, 2, 1) @ qs
+            acc[taxonomy.submotions[idx]] += accumulate_quat_scatter(poses[labels == idx])
     return {k: (mean_rotvec_from_scatter(v) if np.trace(v[0]) > 0 else None) for k, v in acc.items()}
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from priors.pca import StreamingPCA
 from priors.representations import (JointModel, Representation, features_to_rotvecs, poses_to_features,
                                     reconstruction_error)
-from priors.rotations import quat_angle, rotvec_to_quat
+from body.rotations import rotvec_to_unitquat, unitquat_angle
 from priors.taxonomy import GENERAL
 
 K_GRID = (1, 2, 3, 4, 5, 6, 8, 10, 12, 15, 20, 25, 30)
@@ -29,13 +29,13 @@ def _curve(pca: StreamingPCA, X: np.ndarray, ks, rep: Representation, jm: JointM
     mm_rows = slice(0, min(N, MM_MAX_FRAMES))
     with_mm = rep.is_rotation and jm is not None
     if rep.is_rotation:
-        q_true = rotvec_to_quat(X.reshape(N, -1, 3))  # once, not per K
+        q_true = rotvec_to_unitquat(X.reshape(N, -1, 3))  # once, not per K
     if with_mm:
         j_true = jm.joints(features_to_rotvecs(X[mm_rows], rep))
     for k in ks:
         recon = alpha[:, :k] @ pca.components_[:k] + pca.mean_
         if rep.is_rotation:
-            err.append(float(np.degrees(quat_angle(q_true, rotvec_to_quat(recon.reshape(N, -1, 3)))).mean()))
+            err.append(float(np.degrees(unitquat_angle(q_true, rotvec_to_unitquat(recon.reshape(N, -1, 3)))).mean()))
         else:
             err.append(reconstruction_error(X, recon, rep))
         if with_mm:

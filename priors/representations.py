@@ -8,7 +8,7 @@
 - `joints2d` (48-D): orthographic projections (x, y) of the `joints3d` pose seen from `views` virtual
   cameras (yaw angles about +Y, degrees), each centred on its 2D centroid and divided by its RMS radius,
   so translation and scale (unknown camera distance) are removed. Every view is one sample.
-Rotation features are made continuous against a reference (see `priors.rotations`) before PCA.
+Rotation features are made continuous against a reference (see `priors.continuity`) before PCA.
 """
 from __future__ import annotations
 
@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from body.arrays import SMPL_JOINT_NAMES, SMPLArrays
+from body.rotations import rotvec_geodesic_angle
 from core.errors import UserInputError
+from priors.continuity import make_continuous
 from priors.errors import PriorError
-from priors.rotations import geodesic_angle, make_continuous
 
 DEFAULT_VIEWS = (0.0, 90.0, 180.0, 270.0)
 
@@ -140,7 +141,7 @@ def reconstruction_error(original: np.ndarray, recon: np.ndarray, rep: Represent
     joints3d, normalized units for joints2d."""
     N = original.shape[0]
     if rep.is_rotation:
-        ang = geodesic_angle(original.reshape(N, -1, 3), recon.reshape(N, -1, 3))
+        ang = rotvec_geodesic_angle(original.reshape(N, -1, 3), recon.reshape(N, -1, 3))
         return float(np.degrees(ang).mean())
     c = 3 if rep.name == "joints3d" else 2
     d = np.linalg.norm(original.reshape(N, -1, c) - recon.reshape(N, -1, c), axis=-1)

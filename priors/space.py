@@ -14,7 +14,7 @@ import numpy as np
 from priors.artifact import PriorArtifact, Subspace
 from priors.errors import IncompatibleBodyModelError, PriorError
 from priors.representations import REPRESENTATIONS
-from priors.rotations import make_continuous, make_continuous_torch
+from priors.continuity import make_continuous, make_continuous_torch
 from priors.taxonomy import GENERAL
 
 log = logging.getLogger(__name__)

@@ -12,7 +12,7 @@ from fit.calibrate import CalibrationInput, calibrate_subject
 from fit.pipeline import fit_trial
 from fit.prior import default_pose_prior, fit_pose_prior
 from body.kinematics import BodyShape, build_marker_rig, chain_transforms
-from body.rotations import right_jacobian_inv, rotmat_to_rotvec, rotvec_to_rotmat
+from body.rotations import rotvec_to_rotmat
 from fit.synthetic import make_synthetic_trial
 
 # Small calibration for speed; the real settings are exercised by bench/fit_accuracy.py.
@@ -34,16 +34,6 @@ def _joint_error_mm(model, fit, st):
     _, pf = chain_transforms(rotvec_to_rotmat(fit.poses[v]), model.parents, shape.rest_joints(fit.betas))
     _, pg = chain_transforms(rotvec_to_rotmat(st.poses[v]), model.parents, shape.rest_joints(st.betas))
     return float(np.linalg.norm(pf + fit.trans[v][:, None] - pg - st.trans[v][:, None], axis=-1).mean() * 1000)
-
-
-def test_rotations_round_trip_and_right_jacobian():
-    rng = np.random.default_rng(0)
-    v = rng.normal(size=(500, 3))
-    v *= rng.uniform(0, 3.1, size=(500, 1)) / np.linalg.norm(v, axis=1, keepdims=True)
-    np.testing.assert_allclose(rotmat_to_rotvec(rotvec_to_rotmat(v)), v, atol=1e-9)
-    th, d = rng.normal(size=3) * 0.7, rng.normal(size=3) * 1e-6
-    moved = rotmat_to_rotvec(rotvec_to_rotmat(th) @ rotvec_to_rotmat(d)) - th
-    np.testing.assert_allclose(moved, right_jacobian_inv(th) @ d, atol=1e-11)
 
 
 def test_rig_jacobian_matches_finite_differences(toy):

@@ -8,7 +8,7 @@ from mocap_ingest.trial import Event
 from priors.bins import BinningConfig, GateConfig, bin_sequences, label_frames, quality_gate, split_held_out
 from priors.errors import TaxonomyError
 from mocap_ingest.errors import AnnotationError
-from priors.rotations import mirror_poses
+from body.mirror import mirror_permutation, mirror_rotvecs
 from priors.sources import make_sequence
 from mocap_ingest.annotation import Interval
 from priors.taxonomy import load_taxonomy
@@ -90,8 +90,8 @@ def test_bin_sequences_report_stride_and_mirror(diving):
 def test_mirroring_is_an_involution_and_swaps_sides():
     rng = np.random.default_rng(0)
     p = rng.normal(size=(7, 24, 3))
-    m = mirror_poses(p)
-    np.testing.assert_array_equal(mirror_poses(m), p)
+    m = mirror_rotvecs(p)
+    np.testing.assert_array_equal(mirror_rotvecs(m), p)
     np.testing.assert_array_equal(m[:, 2], p[:, 1] * [1, -1, -1])  # right_hip <- mirrored left_hip
     np.testing.assert_array_equal(m[:, 0], p[:, 0] * [1, -1, -1])  # pelvis stays, reflected
 
@@ -100,7 +100,6 @@ def test_mirror_matches_reflected_joints(toy_body):
     """Posing the mirrored rotations equals reflecting the posed joints (x -> -x) with sides swapped."""
     from body.testing import TOY_JOINTS
     from priors.representations import JointModel
-    from priors.rotations import mirror_permutation
 
     if not np.allclose(TOY_JOINTS[mirror_permutation()] * [-1, 1, 1], TOY_JOINTS, atol=0.03):
         pytest.skip("toy model is not left/right symmetric")
@@ -108,7 +107,7 @@ def test_mirror_matches_reflected_joints(toy_body):
     jm.rest = (jm.rest + jm.rest[mirror_permutation()] * [-1, 1, 1]) / 2  # exactly symmetric skeleton
     p = np.random.default_rng(1).normal(0, 0.5, (5, 24, 3))
     j = jm.joints(p)
-    jmir = jm.joints(mirror_poses(p))
+    jmir = jm.joints(mirror_rotvecs(p))
     np.testing.assert_allclose(jmir, j[:, mirror_permutation()] * [-1, 1, 1], atol=1e-12)
 
 

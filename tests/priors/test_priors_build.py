@@ -39,7 +39,7 @@ def test_per_bin_spaces_need_fewer_components_than_general(built):
 
 def test_continuity_fix_keeps_a_root_near_pi_compact(diving, toy_body):
     """A root rotation oscillating about pi (a handstand) flips between +x*pi and -x*pi in canonical rotvecs."""
-    from priors.rotations import canonicalize_rotvecs
+    from body.rotations import canonicalize_rotvecs
     from priors.sources import make_sequence
 
     seqs = []

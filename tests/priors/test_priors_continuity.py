@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from priors.rotations import (accumulate_quat_scatter, canonicalize_rotvecs, geodesic_angle, make_continuous,
-                              mean_rotvec_from_scatter)
+from body.rotations import canonicalize_rotvecs, rotvec_geodesic_angle
+from priors.continuity import accumulate_quat_scatter, make_continuous, mean_rotvec_from_scatter
 
 
 def test_continuity_removes_the_flip_at_pi_and_keeps_rotations():
@@ -26,17 +26,17 @@ def test_quaternion_mean_and_geodesic():
     noise = Rotation.from_rotvec(rng.normal(0, 0.05, (500, 3)))
     rots = (Rotation.from_rotvec(center) * noise).as_rotvec()[:, None, :]
     ref = mean_rotvec_from_scatter(accumulate_quat_scatter(rots))
-    assert geodesic_angle(ref[0], center) < 0.01
+    assert rotvec_geodesic_angle(ref[0], center) < 0.01
     a, b = rng.normal(size=(100, 3)), rng.normal(size=(100, 3))
     oracle = (Rotation.from_rotvec(a).inv() * Rotation.from_rotvec(b)).magnitude()
-    np.testing.assert_allclose(geodesic_angle(a, b), oracle, atol=1e-9)
-    np.testing.assert_allclose(geodesic_angle(a, a + 0.0), 0.0, atol=1e-7)
+    np.testing.assert_allclose(rotvec_geodesic_angle(a, b), oracle, atol=1e-9)
+    np.testing.assert_allclose(rotvec_geodesic_angle(a, a + 0.0), 0.0, atol=1e-7)
 
 
 def test_torch_continuity_matches_numpy():
     import torch
 
-    from priors.rotations import make_continuous_torch
+    from priors.continuity import make_continuous_torch
 
     rng = np.random.default_rng(2)
     r = rng.normal(0, 2.0, (40, 5, 3))
