@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from body.mirror import mirror_permutation
+
 BODY25_NAMES = (
     "Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "MidHip",
     "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar",
@@ -128,5 +130,7 @@ def joint_owner_sets(parents: np.ndarray) -> list[tuple[int, ...]]:
     return out
 
 
-__all__ = ["BODY25_NAMES", "Body25Map", "JOINT_SOURCES", "SMPL_VERTEX_IDS", "VERTEX_KEYPOINTS", "body25_map",
+BODY25_MIRROR = mirror_permutation(BODY25_NAMES)  # mirrored[j] = original[BODY25_MIRROR[j]]
+
+__all__ = ["BODY25_MIRROR", "BODY25_NAMES", "Body25Map", "JOINT_SOURCES", "SMPL_VERTEX_IDS", "VERTEX_KEYPOINTS", "body25_map",
            "derive_vertex_ids", "joint_owner_sets"]

@@ -28,6 +28,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from body.arrays import SMPL_JOINT_NAMES
+from body.mirror import reflect_rotvecs
 
 __all__ = ["JOINT_CHANNELS", "ROOT_CHANNELS", "POSITION_CHANNELS", "CHANNELS", "channels_to_poses",
            "channels_to_root_rotvec", "expand_sides"]
@@ -65,11 +66,6 @@ def expand_sides(values: Mapping[str, float]) -> dict[str, float]:
 
 def _rot(axis: str, deg: np.ndarray) -> Rotation:
     return Rotation.from_euler(axis, np.asarray(deg, dtype=np.float64).reshape(-1, 1), degrees=True)
-
-
-def _mirror(rotvec: np.ndarray) -> np.ndarray:
-    """Mirror rotations through the sagittal plane (x -> -x): (x, y, z) -> (x, -y, -z)."""
-    return rotvec * np.array([1.0, -1.0, -1.0])
 
 
 def _swing(a: np.ndarray, b: np.ndarray) -> Rotation:
@@ -122,7 +118,7 @@ def channels_to_poses(ch: Mapping[str, np.ndarray]) -> np.ndarray:
     for s, side in (("l", "left"), ("r", "right")):
         parts = {**_left_leg(full, s), **_left_arm(full, s)}
         for part, rv in parts.items():
-            poses[:, _J[f"{side}_{part}"]] = rv if s == "l" else _mirror(rv)
+            poses[:, _J[f"{side}_{part}"]] = rv if s == "l" else reflect_rotvecs(rv)
     return poses
 
 

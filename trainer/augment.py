@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from trainer.skeleton import BODY25_FLIP, SMPL_FLIP, mirror_rotvecs
+from body.keypoints import BODY25_MIRROR
+from body.mirror import SMPL_MIRROR, mirror_rotvecs
 
 __all__ = ["AugmentConfig", "augment_batch"]
 
@@ -59,13 +60,13 @@ def augment_batch(batch: dict, cfg: AugmentConfig, generator: torch.Generator) -
     out["images"] = torch.nn.functional.grid_sample(imgs, grid, mode="bilinear", padding_mode="border",
                                                     align_corners=False)
     j2d, vis = batch["joints2d"], batch["visibility"]
-    f25 = torch.as_tensor(BODY25_FLIP, device=dev)
+    f25 = torch.as_tensor(BODY25_MIRROR, device=dev)
     j2d = torch.where(flip[:, None, None], j2d[:, f25], j2d)
     out["visibility"] = torch.where(flip[:, None], vis[:, f25], vis)
     out["joints2d"] = torch.einsum("bij,bkj->bki", A, j2d)  # A holds the flip; j2d already has sides swapped
     if "poses" in batch:
         Rz = _rotz(-r)
-        f24 = torch.as_tensor(SMPL_FLIP, device=dev)
+        f24 = torch.as_tensor(SMPL_MIRROR, device=dev)
         poses = torch.where(flip[:, None, None], mirror_rotvecs(batch["poses"]), batch["poses"])
         root = Rz @ roma.rotvec_to_rotmat(poses[:, 0])
         out["poses"] = torch.cat([roma.rotmat_to_rotvec(root)[:, None], poses[:, 1:]], 1)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from body.arrays import SMPL_JOINT_NAMES, SMPLArrays
+from body.mirror import mirror_joint_name
 from core.errors import SportscapError
 
 __all__ = ["BODY_PARTS", "MARKER_SETS", "MarkerRule", "RuleError", "place_markers", "rules_for", "unconstrained_parts"]
@@ -48,18 +49,12 @@ class MarkerRule:
 
     def mirrored(self, label: str) -> "MarkerRule":
         """The right-side twin: x negated, left_* and right_* swapped."""
-        def swap(name: str) -> str:
-            if name.startswith("left_"):
-                return "right_" + name[5:]
-            if name.startswith("right_"):
-                return "left_" + name[6:]
-            return name
         return MarkerRule(
             label=label,
             anatomy=self.anatomy.replace("left", "right"),
-            origin=tuple((swap(n), w) for n, w in self.origin),
+            origin=tuple((mirror_joint_name(n), w) for n, w in self.origin),
             direction=(-self.direction[0], self.direction[1], self.direction[2]),
-            segments=tuple(swap(s) for s in self.segments),
+            segments=tuple(mirror_joint_name(s) for s in self.segments),
             offset=(-self.offset[0], self.offset[1], self.offset[2]),
             skin_offset_m=self.skin_offset_m,
         )

@@ -6,7 +6,7 @@ import torch
 
 from trainer.augment import AugmentConfig, augment_batch
 from trainer.losses import data_loss, prior_loss, smpl_loss
-from trainer.skeleton import mirror_rotvecs
+from body.mirror import mirror_rotvecs
 
 
 def _dot_batch(B=6, S=64):
