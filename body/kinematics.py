@@ -19,7 +19,8 @@ import numpy as np
 
 from body.arrays import SMPLArrays
 
-__all__ = ["MarkerRig", "BodyShape", "build_marker_rig", "chain_transforms", "WEIGHT_CUTOFF"]
+__all__ = ["MarkerRig", "BodyShape", "ancestry", "build_marker_rig", "chain_transforms", "vertex_normals",
+           "WEIGHT_CUTOFF"]
 
 WEIGHT_CUTOFF = 1e-3  # skinning weights under this are dropped (and the rest renormalized) for markers
 
@@ -63,15 +64,26 @@ class BodyShape:
         return m.v_template[ids] + m.shapedirs[ids, :, : self.num_betas] @ betas
 
     def vertex_normals(self, betas: np.ndarray) -> np.ndarray:
-        """(V, 3) unit area-weighted vertex normals of the shaped rest mesh (outward for CCW faces)."""
+        """(V, 3) unit vertex normals of the shaped rest mesh (see `vertex_normals`)."""
+        return vertex_normals(self.rest_vertices(betas), self.model.faces)
+
+    def height(self, betas: np.ndarray) -> float:
+        """Rest-pose height for betas (S,), metres: the vertical (Y) extent of the shaped rest mesh."""
         v = self.rest_vertices(betas)
-        f = np.asarray(self.model.faces)
-        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-        n = np.zeros_like(v)
-        for k in range(3):
-            np.add.at(n, f[:, k], fn)
-        norm = np.linalg.norm(n, axis=1, keepdims=True)
-        return n / np.where(norm > 0, norm, 1.0)
+        return float(v[:, 1].max() - v[:, 1].min())
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(V, 3) vertices, (F, 3) faces -> (V, 3) unit area-weighted vertex normals (outward for CCW faces; zero
+    for a vertex in no face). numpy twin of `body.model.vertex_normals`."""
+    v = np.asarray(vertices)
+    f = np.asarray(faces)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, f[:, k], fn)
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    return n / np.where(norm > 0, norm, 1.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,11 +185,13 @@ def chain_transforms(R: np.ndarray, parents: np.ndarray, rest_joints: np.ndarray
     return Rw, pw
 
 
-def build_marker_rig(shape: BodyShape, betas: np.ndarray, anchors: np.ndarray, points: np.ndarray) -> MarkerRig:
-    """A rig for markers at rest positions `points` (M, 3) m, skinned like their `anchors` (M,) vertices."""
+def build_marker_rig(shape: BodyShape, betas: np.ndarray, anchors: np.ndarray, points: np.ndarray, *,
+                     weight_cutoff: float = WEIGHT_CUTOFF) -> MarkerRig:
+    """A rig for markers at rest positions `points` (M, 3) m, skinned like their `anchors` (M,) vertices
+    (weights under `weight_cutoff` dropped, the rest renormalised to sum 1)."""
     model = shape.model
     W = np.asarray(model.weights)[anchors].copy()
-    W[W < WEIGHT_CUTOFF] = 0.0
+    W[W < weight_cutoff] = 0.0
     W /= W.sum(axis=1, keepdims=True)
     K = max(1, int((W > 0).sum(axis=1).max()))
     order = np.argsort(-W, axis=1)[:, :K]

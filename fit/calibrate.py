@@ -22,7 +22,7 @@ import numpy as np
 
 from fit.config import FitConfig
 from fit.prior import PosePrior
-from body.kinematics import BodyShape, MarkerRig, build_marker_rig
+from body.kinematics import BodyShape, build_marker_rig
 from body.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 from fit.solver import _sub, assemble, robust_weights
 from fit.track import track_frames
@@ -65,10 +65,6 @@ class SubjectCalibration:
 def calibration_steps(num_trials: int, cfg: FitConfig) -> int:
     """The steps `calibrate_subject` reports: one quick track per trial, then every Gauss-Newton iteration."""
     return num_trials + len(cfg.anneal) * cfg.calib_iters
-
-
-def marker_rig(shape: BodyShape, calib: SubjectCalibration) -> MarkerRig:
-    return build_marker_rig(shape, calib.betas, calib.anchors, calib.points)
 
 
 def _tangent_basis(n: np.ndarray) -> np.ndarray:

@@ -23,12 +23,11 @@ from core.errors import NotFoundError, SportscapError, UserInputError
 from core.text import count
 from core.version import __version__
 from fit.bodies import BodyGroups, group_bodies, rigid_distances
-from fit.calibrate import (CalibrationInput, SubjectCalibration, calibrate_subject, calibration_steps,
-                           marker_rig)
+from fit.calibrate import CalibrationInput, SubjectCalibration, calibrate_subject, calibration_steps
 from fit.config import FitConfig
 from fit.prior import PosePrior, default_pose_prior
 from fit.result import Fit, quality_summary
-from body.kinematics import BodyShape
+from body.kinematics import BodyShape, build_marker_rig
 from body.rotations import rotmat_to_rotvec
 from fit.track import Carry, TrackResult, track_frames
 from mocap_ingest.trial import Trial
@@ -174,11 +173,6 @@ def _load_chunk(path: Path) -> TrackResult | None:
         return None
 
 
-def _height(shape: BodyShape, betas: np.ndarray) -> float:
-    v = shape.rest_vertices(betas)
-    return float(v[:, 1].max() - v[:, 1].min())
-
-
 def fit_trial(
     shape: BodyShape,
     calib: SubjectCalibration,
@@ -197,7 +191,7 @@ def fit_trial(
     obs, vis = trial_inputs(trial, layout)
     times = trial.times
     T, M = vis.shape
-    rig = marker_rig(shape, calib)
+    rig = build_marker_rig(shape, calib.betas, calib.anchors, calib.points)
     J = rig.num_joints
     R = np.full((T, J, 3, 3), np.nan)
     trans = np.full((T, 3), np.nan)
@@ -240,7 +234,7 @@ def fit_trial(
     poses = np.full((T, J, 3), np.nan)
     if valid.any():
         poses[valid] = rotmat_to_rotvec(R[valid])
-    summary = quality_summary(res, outlier, valid, layout.labels, calib.betas, _height(shape, calib.betas), extra={
+    summary = quality_summary(res, outlier, valid, layout.labels, calib.betas, shape.height(calib.betas), extra={
         "stage1_seconds": round(calib.seconds, 3), "stage1_residual_median_mm": calib.residual_mm,
         "stage2_seconds": round(seconds, 3),
         "stage2_frames_per_s": round(computed / seconds, 1) if computed and seconds > 0 else None,

@@ -1,8 +1,9 @@
 """Synthetic marker trials with ground truth, for the fitter's tests and benchmark (no simulator needed).
 
 Smooth motion: each joint angle is a sum of two sinusoids (amplitudes per joint group), the root turns
-and walks; markers sit on random or given vertices at the skin distance along the rest normal; noise,
-gaps, label swaps and ghosts are optional. Everything is deterministic for a seed.
+and walks; markers sit on random or given vertices at the skin distance along the posed normal, posed by
+`body.lbs` (the torch model, float64), not by the fitter's own rig, so that the tests' oracle is not the code
+under test; noise, gaps, label swaps and ghosts are optional. Everything is deterministic for a seed.
 """
 from __future__ import annotations
 
@@ -11,8 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from body.arrays import SMPLArrays
-from body.kinematics import BodyShape, build_marker_rig
-from body.rotations import rotvec_to_rotmat
+from body.kinematics import BodyShape
 from mocap_ingest.trial import Trial
 
 __all__ = ["SyntheticTrial", "make_synthetic_trial", "synthetic_poses", "plausible_layout"]
@@ -52,7 +52,7 @@ class SyntheticTrial:
     poses: np.ndarray          # (T, J, 3) rad
     trans: np.ndarray          # (T, 3) m
     vertex_ids: np.ndarray     # (M,) layout vertices
-    points: np.ndarray         # (M, 3) true rest marker positions (m)
+    points: np.ndarray         # (M, 3) rest marker positions (m): rest vertex + skin distance along the rest normal
     swaps: tuple[tuple[int, int, int, int], ...]  # (frame_start, frame_end, marker_a, marker_b)
 
 
@@ -70,6 +70,19 @@ def synthetic_poses(T: int, rate_hz: float, rng: np.random.Generator, speed: flo
     poses[:, 0] = np.stack([0.1 * np.sin(0.7 * t), 0.8 * t * speed, 0.05 * np.sin(1.1 * t)], axis=1)
     trans = np.stack([0.5 * np.sin(0.3 * t * speed), 0.02 * np.sin(2 * t), 0.4 * t * speed], axis=1)
     return poses, trans
+
+
+def _lbs_markers(model: SMPLArrays, vertex_ids: np.ndarray, skin_m: float, poses: np.ndarray, betas: np.ndarray,
+                 trans: np.ndarray) -> np.ndarray:
+    """(T, M, 3) markers: posed vertices + skin_m * posed normals, from body.lbs in float64."""
+    import torch
+
+    from body.model import BodyModel
+
+    with torch.no_grad():
+        sub = BodyModel(model, dtype=torch.float64).subset(vertex_ids, with_normals=True)
+        out = sub(torch.tensor(poses), torch.tensor(np.tile(betas, (len(poses), 1))), torch.tensor(trans))
+    return (out.vertices + skin_m * out.normals).numpy()
 
 
 def make_synthetic_trial(
@@ -101,9 +114,8 @@ def make_synthetic_trial(
     labels = tuple(labels) if labels is not None else tuple(f"M{k:02d}" for k in range(M))
     normals = shape.vertex_normals(betas)
     points = shape.rest_vertices(betas, vertex_ids) + skin_m * normals[vertex_ids]
-    rig = build_marker_rig(shape, betas, vertex_ids, points)
     poses, trans = synthetic_poses(frames, rate_hz, rng, speed)
-    markers = rig.forward(rotvec_to_rotmat(poses), trans)
+    markers = _lbs_markers(model, vertex_ids, skin_m, poses, betas, trans)
     markers = markers + rng.normal(0, noise_m, size=markers.shape) if noise_m > 0 else markers
     missing = np.zeros((frames, M), dtype=bool)
     if gap_fraction > 0:

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from body.arrays import SMPL_JOINT_NAMES, SMPLArrays
-from body.rotations import rotvec_geodesic_angle
+from body.kinematics import BodyShape, chain_transforms
+from body.rotations import rotvec_geodesic_angle, rotvec_to_rotmat
 from core.errors import UserInputError
 from priors.continuity import make_continuous
 from priors.errors import PriorError
@@ -55,43 +56,27 @@ def get_representation(name: str) -> Representation:
 
 
 class JointModel:
-    """Rest joints and the kinematic tree of a body model: enough to pose joints without vertices.
+    """The 24 body joints of a model, posed without vertices: a thin view of `body.kinematics`.
 
-    rest: (J, 3) metres, J_regressor @ (v_template + shapedirs @ betas); parents: (J,) ints.
+    rest: (24, 3) metres, the shaped rest joints (betas padded or cut to the model's); parents: (24,) ints.
     """
 
     def __init__(self, arrays: SMPLArrays, betas: np.ndarray | None = None):
-        shaped = arrays.v_template
+        shape = BodyShape.from_model(arrays)
+        b = np.zeros(shape.num_betas)
         if betas is not None and np.size(betas):
-            b = np.zeros(arrays.num_betas)
-            n = min(arrays.num_betas, np.size(betas))
+            n = min(shape.num_betas, np.size(betas))
             b[:n] = np.asarray(betas, dtype=np.float64).reshape(-1)[:n]
-            shaped = shaped + arrays.shapedirs @ b
-        self.rest = np.asarray(arrays.J_regressor @ shaped, dtype=np.float64)[:24]
+        self.rest = np.asarray(shape.rest_joints(b), dtype=np.float64)[:24]
         self.parents = np.asarray(arrays.parents[:24], dtype=np.int64)
         self.model_id = arrays.model_id
         self.digest = arrays.digest()
 
     def joints(self, poses: np.ndarray) -> np.ndarray:
-        """(N, 24, 3) rotvec poses -> (N, 24, 3) joints, metres, pelvis at 0, global orientation removed.
-
-        Same chain as `body.lbs.forward_kinematics` (world_R[j] = world_R[p] R[j]) with R[0] = I; numpy so a
-        build does not need torch.
-        """
-        from scipy.spatial.transform import Rotation
-
-        p = np.asarray(poses, dtype=np.float64)
-        N = p.shape[0]
-        R = Rotation.from_rotvec(p.reshape(-1, 3)).as_matrix().reshape(N, 24, 3, 3)
-        bones = self.rest - self.rest[np.maximum(self.parents, 0)]
-        world_R = np.empty_like(R)
-        world_R[:, 0] = np.eye(3)
-        out = np.zeros((N, 24, 3))
-        for j in range(1, 24):
-            par = self.parents[j]
-            world_R[:, j] = world_R[:, par] @ R[:, j]
-            out[:, j] = out[:, par] + world_R[:, par] @ bones[j]
-        return out
+        """(N, 24, 3) rotvec poses -> (N, 24, 3) joints, metres, pelvis exactly at 0, global orientation removed."""
+        R = rotvec_to_rotmat(poses)
+        R[:, 0] = np.eye(3)
+        return chain_transforms(R, self.parents, self.rest - self.rest[0])[1]
 
 
 def project_views(joints: np.ndarray, views: tuple[float, ...] = DEFAULT_VIEWS) -> np.ndarray:

@@ -5,13 +5,15 @@ import dataclasses
 
 import numpy as np
 import pytest
+import torch
 
+from body.model import BodyModel
 from body.testing import make_toy_smpl_arrays
 from fit import FitConfig, FitFormatError, LayoutSpec, fit_trials, read_fit, write_fit
 from fit.calibrate import CalibrationInput, calibrate_subject
 from fit.pipeline import fit_trial
 from fit.prior import default_pose_prior, fit_pose_prior
-from body.kinematics import BodyShape, build_marker_rig, chain_transforms
+from body.kinematics import BodyShape, build_marker_rig
 from body.rotations import rotvec_to_rotmat
 from fit.synthetic import make_synthetic_trial
 
@@ -28,12 +30,19 @@ def _layout(st):
     return LayoutSpec("toy", st.trial.labels, st.vertex_ids, np.full(len(st.vertex_ids), 0.0095))
 
 
+def _lbs_joints(model, poses, betas, trans):
+    with torch.no_grad():
+        out = BodyModel(model, dtype=torch.float64)(torch.tensor(poses), torch.tensor(np.tile(betas, (len(poses), 1))),
+                                                    torch.tensor(trans))
+    return out.joints.numpy()
+
+
 def _joint_error_mm(model, fit, st):
-    shape = BodyShape.from_model(model)
+    """Mean joint error, both bodies posed by body.lbs (the oracle, not the fitter's chain)."""
     v = fit.frame_valid
-    _, pf = chain_transforms(rotvec_to_rotmat(fit.poses[v]), model.parents, shape.rest_joints(fit.betas))
-    _, pg = chain_transforms(rotvec_to_rotmat(st.poses[v]), model.parents, shape.rest_joints(st.betas))
-    return float(np.linalg.norm(pf + fit.trans[v][:, None] - pg - st.trans[v][:, None], axis=-1).mean() * 1000)
+    pf = _lbs_joints(model, fit.poses[v], fit.betas, fit.trans[v])
+    pg = _lbs_joints(model, st.poses[v], st.betas, st.trans[v])
+    return float(np.linalg.norm(pf - pg, axis=-1).mean() * 1000)
 
 
 def test_rig_jacobian_matches_finite_differences(toy):
@@ -74,8 +83,7 @@ def test_fit_recovers_ground_truth(toy, noisy_fit):
     assert fit.poses.shape == (240, 24, 3) and fit.frame_valid.all()
     assert _joint_error_mm(toy, fit, st) < 20.0
     shape = BodyShape.from_model(toy)
-    h = lambda b: np.ptp(shape.rest_vertices(b)[:, 1])  # noqa: E731
-    assert abs(h(fit.betas) - h(st.betas)) < 0.02
+    assert abs(shape.height(fit.betas) - shape.height(st.betas)) < 0.02
     assert fit.summary["residual_median_mm"] < 6.0
     # residuals are NaN exactly where the marker is missing
     assert np.array_equal(np.isnan(fit.marker_residual_mm), st.trial.missing)
