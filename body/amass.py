@@ -108,7 +108,7 @@ def amass_arrays(poses: np.ndarray, trans: np.ndarray | None, betas: np.ndarray,
     else:
         flat = poses.reshape(T, 72)
     family = body_model_family(model)
-    digest = model.digest()
+    digest = model.digest
     if family is None:
         note = (f"not SMPL betas: shape coefficients of the body model {model.model_id} (sha256 {digest}); "
                 "SMPL, SMPL-H or SMPL-X give another body with them")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -103,8 +104,11 @@ class SMPLArrays:
             fail(f"skinning weights of vertex {worst} sum to {sums[worst]:.6f}, not 1")
         return self
 
+    @cached_property
     def digest(self) -> str:
-        """sha256 over the canonical arrays (float64/int64, C order) and joint names: the model's identity."""
+        """sha256 over the canonical arrays (float64/int64, C order) and joint names: the model's identity.
+
+        Computed once per object (the arrays are never mutated; `dataclasses.replace` makes a new object)."""
         h = hashlib.sha256()
         for name in ("v_template", "shapedirs", "posedirs", "J_regressor", "weights", "parents", "faces"):
             arr = getattr(self, name)

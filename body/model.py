@@ -217,8 +217,8 @@ class BodyModel(_Evaluator):
 
     @cached_property
     def digest(self) -> str:
-        """sha256 of the model arrays (`SMPLArrays.digest()`), computed once."""
-        return self._arrays.digest()
+        """sha256 of the model arrays (`SMPLArrays.digest`), computed once."""
+        return self._arrays.digest
 
     @property
     def num_vertices(self) -> int:

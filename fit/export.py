@@ -57,9 +57,9 @@ def export_format(fmt: str | None, out: str | Path) -> str:
 
 
 def _check_model(fit: Fit, model: SMPLArrays) -> None:
-    if model.digest() != fit.body_model_digest:
+    if model.digest != fit.body_model_digest:
         raise UserInputError(f"the fit was made with body model {fit.body_model_id} ({fit.body_model_digest[:12]}), "
-                             f"not {model.model_id} ({model.digest()[:12]})", hint="pass the same --body-model")
+                             f"not {model.model_id} ({model.digest[:12]})", hint="pass the same --body-model")
 
 
 def export_amass(fit: Fit, model: SMPLArrays, path: str | Path, *, gender: str = "neutral",

@@ -247,7 +247,7 @@ def fit_trial(
         trans=trans, frame_valid=valid, marker_labels=layout.labels, marker_residual_mm=res, outlier=outlier,
         marker_anchors=calib.anchors, marker_points=calib.points, marker_drift_mm=calib.drift_m * 1000.0,
         layout_vertex_ids=np.asarray(layout.vertex_ids), layout_name=layout.name,
-        body_model_id=shape.model.model_id, body_model_digest=shape.model.digest(), events=tuple(trial.events),
+        body_model_id=shape.model.model_id, body_model_digest=shape.model.digest, events=tuple(trial.events),
         config=config_record if config_record is not None else {"fit": cfg.to_dict()}, summary=summary,
         code_version=f"sportscap {__version__} fitter {FITTER_VERSION}",
     )
@@ -376,7 +376,7 @@ def fit_store(
         model = load_body_arrays(body_model)
     shape = BodyShape.from_model(model, cfg.num_betas)
     prior = prior or default_pose_prior(model.num_joints)
-    digest = model.digest()
+    digest = model.digest
     outcomes: list[FitOutcome] = []
     with Store.open(store_dir, create=False) as store:
         ids = {r.trial_id for r in store.trials()}

@@ -70,7 +70,7 @@ class JointModel:
         self.rest = np.asarray(shape.rest_joints(b), dtype=np.float64)[:24]
         self.parents = np.asarray(arrays.parents[:24], dtype=np.int64)
         self.model_id = arrays.model_id
-        self.digest = arrays.digest()
+        self.digest = arrays.digest
 
     def joints(self, poses: np.ndarray) -> np.ndarray:
         """(N, 24, 3) rotvec poses -> (N, 24, 3) joints, metres, pelvis exactly at 0, global orientation removed."""

@@ -40,7 +40,7 @@ class PoseSequence:
     rate_hz:      frames per second.
     events:       C3D events (frames relative to the first stored frame), used for sub-motion labels.
     betas:        (S,) float64 shape coefficients of the athlete.
-    body_model_digest: `SMPLArrays.digest()` of the model the poses were fitted with ("" when unknown).
+    body_model_digest: `SMPLArrays.digest` of the model the poses were fitted with ("" when unknown).
     intervals:    labels from a per-trial annotation file, or None when the trial has none.
     trial_label:  one sub-motion for the whole trial (lowest precedence), or None.
     """

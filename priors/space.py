@@ -183,7 +183,7 @@ class EmbeddingSpace:
     def check_compatible(self, body_model: Any = None, representation: str | None = None) -> None:
         """Raise IncompatibleBodyModelError unless the prior fits `body_model` and `representation`.
 
-        body_model: an SMPLArrays, an object with `.digest` (str or method) or `.arrays`, or a digest string.
+        body_model: an SMPLArrays, BodyModel or JointModel (anything with a `.digest` string), or a digest string.
         A prior without a recorded digest (an SMES import) is accepted with a logged warning.
         """
         if representation is not None and representation != self.representation:
@@ -205,14 +205,10 @@ class EmbeddingSpace:
 
 
 def _digest_of(body_model: Any) -> str:
-    if isinstance(body_model, str):
-        return body_model
-    for obj in (body_model, getattr(body_model, "arrays", None)):
-        if obj is None:
-            continue
-        d = getattr(obj, "digest", None)
-        if d is not None:
-            return d() if callable(d) else str(d)
+    """A digest string, or the `.digest` property of SMPLArrays, BodyModel, JointModel."""
+    d = body_model if isinstance(body_model, str) else getattr(body_model, "digest", None)
+    if isinstance(d, str):
+        return d
     raise PriorError(f"cannot tell the digest of body model {type(body_model).__name__}")
 
 

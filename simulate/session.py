@@ -301,7 +301,7 @@ def _declared_marker_set(layout, layout_name: str, model, folder: Path) -> str:
         layout = MarkerLayout(name=str(layout_name), labels=tuple(layout.labels),
                               vertex_ids=np.asarray(layout.vertex_ids, np.int64),
                               offsets_m=np.asarray(layout.offsets_m, np.float64), rules=("",) * len(layout.labels),
-                              model_id=model.arrays.model_id, model_digest=model.arrays.digest())
+                              model_id=model.arrays.model_id, model_digest=model.arrays.digest)
     save_layout(layout, folder / "marker-layout.json")
     return "marker-layout.json"
 

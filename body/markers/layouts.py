@@ -56,7 +56,7 @@ class MarkerLayout:
     vertex_ids:   (M,) int64 vertex index on the model's topology.
     offsets_m:    (M,) float64 metres: marker centre to skin, along the vertex normal.
     rules:        M anatomical rules (text) that chose each vertex.
-    model_id, model_digest: the body model the vertex ids refer to (SMPLArrays.model_id / digest()).
+    model_id, model_digest: the body model the vertex ids refer to (SMPLArrays.model_id / .digest).
     """
 
     name: str
@@ -98,10 +98,10 @@ class MarkerLayout:
 
         model_ref: how the user named the model (the --body-model value), for the command in the hint.
         """
-        if self.model_digest != arrays.digest():
+        if self.model_digest != arrays.digest:
             raise LayoutMismatchError(
                 f"layout '{self.name}' was made for body model '{self.model_id}' (digest {self.model_digest[:12]}), "
-                f"not for '{arrays.model_id}' (digest {arrays.digest()[:12]}): its vertex ids would be other points "
+                f"not for '{arrays.model_id}' (digest {arrays.digest[:12]}): its vertex ids would be other points "
                 f"of this body", path=source, hint=_hint_for(self.name, model_ref))
 
 
@@ -156,7 +156,7 @@ def derive_layout(arrays: SMPLArrays, marker_set: str = "plug-in-gait-39",
         offsets_m=np.array([float(offset_m) if r.skin_offset_m is None else r.skin_offset_m for r in rules]),
         rules=tuple(r.describe() for r in rules),
         model_id=arrays.model_id,
-        model_digest=arrays.digest(),
+        model_digest=arrays.digest,
     )
 
 
@@ -236,7 +236,7 @@ def _standard(name: str, arrays: SMPLArrays | None) -> MarkerLayout:
         raise MissingFileError(f"the shipped layout '{name}' is not installed", path=shipped,
                                hint="run 'make default-body-model'")
     layout = _read(shipped)
-    if arrays is None or layout.model_digest == arrays.digest():
+    if arrays is None or layout.model_digest == arrays.digest:
         return layout
     return derive_layout(arrays, name)
 

@@ -127,7 +127,7 @@ def test_smplh_smplx_npz_reduce_to_smpl24(toy, tmp_path, layout, caplog):
 def test_smpl_npz_round_trip_and_variants(toy, tmp_path):
     p = write_smplx_npz(toy, tmp_path / "toy.npz")
     a = load_body_arrays(p)
-    assert a.digest() == toy.digest() and a.model_id == "toy-smpl24" and a.meta["licence"]
+    assert a.digest == toy.digest and a.model_id == "toy-smpl24" and a.meta["licence"]
     assert a.v_template.dtype == np.float64 and not a.v_template.flags.writeable
     assert load_body_arrays(p) is a                       # cached per file
     # no names / ids: SMPL names, id from the file name; posedirs in smplx's flattened (P, 3V) layout
@@ -137,18 +137,18 @@ def test_smpl_npz_round_trip_and_variants(toy, tmp_path):
     raw["kintree_table"][0, 0] = -1
     np.savez(tmp_path / "SMPL_NEUTRAL.npz", **raw)
     b = load_body_arrays(tmp_path / "SMPL_NEUTRAL.npz")
-    assert b.digest() == toy.digest() and b.model_id == "smpl-SMPL_NEUTRAL" and b.joint_names == SMPL_JOINT_NAMES
+    assert b.digest == toy.digest and b.model_id == "smpl-SMPL_NEUTRAL" and b.joint_names == SMPL_JOINT_NAMES
     # a pickled scipy sparse J_regressor inside the npz is read through the restricted unpickler
     raw = entries(toy)
     raw["J_regressor"] = np.array(sp.csc_matrix(toy.J_regressor), dtype=object)
     np.savez(tmp_path / "sparse.npz", **raw)
-    assert load_body_arrays(tmp_path / "sparse.npz").digest() == toy.digest()
+    assert load_body_arrays(tmp_path / "sparse.npz").digest == toy.digest
 
 
 def test_num_betas_truncates_the_shape_space(toy, tmp_path):
     p = write_smplx_npz(toy, tmp_path / "toy.npz")
     m = load_body_model(p, num_betas=3)
-    assert m.num_betas == 3 and m.digest != toy.digest() and "num_betas=3" in m.arrays.meta["dropped"][-1]
+    assert m.num_betas == 3 and m.digest != toy.digest and "num_betas=3" in m.arrays.meta["dropped"][-1]
     with pytest.raises(UserInputError, match="num_betas must lie in 1..10"):
         load_body_model(p, num_betas=11)
 
@@ -249,11 +249,11 @@ def test_smpl_pkl_with_chumpy_objects_loads_without_chumpy(toy, tmp_path):
     p = tmp_path / "basicModel_neutral_lbs_10_207_0_v1.0.0.pkl"
     write_smpl_pkl(p, toy)
     a = load_body_arrays(p)
-    assert a.digest() == toy.digest() and a.meta["format"] == "smpl-pkl" and a.meta["layout"] == "smpl"
+    assert a.digest == toy.digest and a.meta["format"] == "smpl-pkl" and a.meta["layout"] == "smpl"
     assert a.model_id == "smpl-basicModel_neutral_lbs_10_207_0_v1.0.0"
     assert "chumpy" not in sys.modules
     write_smpl_pkl(tmp_path / "ch_sparse.pkl", toy, sparse_in_ch=True)   # a Ch holding the sparse regressor
-    assert load_body_arrays(tmp_path / "ch_sparse.pkl").digest() == toy.digest()
+    assert load_body_arrays(tmp_path / "ch_sparse.pkl").digest == toy.digest
 
 
 def test_smpl_pkl_with_an_old_scipy_sparse_state(toy, tmp_path):
@@ -264,7 +264,7 @@ def test_smpl_pkl_with_an_old_scipy_sparse_state(toy, tmp_path):
     old.__dict__.update(state)
     p = tmp_path / "old.pkl"
     write_smpl_pkl(p, toy, extra={"J_regressor": old})
-    assert load_body_arrays(p).digest() == toy.digest()
+    assert load_body_arrays(p).digest == toy.digest
 
 
 def test_smpl_pkl_refuses_what_it_cannot_or_must_not_load(toy, tmp_path):
@@ -338,11 +338,11 @@ def test_cli_body_info(toy, tmp_path, capsys):
     assert cli.main(["body", "info", "--body-model", str(p), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["vertices"] == toy.num_vertices and info["joints"] == 24 and info["betas"] == 10
-    assert info["digest"] == toy.digest() and info["pose_blend_shapes"] is True
+    assert info["digest"] == toy.digest and info["pose_blend_shapes"] is True
     assert 1.7 < info["height_m"] < 1.8 and info["licence"].startswith("synthetic")
     assert cli.main(["body", "info", "--body-model", str(p)]) == 0
     out = capsys.readouterr().out
-    assert "height at beta=0" in out and toy.digest() in out
+    assert "height at beta=0" in out and toy.digest in out
     assert cli.main(["body", "info", "--body-model", str(tmp_path / "missing.npz")]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "missing.npz" in err and "Traceback" not in err

@@ -38,7 +38,7 @@ def joints(arrays) -> dict[str, np.ndarray]:
 def test_shipped_layout_matches_the_default_model_and_the_rules(name, arrays, joints):
     lay = load_layout(name)
     assert lay.name == name and len(lay) == int(name.rsplit("-", 1)[1])
-    assert lay.model_id == arrays.model_id and lay.model_digest == arrays.digest()
+    assert lay.model_id == arrays.model_id and lay.model_digest == arrays.digest
     assert lay.labels == MARKER_SETS[name] and len(set(lay.labels)) == len(lay)
     assert lay.vertex_ids.dtype == np.int64 and np.all((lay.vertex_ids >= 0) & (lay.vertex_ids < arrays.num_vertices))
     assert np.all(lay.offsets_m > 0) and np.all(lay.offsets_m < 0.03)
@@ -216,7 +216,7 @@ def test_resolve_layout_checks_every_file_against_the_model(tmp_path, arrays):
     msg = str(exc.value)
     assert "cmu.json" in msg and "default-anny-smpl24" in msg and "scaled" in msg and len(msg.splitlines()) == 1
     assert "sportscap body layout --body-model scaled.npz --marker-set cmu-41" in msg
-    assert resolve_layout("cmu-41", other).model_digest == other.digest()  # a name derives on the other model
+    assert resolve_layout("cmu-41", other).model_digest == other.digest  # a name derives on the other model
     plain = tmp_path / "plain.json"  # what the fitter's second reader used to take: no format, no model
     plain.write_text(json.dumps({"name": "x", "labels": ["LASI"], "vertex_ids": [1]}))
     with pytest.raises(LayoutFormatError, match="not a marker layout"):

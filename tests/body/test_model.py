@@ -26,7 +26,7 @@ def test_identity_properties(arrays):
     m = BodyModel(arrays)
     assert m.joint_names == SMPL_JOINT_NAMES and m.parents == SMPL_PARENTS
     assert m.num_betas == 4 and m.num_joints == 24 and m.num_vertices == arrays.num_vertices
-    assert m.model_id == "toy-smpl24" and m.digest == arrays.digest() and m.arrays is arrays
+    assert m.model_id == "toy-smpl24" and m.digest == arrays.digest and m.arrays is arrays
     assert m.faces.dtype == torch.int64 and m.faces.shape == arrays.faces.shape
     assert m.dtype == torch.float32 and m.has_pose_blend_shapes
     assert not BodyModel(make_toy_smpl_arrays(with_posedirs=False)).has_pose_blend_shapes
@@ -143,3 +143,21 @@ def test_subset_with_normals_matches_the_full_mesh_normals(arrays, dtype):
     assert (full.vertices[:, ids] - part.vertices).abs().max() < 1e-6
     assert (m.vertex_normals(full.vertices)[:, ids] - part.normals).abs().max() < (1e-5 if dtype == torch.float32 else 1e-12)
     assert m.subset(ids)(poses, betas, trans).normals is None
+
+
+def test_digest_is_one_cached_string_property_everywhere(arrays):
+    """SMPLArrays, BodyModel and the priors' JointModel all spell the model identity `.digest` (a str)."""
+    import dataclasses
+
+    from priors.representations import JointModel
+    from priors.space import _digest_of
+
+    assert isinstance(arrays.digest, str) and len(arrays.digest) == 64
+    assert arrays.digest is arrays.digest  # computed once
+    other = dataclasses.replace(arrays, model_id="other-id", J_regressor=arrays.J_regressor * 1.0)
+    assert other.digest == arrays.digest  # same arrays: same identity, not a stale cache of another object
+    moved = dataclasses.replace(arrays, v_template=arrays.v_template + 0.001)
+    assert moved.digest != arrays.digest
+    m = BodyModel(arrays, dtype=torch.float64)
+    assert m.digest == JointModel(arrays).digest == arrays.digest
+    assert _digest_of(m) == _digest_of(arrays) == _digest_of(arrays.digest) == arrays.digest

@@ -107,7 +107,7 @@ def test_an_amass_users_reader_rebuilds_the_fits_joints_in_z_up(session, capsys)
         assert str(d["surface_model_type"]) == "smpl" and str(d["up_axis"]) == "Z"
         np.testing.assert_array_equal(d["world_rotation"], y_up_to_lab("+Z"))   # the C3D export's lab frame too
         np.testing.assert_allclose(d["smpl_hand_pose"], fit.poses[:, 22:24].reshape(-1, 6), atol=1e-12)
-        assert str(d["body_model_digest"]) == model.digest()
+        assert str(d["body_model_digest"]) == model.digest
 
 
 def test_pose_width_72_keeps_smpls_hands(session, capsys):
@@ -171,8 +171,8 @@ def test_surface_model_type_says_which_model_the_betas_belong_to(tmp_path, caplo
     assert body_model_family(default) is None and body_model_family(by_path) is None
     d = amass_arrays(poses, trans, np.zeros(default.num_betas), default, rate_hz=60.0, gender="male")
     assert str(d["surface_model_type"]) == default.model_id and str(d["gender"]) == "male"
-    assert "not SMPL betas" in str(d["betas_note"]) and default.digest() in str(d["betas_note"])
-    assert str(d["body_model_digest"]) == default.digest()
+    assert "not SMPL betas" in str(d["betas_note"]) and default.digest in str(d["betas_note"])
+    assert str(d["body_model_digest"]) == default.digest
 
     female = load_body_arrays(write_smplx_npz(toy, tmp_path / "SMPL_FEMALE.npz", with_names=False))
     assert body_model_family(female) == "smpl" and body_model_gender(female) == "female"

@@ -39,7 +39,7 @@ def stored(tmp_path, fast_config):
     arrays = load_body_arrays(str(npz))  # a layout file names the model it was made for
     layout = save_layout(MarkerLayout("toy", tuple(st.trial.labels), np.asarray(st.vertex_ids, np.int64),
                                       np.full(len(st.vertex_ids), 0.0095), ("",) * len(st.vertex_ids),
-                                      arrays.model_id, arrays.digest()), tmp_path / "toy-layout.json")
+                                      arrays.model_id, arrays.digest), tmp_path / "toy-layout.json")
     store = tmp_path / "store"
     assert cli.main(["ingest", str(c3d), "--store", str(store)]) == 0
     from mocap_ingest.store import Store

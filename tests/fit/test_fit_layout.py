@@ -30,7 +30,7 @@ def fast_config(monkeypatch):
 
 def _layout(arrays, name, labels, ids):
     return MarkerLayout(name, tuple(labels), np.asarray(ids, np.int64), np.full(len(ids), 0.0095),
-                        ("",) * len(ids), arrays.model_id, arrays.digest())
+                        ("",) * len(ids), arrays.model_id, arrays.digest)
 
 
 @pytest.fixture
@@ -38,7 +38,7 @@ def lab(tmp_path, fast_config):
     """Two toy models of one topology (A, B), a trial recorded on B, layout files for A and for B."""
     a = load_body_arrays(str(write_smplx_npz(make_toy_smpl_arrays(num_betas=4, seed=0), tmp_path / "A.npz")))
     b = load_body_arrays(str(write_smplx_npz(make_toy_smpl_arrays(num_betas=4, seed=1), tmp_path / "B.npz")))
-    assert a.num_vertices == b.num_vertices and a.digest() != b.digest()
+    assert a.num_vertices == b.num_vertices and a.digest != b.digest
     st = make_synthetic_trial(b, frames=60, noise_m=0.001, seed=11)
     labels, ids = st.trial.labels, st.vertex_ids
     session = tmp_path / "session"
@@ -70,7 +70,7 @@ def test_a_layout_file_made_for_another_body_model_is_refused(lab, capsys):
                    "--layout", str(lab["layout_A"])])
     err = _one_line_error(capsys)
     assert rc == 1 and "layout-A.json" in err and "made for body model" in err
-    assert lab["arrays_A"].digest()[:12] in err and lab["arrays_B"].digest()[:12] in err
+    assert lab["arrays_A"].digest[:12] in err and lab["arrays_B"].digest[:12] in err
     assert f"sportscap body layout --body-model {lab['B']}" in err  # the fix, with this model
     with Store.open(lab["store"]) as s:
         assert s.fits() == []  # nothing fitted on the wrong vertices

@@ -1,6 +1,8 @@
 """EmbeddingSpace: encode/decode inverses on the span, numpy and torch (autograd, dtypes), sampling, compatibility."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -71,8 +73,8 @@ def test_sample_and_weights(space):
 def test_check_compatible(built, toy_body, tmp_path):
     space = EmbeddingSpace(built.artifact)
     space.check_compatible(toy_body, representation="smpl_body")
-    space.check_compatible(toy_body.digest())
-    other = type(toy_body)(**{**toy_body.__dict__, "v_template": toy_body.v_template * 1.01})
+    space.check_compatible(toy_body.digest)
+    other = dataclasses.replace(toy_body, v_template=toy_body.v_template * 1.01)
     with pytest.raises(IncompatibleBodyModelError, match="was built for body model"):
         space.check_compatible(other)
     with pytest.raises(IncompatibleBodyModelError, match="smpl_body space, not joints3d"):

@@ -35,7 +35,7 @@ def make_fit(toy, poses, *, trans=None, noise_mm=3.0, trial_labels=None, drop=()
               marker_anchors=anchors, marker_points=toy.v_template[anchors],
               marker_drift_mm=np.zeros(len(anchors)) if drift is None else np.asarray(drift, float),
               layout_vertex_ids=anchors, layout_name="toy", body_model_id=toy.model_id,
-              body_model_digest=toy.digest(), events=tuple(events),
+              body_model_digest=toy.digest, events=tuple(events),
               summary={"residual_median_mm": noise_mm, "height_m": 1.77})
     markers = fitted_markers(fit, toy) + rng.normal(0, 0.003, (T, len(anchors), 3))
     keep = [i for i, lab in enumerate(labels) if lab not in drop]

@@ -35,7 +35,7 @@ def fitted_store(tmp_path, monkeypatch, capsys):
     arrays = load_body_arrays(str(npz))
     layout = save_layout(MarkerLayout("toy", tuple(st.trial.labels), np.asarray(st.vertex_ids, np.int64),
                                       np.full(len(st.vertex_ids), 0.0095), ("",) * len(st.vertex_ids),
-                                      arrays.model_id, arrays.digest()), tmp_path / "toy-layout.json")
+                                      arrays.model_id, arrays.digest), tmp_path / "toy-layout.json")
     store = str(tmp_path / "store")
     assert cli.main(["ingest", str(c3d), "--store", store]) == 0
     capsys.readouterr()
