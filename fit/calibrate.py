@@ -27,7 +27,7 @@ from body.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 from fit.solver import _sub, assemble, robust_weights
 from fit.track import track_frames
 
-__all__ = ["CalibrationInput", "SubjectCalibration", "calibrate_subject", "calibration_steps", "marker_rig"]
+__all__ = ["CalibrationInput", "SubjectCalibration", "calibrate_subject", "calibration_steps"]
 
 
 @dataclass(frozen=True, eq=False)

@@ -20,7 +20,7 @@ toy = make_toy_smpl_arrays(num_betas=4)
 st = make_synthetic_trial(toy, frames=60, noise_m=0.001, seed=3)
 ids = np.asarray(st.vertex_ids, np.int64)
 lay = MarkerLayout("toy", tuple(st.trial.labels), ids, np.full(len(ids), 0.0095), ("",) * len(ids),
-                   toy.model_id, toy.digest())
+                   toy.model_id, toy.digest)
 (f,) = fit_trials(toy, [st.trial], lay, FitConfig(calib_frames=8, calib_iters=2, anneal=(1.0,), chunk_frames=60))
 print(*(hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest() for a in (f.poses, f.betas, f.trans)))
 """
