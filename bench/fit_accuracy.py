@@ -34,13 +34,14 @@ def _rows_fmt(rows, head):
 
 
 def _fit_subject(model, trials, cfg, static=None):
-    from fit.pipeline import calibrate_trials, fit_trial, resolve_layout
+    from body.markers import resolve_layout
+    from fit.pipeline import calibrate_trials, fit_trial
     from fit.prior import default_pose_prior
     from body.kinematics import BodyShape
 
     shape = BodyShape.from_model(model, cfg.num_betas)
     prior = default_pose_prior(model.num_joints)
-    spec = resolve_layout(None, trials[0].labels, cfg, model)
+    spec = resolve_layout(None, model, labels=trials[0].labels)
     calib = calibrate_trials(shape, trials, spec, prior, cfg, static)
     fits, wall, cpu, frames = [], 0.0, 0.0, 0
     for t in trials:

@@ -7,10 +7,10 @@ the lab store; `fit_io` reads and writes `sportscap.fit` HDF5 files; `export` wr
 from fit.calibrate import SubjectCalibration, calibrate_subject
 from fit.config import FitConfig
 from fit.fit_io import FIT_ENCODING, FIT_VERSION, FitFormatError, read_fit, write_fit
-from fit.pipeline import FITTER_VERSION, FitOutcome, LayoutSpec, fit_store, fit_trial, fit_trials
+from fit.pipeline import FITTER_VERSION, FitOutcome, fit_store, fit_trial, fit_trials
 from fit.prior import PosePrior, default_pose_prior, fit_pose_prior
 from fit.result import Fit, quality_summary
 
 __all__ = ["FIT_ENCODING", "FIT_VERSION", "FITTER_VERSION", "Fit", "FitConfig", "FitFormatError", "FitOutcome",
-           "LayoutSpec", "PosePrior", "SubjectCalibration", "calibrate_subject", "default_pose_prior",
+           "PosePrior", "SubjectCalibration", "calibrate_subject", "default_pose_prior",
            "fit_pose_prior", "fit_store", "fit_trial", "fit_trials", "quality_summary", "read_fit", "write_fit"]

@@ -18,6 +18,7 @@ import h5py
 import numpy as np
 
 from body.arrays import SMPLArrays
+from body.markers import MarkerLayout, resolve_layout
 from core.atomic import atomic_path, atomic_write_bytes
 from core.errors import NotFoundError, SportscapError, UserInputError
 from core.text import count
@@ -33,59 +34,12 @@ from body.rotations import rotmat_to_rotvec
 from fit.track import Carry, TrackResult, track_frames
 from mocap_ingest.trial import Trial
 
-__all__ = ["FITTER_VERSION", "LayoutSpec", "FitOutcome", "resolve_layout", "session_layout", "fit_trials", "fit_store",
+__all__ = ["FITTER_VERSION", "FitOutcome", "session_layout", "fit_trials", "fit_store",
            "split_bodies", "subject_key", "trial_inputs"]
 
 log = logging.getLogger(__name__)
 FITTER_VERSION = 1          # bump when the same inputs and config would give different numbers
 Progress = Callable[[int, int], None]
-
-
-@dataclass(frozen=True)
-class LayoutSpec:
-    """Marker layout as the fitter uses it: labels (M,), vertex_ids (M,) on the body model, skin_m (M,) m."""
-
-    name: str
-    labels: tuple[str, ...]
-    vertex_ids: np.ndarray
-    skin_m: np.ndarray
-
-    def digest(self) -> str:
-        h = hashlib.sha256("\n".join(self.labels).encode())
-        h.update(np.asarray(self.vertex_ids, dtype=np.int64).tobytes())
-        h.update(np.round(np.asarray(self.skin_m, dtype=np.float64), 6).tobytes())
-        return h.hexdigest()[:16]
-
-
-def _as_spec(layout: Any, cfg: FitConfig) -> LayoutSpec:
-    if isinstance(layout, LayoutSpec):
-        return layout
-    labels = tuple(layout.labels)
-    vids = np.asarray(layout.vertex_ids, dtype=np.int64)
-    off = getattr(layout, "offsets_m", None)
-    if off is None:
-        skin = np.full(len(labels), cfg.skin_distance_m)
-    else:
-        off = np.asarray(off, dtype=np.float64)
-        skin = np.linalg.norm(off, axis=1) if off.ndim == 2 else off
-    return LayoutSpec(str(getattr(layout, "name", "custom")), labels, vids, skin)
-
-
-def resolve_layout(layout: Any, trial_labels: Sequence[str], cfg: FitConfig, model: SMPLArrays, *,
-                   base_dir: str | Path | None = None, model_ref: str | None = None) -> LayoutSpec:
-    """A layout object (labels, vertex_ids, offsets_m), a standard name or a layout file, or None = the standard
-    layout that best matches the labels. Names and files go through body.markers.resolve_layout (format,
-    version and body model checked; relative files against `base_dir`); a MarkerLayout object's model is
-    checked too. model_ref: the --body-model value, for the fix in a mismatch error."""
-    from body.markers import MarkerLayout, best_layout_for
-    from body.markers import resolve_layout as _resolve
-
-    if layout is not None and not isinstance(layout, (str, Path)):
-        if isinstance(layout, MarkerLayout):
-            layout.check_model(model, model_ref=model_ref)
-        return _as_spec(layout, cfg)
-    name = layout if layout is not None else best_layout_for(list(trial_labels))[0]
-    return _as_spec(_resolve(name, model, base_dir=base_dir, model_ref=model_ref), cfg)
 
 
 # What decided a fit's layout (the summary's "layout_source"): --layout, else the session's declared
@@ -95,17 +49,19 @@ LAYOUT_FROM_SESSION = "session marker_set"
 LAYOUT_FROM_LABELS = "best match for the labels (no session marker_set)"
 
 
-def session_layout(layout: Any, marker_set: str | None, session_folder: Path | None, trial_labels: Sequence[str],
-                   cfg: FitConfig, model: SMPLArrays, model_ref: str | None = None) -> tuple[LayoutSpec, str]:
-    """The layout for one session's trials and what decided it (one of the LAYOUT_FROM_* texts)."""
+def session_layout(layout: MarkerLayout | str | Path | None, marker_set: str | None, session_folder: Path | None,
+                   trial_labels: Sequence[str], model: SMPLArrays,
+                   model_ref: str | None = None) -> tuple[MarkerLayout, str]:
+    """The layout for one session's trials and what decided it (one of the LAYOUT_FROM_* texts); every layout
+    goes through body.markers.resolve_layout (format, version and body model checked)."""
     if layout is not None:
-        return resolve_layout(layout, trial_labels, cfg, model, model_ref=model_ref), LAYOUT_FROM_OPTION
+        return resolve_layout(layout, model, model_ref=model_ref), LAYOUT_FROM_OPTION
     if not marker_set:
-        return resolve_layout(None, trial_labels, cfg, model, model_ref=model_ref), LAYOUT_FROM_LABELS
+        return resolve_layout(None, model, labels=trial_labels, model_ref=model_ref), LAYOUT_FROM_LABELS
     from body.markers import LayoutMismatchError, best_layout_for, canonical_label
 
     try:
-        spec = resolve_layout(marker_set, trial_labels, cfg, model, base_dir=session_folder, model_ref=model_ref)
+        spec = resolve_layout(marker_set, model, base_dir=session_folder, model_ref=model_ref)
     except SportscapError as exc:  # say that the session's declaration is what failed, and how to go on
         hint = exc.hint if isinstance(exc, LayoutMismatchError) else (
             "fix marker_set in session.toml and ingest the session again, or pass --layout NAME_OR_FILE")
@@ -133,7 +89,7 @@ def _session_folder(manifest: dict[str, Any] | None, records: Sequence[Any]) -> 
     return None
 
 
-def trial_inputs(trial: Trial, layout: LayoutSpec) -> tuple[np.ndarray, np.ndarray]:
+def trial_inputs(trial: Trial, layout: MarkerLayout) -> tuple[np.ndarray, np.ndarray]:
     """The trial's markers in layout order: obs (T, M, 3) m (NaN where missing), vis (T, M) bool."""
     T = trial.num_frames
     M = len(layout.labels)
@@ -183,7 +139,7 @@ def fit_trial(
     shape: BodyShape,
     calib: SubjectCalibration,
     trial: Trial,
-    layout: LayoutSpec,
+    layout: MarkerLayout,
     prior: PosePrior,
     cfg: FitConfig,
     *,
@@ -259,7 +215,7 @@ def fit_trial(
     )
 
 
-def calibrate_trials(shape: BodyShape, trials: Sequence[Trial], layout: LayoutSpec, prior: PosePrior,
+def calibrate_trials(shape: BodyShape, trials: Sequence[Trial], layout: MarkerLayout, prior: PosePrior,
                      cfg: FitConfig, static: Sequence[bool] | None = None,
                      progress: Progress | None = None) -> SubjectCalibration:
     """Stage 1 over one subject's trials (static ones flagged in `static`); progress as `calibrate_subject`'s."""
@@ -275,20 +231,21 @@ def calibrate_trials(shape: BodyShape, trials: Sequence[Trial], layout: LayoutSp
         raise UserInputError(f"no marker of layout {layout.name!r} is present in the trial(s)",
                              hint="pick the layout with --layout")
     try:
-        return calibrate_subject(shape, inputs, layout.labels, layout.vertex_ids, layout.skin_m, prior, cfg,
+        return calibrate_subject(shape, inputs, layout.labels, layout.vertex_ids, layout.offsets_m, prior, cfg,
                                  progress=progress)
     except ValueError as exc:
         raise UserInputError(f"cannot calibrate the subject: {exc}") from None
 
 
-def fit_trials(model: SMPLArrays, trials: Sequence[Trial], layout: Any = None, cfg: FitConfig | None = None,
-               prior: PosePrior | None = None, static: Sequence[bool] | None = None,
+def fit_trials(model: SMPLArrays, trials: Sequence[Trial], layout: MarkerLayout | str | Path | None = None,
+               cfg: FitConfig | None = None, prior: PosePrior | None = None, static: Sequence[bool] | None = None,
                progress: Progress | None = None) -> list[Fit]:
-    """Fit one subject's trials in memory (no store): one calibration, then stage 2 per trial."""
+    """Fit one subject's trials in memory (no store): one calibration, then stage 2 per trial. layout: as
+    body.markers.resolve_layout takes it (None = the best match for the first trial's labels)."""
     cfg = cfg or FitConfig()
     shape = BodyShape.from_model(model, cfg.num_betas)
     prior = prior or default_pose_prior(model.num_joints)
-    spec = resolve_layout(layout, trials[0].labels, cfg, model)
+    spec = resolve_layout(layout, model, labels=trials[0].labels)
     calib = calibrate_trials(shape, trials, spec, prior, cfg, static)
     return [fit_trial(shape, calib, t, spec, prior, cfg, trial_id=str(i), progress=progress)
             for i, t in enumerate(trials)]
@@ -355,7 +312,7 @@ def fit_store(
     target: str,
     *,
     body_model: str = "default",
-    layout: Any = None,
+    layout: MarkerLayout | str | Path | None = None,
     cfg: FitConfig | None = None,
     prior: PosePrior | None = None,
     progress: Callable[[str, int, int], None] | None = None,
@@ -418,14 +375,14 @@ def fit_store(
             marker_set = recs[0].marker_set
             folder = (_session_folder(store.session(session_id).manifest, allrecs)
                       if marker_set and layout is None else None)
-            spec, layout_source = session_layout(layout, marker_set, folder, next(iter(trials.values())).labels, cfg,
+            spec, layout_source = session_layout(layout, marker_set, folder, next(iter(trials.values())).labels,
                                                  model, body_model)
             calib_key = hashlib.sha256(json.dumps({
                 "trials": sorted(r.sha256 + f"@{r.revision}" for r in allrecs), "model": digest,
-                "layout": spec.digest(), "cfg": cfg.identity(), "fitter": FITTER_VERSION, "prior": prior.name,
+                "layout": spec.digest, "cfg": cfg.identity(), "fitter": FITTER_VERSION, "prior": prior.name,
             }, sort_keys=True).encode()).hexdigest()[:20]
             record = {"fit": cfg.identity(), "fitter_version": FITTER_VERSION, "body_model": model.model_id,
-                      "body_model_digest": digest, "layout": spec.name, "layout_digest": spec.digest(),
+                      "body_model_digest": digest, "layout": spec.name, "layout_digest": spec.digest,
                       "calibration": calib_key, "prior": prior.name}
             chash = store.config_hash(record)
             todo = []

@@ -30,11 +30,11 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     import body
-    from body.markers import best_layout_for
+    from body.markers import best_layout_for, resolve_layout
     from mocap_ingest.c3d_read import read_trials
     from body.kinematics import BodyShape
     from fit.config import FitConfig
-    from fit.pipeline import calibrate_trials, resolve_layout
+    from fit.pipeline import calibrate_trials
     from fit.prior import default_pose_prior
 
     model = body.load_body_arrays(args.body_model)
@@ -45,10 +45,10 @@ def main(argv: list[str] | None = None) -> int:
     for path in args.c3d:
         trial = read_trials(path, safe=False)[0]
         layout = args.layout or best_layout_for(trial.labels)[0]
-        spec = resolve_layout(layout, trial.labels, cfg, model)
+        spec = resolve_layout(layout, model)
         calib = calibrate_trials(shape, [trial], spec, prior, cfg)
         normals = shape.vertex_normals(calib.betas)
-        placed = shape.rest_vertices(calib.betas, spec.vertex_ids) + spec.skin_m[:, None] * normals[spec.vertex_ids]
+        placed = shape.rest_vertices(calib.betas, spec.vertex_ids) + spec.offsets_m[:, None] * normals[spec.vertex_ids]
         drift = calib.points - placed
         present = set(trial.labels)
         for i, label in enumerate(spec.labels):

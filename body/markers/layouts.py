@@ -11,6 +11,7 @@ rules {label: rule text}.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass
@@ -50,7 +51,8 @@ class LayoutMismatchError(SportscapError):
 
 @dataclass(frozen=True, eq=False)
 class MarkerLayout:
-    """Where each marker of a set sits on one body model. M markers.
+    """Where each marker of a set sits on one body model. M markers. The one layout type: the fitter, the
+    simulator and the layout files all use it.
 
     labels:       M canonical labels (unique).
     vertex_ids:   (M,) int64 vertex index on the model's topology.
@@ -66,6 +68,21 @@ class MarkerLayout:
     rules: tuple[str, ...]
     model_id: str
     model_digest: str
+
+    def __post_init__(self) -> None:  # one dtype whatever the caller passed: the digest and the fit files rely on it
+        object.__setattr__(self, "labels", tuple(self.labels))
+        object.__setattr__(self, "vertex_ids", np.asarray(self.vertex_ids, dtype=np.int64))
+        object.__setattr__(self, "offsets_m", np.asarray(self.offsets_m, dtype=np.float64))
+
+    @property
+    def digest(self) -> str:
+        """16 hex digits naming what a fit depends on: labels, vertex ids, offsets to 1e-6 m (not name or rules).
+
+        Stored fits' calibration keys and config hashes include it: changing the formula re-fits every store."""
+        h = hashlib.sha256("\n".join(self.labels).encode())
+        h.update(self.vertex_ids.tobytes())
+        h.update(np.round(self.offsets_m, 6).tobytes())
+        return h.hexdigest()[:16]
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -254,22 +271,30 @@ def _layout_path(name_or_path: str | Path, base_dir: str | Path | None) -> Path:
     return path
 
 
-def resolve_layout(name_or_path: str | Path, arrays: SMPLArrays, *, base_dir: str | Path | None = None,
+def resolve_layout(layout: MarkerLayout | str | Path | None, arrays: SMPLArrays, *,
+                   labels: Iterable[str] | None = None, base_dir: str | Path | None = None,
                    model_ref: str | None = None) -> MarkerLayout:
     """The layout to place markers on `arrays`: every user of vertex ids (the fitter, the simulator) comes here.
 
     A standard name ("plug-in-gait-39", "cmu-41") gives the shipped layout on the default model and one
     derived by the rules on any other. A file (relative paths against `base_dir` when given) must be a
     sportscap-marker-layout of a known version made for `arrays` (same digest) whose vertex ids exist on it:
-    LayoutFormatError / LayoutMismatchError otherwise, naming the command that writes the right one.
-    model_ref: how the user named the model (the --body-model value), for that command.
+    LayoutFormatError / LayoutMismatchError otherwise, naming the command that writes the right one. A
+    MarkerLayout object is checked the same way; None is the standard layout that best matches `labels`
+    (raw trial labels). model_ref: how the user named the model (the --body-model value), for that command.
     """
-    if isinstance(name_or_path, str) and name_or_path in MARKER_SETS:
-        return _standard(name_or_path, arrays)
-    path = _layout_path(name_or_path, base_dir)
-    layout = _read(path)
+    path = None
+    if layout is None:
+        if labels is None:
+            raise TypeError("resolve_layout(None, ...) needs the trial's labels to pick the best match")
+        layout = best_layout_for(labels)[0]
+    if isinstance(layout, str) and layout in MARKER_SETS:
+        return _standard(layout, arrays)
+    if not isinstance(layout, MarkerLayout):
+        path = _layout_path(layout, base_dir)
+        layout = _read(path)
     layout.check_model(arrays, path, model_ref)
-    if layout.vertex_ids.max() >= arrays.num_vertices:
+    if len(layout) and layout.vertex_ids.max() >= arrays.num_vertices:
         raise LayoutFormatError(f"vertex id {int(layout.vertex_ids.max())} is outside the model's "
                                 f"{arrays.num_vertices} vertices", path=path)
     return layout

@@ -1,6 +1,7 @@
 """Marker layouts: the shipped ones on the default model, derivation on other topologies, files, aliases, real C3D labels."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -221,6 +222,28 @@ def test_resolve_layout_checks_every_file_against_the_model(tmp_path, arrays):
     plain.write_text(json.dumps({"name": "x", "labels": ["LASI"], "vertex_ids": [1]}))
     with pytest.raises(LayoutFormatError, match="not a marker layout"):
         resolve_layout(plain, arrays)
+
+
+def test_resolve_layout_takes_a_layout_object_or_the_best_match_for_the_labels(arrays):
+    """The fitter's layout argument: a MarkerLayout (its model checked), a name or file, or None = best match."""
+    from body.markers import resolve_layout
+
+    cmu = derive_layout(arrays, "cmu-41")
+    assert resolve_layout(cmu, arrays) is cmu
+    pig = ["LFHD", "RFHD", "LASI", "RASI", "LKNE", "LANK", "LTHI", "LTIB", "RTHI", "RTIB"]
+    assert resolve_layout(None, arrays, labels=pig).name == "plug-in-gait-39"
+    with pytest.raises(LayoutMismatchError, match="made for body model"):
+        resolve_layout(dataclasses.replace(cmu, model_digest="0" * 64), arrays)
+
+
+def test_layout_digest_is_the_identity_the_fit_records_store(arrays):
+    """labels, int64 vertex ids and offsets rounded to 1e-6 m: the values stored fits were keyed with."""
+    assert load_layout("plug-in-gait-39").digest == "41d13b47cea98290"
+    assert load_layout("cmu-41").digest == "0437bc55bd649dcd"
+    lay = load_layout("cmu-41")
+    nudged = dataclasses.replace(lay, offsets_m=lay.offsets_m + 1e-9, rules=("",) * len(lay))
+    assert nudged.digest == lay.digest  # sub-micrometre noise and the rule texts are not the layout's identity
+    assert dataclasses.replace(lay, vertex_ids=lay.vertex_ids[::-1].copy()).digest != lay.digest
 
 
 def test_check_marker_set(tmp_path, arrays):

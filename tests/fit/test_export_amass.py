@@ -59,7 +59,8 @@ def fit_joints_z_up(fit, arrays):
 def session(tmp_path_factory):
     """A session (manifest: female) of one synthetic trial whose first marker the file calls LFWT (CMU's name
     of LASI), fitted with the toy model (read from an .npz, as users pass --body-model)."""
-    from fit import FitConfig, LayoutSpec, fit_store
+    from body.markers import MarkerLayout
+    from fit import FitConfig, fit_store
     from fit.fit_io import read_fit
     from mocap_ingest.store import Store
 
@@ -75,7 +76,9 @@ def session(tmp_path_factory):
     assert cli.main(["session", "init", str(folder), "--sport", "diving", "--athlete", "A01", "--sex", "female",
                      "--marker-set", "plug-in-gait-39", "--id", "S01"]) == 0
     assert cli.main(["ingest", str(folder), "--store", str(store)]) == 0
-    layout = LayoutSpec("toy", ("LASI", *st.trial.labels[1:]), st.vertex_ids, np.full(len(st.vertex_ids), 0.0095))
+    M = len(st.vertex_ids)
+    layout = MarkerLayout("toy", ("LASI", *st.trial.labels[1:]), st.vertex_ids, np.full(M, 0.0095), ("",) * M,
+                          model.model_id, model.digest())
     cfg = FitConfig(**FAST)
     with Store.open(store) as s:
         trial_id = s.trials()[0].trial_id

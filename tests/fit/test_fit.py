@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from body.testing import make_toy_smpl_arrays
-from fit import FitConfig, FitFormatError, LayoutSpec, fit_trials, read_fit, write_fit
+from body.markers import MarkerLayout
+from fit import FitConfig, FitFormatError, fit_trials, read_fit, write_fit
 from fit.calibrate import CalibrationInput, calibrate_subject
 from fit.pipeline import fit_trial
 from fit.prior import default_pose_prior, fit_pose_prior
@@ -24,8 +25,10 @@ def toy():
     return make_toy_smpl_arrays(num_betas=4)
 
 
-def _layout(st):
-    return LayoutSpec("toy", st.trial.labels, st.vertex_ids, np.full(len(st.vertex_ids), 0.0095))
+def _layout(st, model):
+    M = len(st.vertex_ids)
+    return MarkerLayout("toy", st.trial.labels, st.vertex_ids, np.full(M, 0.0095), ("",) * M, model.model_id,
+                        model.digest())
 
 
 def _joint_error_mm(model, fit, st):
@@ -75,7 +78,7 @@ def test_rig_jacobian_matches_finite_differences(toy):
 @pytest.fixture(scope="module")
 def noisy_fit(toy):
     st = make_synthetic_trial(toy, frames=240, noise_m=0.002, gap_fraction=0.1, seed=4)
-    (fit,) = fit_trials(toy, [st.trial], _layout(st), FAST)
+    (fit,) = fit_trials(toy, [st.trial], _layout(st, toy), FAST)
     return st, fit
 
 
@@ -99,7 +102,7 @@ def test_marker_missing_in_all_frames_still_fits(toy):
     missing[:, 3] = True
     trial = dataclasses.replace(st.trial, markers=markers, missing=missing)
     st = dataclasses.replace(st, trial=trial)
-    (fit,) = fit_trials(toy, [trial], _layout(st), FAST)
+    (fit,) = fit_trials(toy, [trial], _layout(st, toy), FAST)
     assert fit.frame_valid.all()
     assert np.isnan(fit.marker_residual_mm[:, 3]).all()
     assert fit.summary["markers_never_seen"] == [trial.labels[3]]
@@ -113,7 +116,7 @@ def test_frames_without_markers_stay_nan(toy):
     markers[40:55] = np.nan
     missing[40:55] = True
     trial = dataclasses.replace(st.trial, markers=markers, missing=missing)
-    (fit,) = fit_trials(toy, [trial], _layout(st), FAST)
+    (fit,) = fit_trials(toy, [trial], _layout(st, toy), FAST)
     assert fit.poses.shape[0] == 150 and fit.trans.shape[0] == 150
     assert not fit.frame_valid[40:55].any() and fit.frame_valid[:40].all() and fit.frame_valid[55:].all()
     assert np.isnan(fit.poses[40:55]).all() and np.isnan(fit.trans[40:55]).all()
@@ -128,7 +131,7 @@ def test_label_swap_is_flagged(toy):
     a, b = 0, int(np.argmax(np.linalg.norm(pos - pos[0], axis=1)))  # two far-apart markers
     markers[60:80, [a, b]] = markers[60:80, [b, a]]
     trial = dataclasses.replace(st.trial, markers=markers)
-    (fit,) = fit_trials(toy, [trial], _layout(st), FAST)
+    (fit,) = fit_trials(toy, [trial], _layout(st, toy), FAST)
     assert fit.outlier[60:80, a].mean() > 0.9 and fit.outlier[60:80, b].mean() > 0.9
     assert fit.outlier[:60].mean() < 0.01
     assert _joint_error_mm(toy, fit, st) < 20.0  # the swap does not drag the body
@@ -138,9 +141,9 @@ def test_resume_after_interruption_equals_uninterrupted(toy, tmp_path):
     st = make_synthetic_trial(toy, frames=330, noise_m=0.002, seed=8)
     shape = BodyShape.from_model(toy, FAST.num_betas)
     prior = default_pose_prior()
-    lay = _layout(st)
+    lay = _layout(st, toy)
     inp = [CalibrationInput(st.trial.markers, ~st.trial.missing, st.trial.times)]
-    calib = calibrate_subject(shape, inp, lay.labels, lay.vertex_ids, lay.skin_m, prior, FAST)
+    calib = calibrate_subject(shape, inp, lay.labels, lay.vertex_ids, lay.offsets_m, prior, FAST)
     whole = fit_trial(shape, calib, st.trial, lay, prior, FAST)
 
     class Killed(Exception):

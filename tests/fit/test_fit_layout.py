@@ -140,19 +140,32 @@ def test_a_declared_layout_file_gone_at_fit_time_says_so(lab, capsys):
 
 
 def test_best_match_only_for_files_without_a_declared_marker_set(caplog):
-    from fit import FitConfig
     from fit.pipeline import LAYOUT_FROM_LABELS, LAYOUT_FROM_OPTION, LAYOUT_FROM_SESSION, session_layout
 
     model = load_body_arrays("default")
     pig_only = ["LFHD", "RFHD", "LASI", "RASI", "LKNE", "LANK", "LTHI", "LTIB", "RTHI", "RTIB"]
-    cfg = FitConfig()
-    spec, source = session_layout(None, None, None, pig_only, cfg, model)
+    spec, source = session_layout(None, None, None, pig_only, model)
     assert (spec.name, source) == ("plug-in-gait-39", LAYOUT_FROM_LABELS)
-    spec, source = session_layout(None, "cmu-41", None, pig_only, cfg, model)  # declared: not the best match
+    spec, source = session_layout(None, "cmu-41", None, pig_only, model)  # declared: not the best match
     assert (spec.name, source) == ("cmu-41", LAYOUT_FROM_SESSION)
     assert "covers 8 of the trial's markers; plug-in-gait-39 would cover 10" in caplog.text  # said, not switched
     caplog.clear()
-    session_layout(None, "plug-in-gait-39", None, pig_only, cfg, model)
+    session_layout(None, "plug-in-gait-39", None, pig_only, model)
     assert "would cover" not in caplog.text
-    spec, source = session_layout("cmu-41", "plug-in-gait-39", None, pig_only, cfg, model)
+    spec, source = session_layout("cmu-41", "plug-in-gait-39", None, pig_only, model)
     assert (spec.name, source) == ("cmu-41", LAYOUT_FROM_OPTION)
+
+
+def test_the_layout_digest_in_fit_records_keeps_its_value_so_stored_fits_stay_unchanged(lab):
+    """Every stored fit's config hash includes the layout digest: a new formula would re-fit every store."""
+    from body.markers import load_layout
+    from fit import fit_store
+
+    trial = _ingest(lab, lab["session"] / "walk.c3d")
+    (first,) = fit_store(lab["store"], trial, layout=str(lab["layout_B"]), model=lab["arrays_B"])
+    with Store.open(lab["store"]) as s:
+        record = s.fit(first.fit_id).config
+    assert record["layout_digest"] == "c190e59312603ec7"  # what LayoutSpec.digest() gave before issue 17
+    again = load_layout(lab["layout_B"])  # re-resolved, passed as an object this time
+    (second,) = fit_store(lab["store"], trial, layout=again, model=lab["arrays_B"])
+    assert (second.status, second.fit_id) == ("unchanged", first.fit_id)

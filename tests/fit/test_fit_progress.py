@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from body.testing import make_toy_smpl_arrays
-from fit import FitConfig, LayoutSpec
+from body.markers import MarkerLayout
+from fit import FitConfig
 from fit.calibrate import CalibrationInput, calibrate_subject, calibration_steps
 from fit.pipeline import fit_trial
 from fit.prior import default_pose_prior
@@ -21,10 +22,12 @@ def calibrated():
     st = make_synthetic_trial(toy, frames=250, noise_m=0.002, seed=8)
     shape = BodyShape.from_model(toy, FAST.num_betas)
     prior = default_pose_prior()
-    lay = LayoutSpec("toy", st.trial.labels, st.vertex_ids, np.full(len(st.vertex_ids), 0.0095))
+    M = len(st.vertex_ids)
+    lay = MarkerLayout("toy", st.trial.labels, st.vertex_ids, np.full(M, 0.0095), ("",) * M, toy.model_id,
+                       toy.digest())
     inp = [CalibrationInput(st.trial.markers, ~st.trial.missing, st.trial.times)]
     seen: list[tuple[int, int]] = []
-    calib = calibrate_subject(shape, inp, lay.labels, lay.vertex_ids, lay.skin_m, prior, FAST,
+    calib = calibrate_subject(shape, inp, lay.labels, lay.vertex_ids, lay.offsets_m, prior, FAST,
                               progress=lambda d, n: seen.append((d, n)))
     return shape, calib, st, lay, prior, seen
 
