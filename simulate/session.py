@@ -280,16 +280,6 @@ def simulate_trial(folder: Path, name: str, model, rig: AthleteRig, athlete: Ath
                           submotions, swaps, float(missing.mean()) if missing.size else 0.0, ghosts.shape[1])
 
 
-def _load_layout(marker_set, model):
-    """A layout name or file -> the body package's MarkerLayout for `model` (derived by its rules when the
-    model is not the default); an object with labels/vertex_ids/offsets_m passes through."""
-    if hasattr(marker_set, "vertex_ids"):
-        return marker_set
-    from body.markers import load_layout
-
-    return load_layout(marker_set, model.arrays)
-
-
 def _declared_marker_set(layout, layout_name: str, model, folder: Path) -> str:
     """session.toml's marker_set: a standard name as is; any other layout is saved beside the trials, so the
     session itself says which layout the fitter must use."""
@@ -395,8 +385,10 @@ def simulate_session(out_dir: str | Path, sport: str = "diving", athletes: int =
     if index.exists() and not overwrite:
         raise UserInputError("a simulated session already exists here", path=out, hint="pass --force to replace it")
     model = _load_model(body_model)
-    layout = _load_layout(marker_set, model)
-    layout_name = marker_set if isinstance(marker_set, str) else getattr(layout, "name", "custom")
+    from body.markers import resolve_layout
+
+    layout = resolve_layout(marker_set, model.arrays)  # a name, a file or a MarkerLayout; made for this model
+    layout_name = marker_set if isinstance(marker_set, str) else layout.name
     import torch
 
     def height_fn(b: np.ndarray) -> float:

@@ -154,22 +154,14 @@ def _layout_labels(marker_set: str | None, folder: Path | None = None) -> frozen
     body.markers can say; None when unknown."""
     if not marker_set:
         return None
-    from body import markers
+    from body.markers import MARKER_SETS, load_layout
 
-    if folder is not None and marker_set not in markers.MARKER_SETS:
+    if folder is not None and marker_set not in MARKER_SETS:
         marker_set = str(Path(folder) / marker_set)
-
-    for fn_name in ("get_layout", "load_layout", "layout"):
-        fn = getattr(markers, fn_name, None)
-        if callable(fn):
-            try:
-                lay = fn(marker_set)
-            except Exception:  # an unknown layout name: report against every known label instead
-                return None
-            labels = getattr(lay, "labels", None)
-            if labels is not None:
-                return frozenset(labels)
-    return None
+    try:
+        return frozenset(load_layout(marker_set).labels)
+    except SportscapError:  # an unknown or unreadable layout: report against every known label instead
+        return None
 
 
 def _trial_details(trial: Trial, layout: frozenset[str] | None) -> dict[str, Any]:
