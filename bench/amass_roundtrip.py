@@ -111,6 +111,8 @@ def main(argv=None) -> int:
         with contextlib.redirect_stdout(io.StringIO()):
             rc_npz = cli.main(["fit", "export", fit_id, "--out", str(npz), "--store", store])
             rc_c3d = cli.main(["fit", "export", fit_id, "--out", str(c3d), "--store", store])
+        if rc_npz != 0:
+            raise SystemExit(f"fit export --out {npz} failed (exit {rc_npz})")
         joints, fps, plain = amass_user_joints(npz, arrays)
         ref = fit_joints_z_up(fit, arrays)
         v = fit.frame_valid

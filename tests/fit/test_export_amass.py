@@ -78,7 +78,7 @@ def session(tmp_path_factory):
     assert cli.main(["ingest", str(folder), "--store", str(store)]) == 0
     M = len(st.vertex_ids)
     layout = MarkerLayout("toy", ("LASI", *st.trial.labels[1:]), st.vertex_ids, np.full(M, 0.0095), ("",) * M,
-                          model.model_id, model.digest())
+                          model.model_id, model.digest)
     cfg = FitConfig(**FAST)
     with Store.open(store) as s:
         trial_id = s.trials()[0].trial_id

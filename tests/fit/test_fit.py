@@ -30,7 +30,7 @@ def toy():
 def _layout(st, model):
     M = len(st.vertex_ids)
     return MarkerLayout("toy", st.trial.labels, st.vertex_ids, np.full(M, 0.0095), ("",) * M, model.model_id,
-                        model.digest())
+                        model.digest)
 
 
 def _lbs_joints(model, poses, betas, trans):

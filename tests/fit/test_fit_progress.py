@@ -24,7 +24,7 @@ def calibrated():
     prior = default_pose_prior()
     M = len(st.vertex_ids)
     lay = MarkerLayout("toy", st.trial.labels, st.vertex_ids, np.full(M, 0.0095), ("",) * M, toy.model_id,
-                       toy.digest())
+                       toy.digest)
     inp = [CalibrationInput(st.trial.markers, ~st.trial.missing, st.trial.times)]
     seen: list[tuple[int, int]] = []
     calib = calibrate_subject(shape, inp, lay.labels, lay.vertex_ids, lay.offsets_m, prior, FAST,
