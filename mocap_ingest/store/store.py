@@ -23,7 +23,6 @@ import os
 import re
 import shutil
 import sqlite3
-import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Iterable, Iterator
@@ -31,7 +30,7 @@ from typing import Any, Iterable, Iterator
 from core.atomic import atomic_write_text
 from core.errors import MissingFileError, NotFoundError, SportscapError, UserInputError
 from core.errors import newer_version_error
-from core.identity import copy_hashed, sha256_file
+from core.identity import copy_hashed, sha256_file, write_temp
 from core.paths import default_store_dir
 from core.paths import slug
 from core.timestamps import utc_now
@@ -293,17 +292,7 @@ class Store:
 
     def _stage_bytes(self, data: bytes) -> Path:
         """Write `data` to a temp file in tmp/ (fsync); returns its path."""
-        fd, tmp = tempfile.mkstemp(prefix="stage.", suffix=".bin", dir=self.root / "tmp")
-        try:
-            with os.fdopen(fd, "wb") as out:
-                out.write(data)
-                out.flush()
-                os.fsync(out.fileno())
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            raise
-        return Path(tmp)
+        return write_temp(data, self.root / "tmp", prefix="stage.", suffix=".bin")
 
     def _commit_object(self, staged: Path, sha: str) -> None:
         dest = self.objects.path(sha)
