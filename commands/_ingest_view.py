@@ -58,4 +58,6 @@ def print_report(report) -> None:
         print(f"failed: {res.error}", file=sys.stderr)
     counts = ", ".join(f"{n} {k}" for k, n in sorted(report.counts().items()))
     mb = report.bytes_read / 1e6
-    console.print(f"{len(report.results)} files: {counts or 'nothing to do'} ({mb:.1f} MB in {report.seconds:.1f} s)")
+    from core.text import count
+
+    console.print(f"{count(len(report.results), 'file')}: {counts or 'nothing to do'} ({mb:.1f} MB in {report.seconds:.1f} s)")
