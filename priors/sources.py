@@ -157,8 +157,12 @@ def read_npz_fit(path: str | Path, root: str | Path | None = None, body_model_di
     poses = np.asarray(data["poses"], dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] not in (72, 156):
         raise PriorError(f"'poses' has shape {poses.shape}, expected (T, 72) or (T, 156)", path=path)
-    if poses.shape[1] == 156:  # SMPL-H: 22 body joints + hands; SMPL's hand joints 22/23 have no counterpart
-        poses = np.concatenate([poses[:, :66], np.zeros((poses.shape[0], 6))], axis=1)
+    if poses.shape[1] == 156:  # SMPL-H: 22 body joints + hands; SMPL's hand joints 22/23 have no counterpart,
+        # except in our own exports, which keep them in `smpl_hand_pose` (T, 6)
+        hands = np.asarray(data.get("smpl_hand_pose", np.zeros((poses.shape[0], 6))), dtype=np.float64)
+        if hands.shape != (poses.shape[0], 6):
+            raise PriorError(f"'smpl_hand_pose' has shape {hands.shape}, expected ({poses.shape[0]}, 6)", path=path)
+        poses = np.concatenate([poses[:, :66], hands], axis=1)
     T = poses.shape[0]
     rate = float(data.get("mocap_framerate", data.get("mocap_frame_rate", 120.0)))
     root = Path(root) if root is not None else path.parent
@@ -188,7 +192,8 @@ def read_npz_fit(path: str | Path, root: str | Path | None = None, body_model_di
     trial_id = rel.as_posix()[:-4]
     return PoseSequence(
         poses=poses.reshape(T, NUM_SMPL_JOINTS, 3),
-        valid=per_frame("valid", np.ones(T, dtype=bool)).astype(bool),
+        # `frame_valid` is what `fit export` writes (its invalid frames hold the nearest valid frame's values)
+        valid=per_frame("valid", per_frame("frame_valid", np.ones(T, dtype=bool))).astype(bool),
         residual_mm=per_frame("residual_mm", np.full(T, np.nan)).astype(np.float64),
         outlier_frac=per_frame("outlier_frac", np.full(T, np.nan)).astype(np.float64),
         rate_hz=rate, athlete=athlete,

@@ -117,6 +117,18 @@ def test_npz_reader_edge_cases(tmp_path):
         read_npz_fit(tmp_path / "short.npz")
 
 
+def test_npz_reader_reads_what_fit_export_writes(tmp_path):
+    """`fit export`'s AMASS file: invalid frames are `frame_valid` False, SMPL's hand joints in smpl_hand_pose."""
+    from priors.sources import read_npz_fit
+
+    hands = np.full((4, 6), 0.25)
+    np.savez(tmp_path / "A_t.npz", poses=np.zeros((4, 156)), smpl_hand_pose=hands,
+             frame_valid=np.array([True, False, True, True]), mocap_framerate=np.array(100.0))
+    s = read_npz_fit(tmp_path / "A_t.npz")
+    assert s.valid.tolist() == [True, False, True, True]
+    np.testing.assert_array_equal(s.poses[:, 22:].reshape(4, 6), hands)
+
+
 def test_one_athlete_is_split_by_trial(diving, toy_body):
     """One athlete: no athlete can be held out, so the build says how to hold out trials instead; with
     --split-by trial the named trials (and their mirrored copies) are the evaluation set and nothing else."""
