@@ -138,7 +138,7 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         seqs = _truth_sequences(sim, 120.0)
         config = BuildConfig(name="bench-truth", version="0.0.1", held_out=held,
-                             binning=BinningConfig(GateConfig(30.0, 0.25)))
+                             binning=BinningConfig(GateConfig()))
         res = build_prior(seqs, load_taxonomy("diving"), config, body.load_body_arrays("default"))
         timings["build (truth)"] = time.perf_counter() - t
         evaluations["truth"] = (res.artifact.evaluation, {m: s.num_components for m, s in res.artifact.spaces.items()})

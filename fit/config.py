@@ -5,6 +5,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from body.markers.layouts import DEFAULT_OFFSET_M
 from core.errors import UserInputError
 
 __all__ = ["FitConfig"]
@@ -19,7 +20,7 @@ class FitConfig:
     calib_frames: int = 24              # frames spread over the subject's trials
     anneal: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125)   # prior weight multipliers, one solve each (MoSh++)
     calib_iters: int = 6                # Gauss-Newton iterations per anneal step
-    skin_distance_m: float = 0.0095     # marker centre above the skin when the layout gives none
+    skin_distance_m: float = DEFAULT_OFFSET_M    # marker centre above the skin when the layout gives none
     drift_sigma_m: float = 0.01         # marker slide on the surface costs 1 at this distance from its layout vertex
     skin_sigma_m: float = 0.01          # fitted height above the skin costs 1 at this change from the layout's
     betas_weight: float = 1.0           # weight of |betas|^2 (unit-variance shape space)

@@ -13,6 +13,7 @@ import numpy as np
 
 from body.arrays import SMPLArrays
 from body.kinematics import BodyShape
+from body.markers.layouts import DEFAULT_OFFSET_M
 from mocap_ingest.trial import Trial
 
 __all__ = ["SyntheticTrial", "make_synthetic_trial", "synthetic_poses", "plausible_layout"]
@@ -97,7 +98,7 @@ def make_synthetic_trial(
     gap_fraction: float = 0.0,
     swap_fraction: float = 0.0,
     ghosts: int = 0,
-    skin_m: float = 0.0095,
+    skin_m: float = DEFAULT_OFFSET_M,
     speed: float = 1.0,
     seed: int = 0,
 ) -> SyntheticTrial:

@@ -1,12 +1,14 @@
 """One function per `sportscap priors` command: what the CLI calls (parse there, work here, print there)."""
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 from core.errors import NotFoundError, UserInputError
 from core.identity import sha256_file
+from core.options import given
 from priors.artifact import PriorArtifact, check_name, parse_semver, read_artifact, write_artifact
 from priors.errors import ArtifactIntegrityError
 from priors.bins import BinningConfig, GateConfig
@@ -52,13 +54,18 @@ def _body_model(spec: str | None, needed: bool):
 
 
 def build(*, sport: str, name: str, version: str, fits: Path | None = None, store: Path | None = None,
-          representation: str = "smpl_body", variance: float | None = 0.95, n_components: int | None = None,
-          stride: int = 1, mirror: bool = False, max_residual_mm: float = 30.0, max_outlier_frac: float = 0.25,
+          representation: str = "smpl_body", variance: float | None = None, n_components: int | None = None,
+          stride: int = 1, mirror: bool = False, max_residual_mm: float | None = None,
+          max_outlier_frac: float | None = None,
           held_out: tuple[str, ...] | None = None, split_by: str = "athlete", default_label: str | None = None,
           taxonomy: str | None = None,
           parent_version: str = "", body_model: str | None = "default", registry: Path | None = None,
           out: Path | None = None) -> BuildOutcome:
-    """Build from a fits folder (AMASS-style .npz) or the lab store, then publish (or write to `out`)."""
+    """Build from a fits folder (AMASS-style .npz) or the lab store, then publish (or write to `out`).
+
+    variance, max_residual_mm, max_outlier_frac: None is the library's default (`BuildConfig.variance`,
+    `GateConfig`); a space with every component is n_components, not variance=None.
+    """
     from priors.sources import sequences_from_npz_folder, sequences_from_store
 
     check_name(name)
@@ -73,11 +80,12 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
         seqs = sequences_from_npz_folder(fits, body_model_digest="", body_model_id=arrays.model_id if arrays else "")
     else:
         seqs = sequences_from_store(store, sport)
-    config = BuildConfig(name=name, version=version, representation=representation, variance=variance,
+    gate = dataclasses.replace(GateConfig(), **given(max_residual_mm=max_residual_mm,
+                                                      max_outlier_frac=max_outlier_frac))
+    config = BuildConfig(name=name, version=version, representation=representation, **given(variance=variance),
                          n_components=n_components, held_out=held_out or None, split_by=split_by,
                          parent_version=parent_version,
-                         binning=BinningConfig(GateConfig(max_residual_mm, max_outlier_frac), stride, mirror,
-                                               default_label))
+                         binning=BinningConfig(gate, stride, mirror, default_label))
     result = build_prior(seqs, tax, config, arrays)
     if arrays is not None and not any(s.body_model_digest for s in seqs):
         warnings += (f"the fits record no body model; recorded {arrays.model_id} (--body-model) as theirs",)

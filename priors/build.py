@@ -23,7 +23,7 @@ from priors.artifact import PriorArtifact, Subspace, check_name, parse_semver
 from priors.bins import BinningConfig, BinningReport, bin_sequences, split_held_out
 from priors.errors import PriorError
 from priors.evaluate import evaluate_spaces
-from priors.pca import Moments, StreamingPCA
+from priors.pca import DEFAULT_VARIANCE, Moments, StreamingPCA
 from priors.representations import (DEFAULT_VIEWS, JointModel, Representation, get_representation,
                                     poses_to_features)
 from priors.continuity import ContinuityCandidates, accumulate_quat_scatter, mean_rotvec_from_scatter
@@ -43,7 +43,7 @@ class BuildConfig:
     name: str
     version: str
     representation: str = "smpl_body"
-    variance: float | None = 0.95
+    variance: float | None = DEFAULT_VARIANCE
     n_components: int | None = None
     binning: BinningConfig = BinningConfig()
     held_out: tuple[str, ...] | None = None   # athlete names (or trial ids with split_by="trial")

@@ -19,6 +19,9 @@ import numpy as np
 from core.errors import UserInputError
 from priors.errors import PriorError
 
+# share of the total variance a space's K components must explain unless told otherwise (the paper's 95%)
+DEFAULT_VARIANCE = 0.95
+
 DEFAULT_CHUNK = 65536
 
 
@@ -114,7 +117,7 @@ class StreamingPCA:
       explained_variance_ratio_ (K,), cumulative_variance_ratio_ (D,), n_samples_seen_, n_components_, weights_ (K,).
     """
 
-    def __init__(self, n_components: int | None = None, variance: float | None = 0.95,
+    def __init__(self, n_components: int | None = None, variance: float | None = DEFAULT_VARIANCE,
                  chunk_size: int = DEFAULT_CHUNK):
         self.n_components = n_components
         self.variance = variance

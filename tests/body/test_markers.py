@@ -259,3 +259,28 @@ def test_check_marker_set(tmp_path, arrays):
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(LayoutFormatError, match="not a marker layout"):
         check_marker_set("bad.json", tmp_path)
+
+
+def test_cli_body_layout_without_offset_uses_the_library_default(tmp_path, monkeypatch):
+    # the command restates no offset: write_derived_layout's own default (DEFAULT_OFFSET_M) applies
+    import inspect
+
+    import body.markers as markers
+    import cli
+    import commands.body_layout as cmd
+    from body.markers.layouts import DEFAULT_OFFSET_M
+
+    calls = []
+
+    class Fake:
+        name, model_id, model_digest = "cmu-41", "m", "0" * 12
+
+        def __len__(self):
+            return 0
+
+    monkeypatch.setattr(markers, "write_derived_layout", lambda *a, **k: calls.append((a, k)) or Fake())
+    assert cli.main(["body", "layout", "--out", str(tmp_path / "l.json")]) == 0
+    assert calls[-1][0][3:] == () and calls[-1][1] == {}  # nothing restated: no offset passed at all
+    assert cli.main(["body", "layout", "--out", str(tmp_path / "l.json"), "--offset-m", "0.012"]) == 0
+    assert calls[-1][1] == {"offset_m": 0.012}
+    assert f"the library's {DEFAULT_OFFSET_M * 1000:g} mm" in inspect.getsource(cmd)

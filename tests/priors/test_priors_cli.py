@@ -158,3 +158,67 @@ def test_zero_variance_fits_are_refused_before_publishing(capsys, tmp_path):
                          "--version", "1.0.0", "--registry", str(reg))
     assert code == 0, err
     assert "space 'twist' not built: zero variance" in err and "explained=" in out
+
+
+class _Captured(Exception):
+    pass
+
+
+def _capture_build_config(monkeypatch, tmp_path):
+    """Run `priors build` up to build_prior and return the BuildConfig the command's options gave."""
+    import priors.actions as actions
+    import priors.sources as sources
+
+    seen = {}
+
+    def fake_build_prior(seqs, tax, config, arrays):
+        seen["config"] = config
+        raise _Captured
+
+    monkeypatch.setattr(actions, "_body_model", lambda spec, needed: (None, ()))
+    monkeypatch.setattr(sources, "sequences_from_npz_folder", lambda *a, **k: [])
+    monkeypatch.setattr(actions, "build_prior", fake_build_prior)
+
+    def run_build(*extra):
+        seen.clear()
+        with pytest.raises(_Captured):
+            cli.main(["priors", "build", "--fits", str(tmp_path), "--sport", "diving", "--name", "diving",
+                      "--version", "1.0.0", "--out", str(tmp_path / "p.h5"), *extra])
+        return seen["config"]
+    return run_build
+
+
+def test_build_without_options_uses_the_library_defaults(monkeypatch, tmp_path):
+    # the command restates no default: variance and the quality gate come from BuildConfig / GateConfig
+    from priors.bins import GateConfig
+    from priors.build import BuildConfig
+    from priors.pca import DEFAULT_VARIANCE
+
+    run_build = _capture_build_config(monkeypatch, tmp_path)
+    config = run_build()
+    assert config.variance == BuildConfig("x", "1.0.0").variance == DEFAULT_VARIANCE
+    assert config.binning.gate == GateConfig()
+    config = run_build("--variance", "0.8", "--max-residual-mm", "12", "--max-outlier-frac", "0")
+    assert config.variance == 0.8 and config.binning.gate == GateConfig(12.0, 0.0)  # 0 is given, not dropped
+
+
+def test_build_command_passes_only_what_was_given(monkeypatch, tmp_path):
+    import priors.actions as actions
+
+    seen = {}
+    monkeypatch.setattr(actions, "build", lambda **kw: seen.update(kw) or (_ for _ in ()).throw(_Captured()))
+    with pytest.raises(_Captured):
+        cli.main(["priors", "build", "--fits", str(tmp_path), "--sport", "diving", "--name", "d", "--version", "1.0.0"])
+    assert seen["variance"] is None and seen["max_residual_mm"] is None and seen["max_outlier_frac"] is None
+
+
+def test_build_help_states_the_library_defaults(capsys):
+    from priors.bins import GateConfig
+    from priors.pca import DEFAULT_VARIANCE
+
+    import commands.priors as cmd
+    import inspect
+    src = inspect.getsource(cmd.build)
+    assert f"the library's {DEFAULT_VARIANCE}" in src
+    assert f"the library's {GateConfig().max_residual_mm:g} mm" in src
+    assert f"the library's {GateConfig().max_outlier_frac}" in src
