@@ -49,8 +49,8 @@ def ingest(
     store: StoreOption = None,
     up_axis: Annotated[Optional[str], typer.Option("--up-axis", help="The lab's up axis (+Z, Y, ...) for every trial, instead of deciding it once per session from the data.")] = None,
     allow_truncated: Annotated[bool, typer.Option("--allow-truncated", help="Keep the frames of files shorter than their header says.")] = False,
-    timeout: Annotated[float, typer.Option("--timeout", help="Seconds the parser may spend on one file.")] = 30.0,
-    memory_mb: Annotated[int, typer.Option("--memory-mb", help="Memory cap of the parser process, MB.")] = 2048,
+    timeout: Annotated[Optional[float], typer.Option("--timeout", help="Seconds the parser may spend on one file (default: the library's 30 s, mocap_ingest.safe_read.DEFAULT_TIMEOUT_S).")] = None,
+    memory_mb: Annotated[Optional[int], typer.Option("--memory-mb", help="Memory cap of the parser process, MB (default: the library's 2048, mocap_ingest.safe_read.DEFAULT_MEMORY_MB).")] = None,
     label_map: Annotated[Optional[list[str]], typer.Option(
         "--label-map", help="Rename labels: OLD=NEW[,OLD=NEW] (LABEL#2 = its 2nd copy) or a TOML file of "
         "\"OLD\" = \"NEW\"; over session.toml's [labels]. Repeatable.")] = None,

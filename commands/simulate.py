@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Optional
 
 import typer
 
@@ -16,32 +16,37 @@ app = group(HELP)
 @app.command("session")
 def session(
     out: Annotated[Path, typer.Argument(help="Folder to write (one session folder per athlete inside).")],
-    sport: Annotated[str, typer.Option("--sport", help="diving | boxing | gymnastics")] = "diving",
-    athletes: Annotated[int, typer.Option("--athletes", min=1, max=99, help="Number of athletes.")] = 3,
-    trials: Annotated[int, typer.Option("--trials", min=0, max=99, help="Motion trials per athlete.")] = 4,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed (same seed, same files).")] = 0,
-    marker_set: Annotated[str, typer.Option("--marker-set", help="plug-in-gait-39 | cmu-41 | a layout file.")]
-    = "plug-in-gait-39",
+    # defaults: simulate_session's and FaultConfig's own (the help says them; the command restates none)
+    sport: Annotated[Optional[str], typer.Option("--sport", help="diving | boxing | gymnastics (default: the library's diving).")] = None,
+    athletes: Annotated[Optional[int], typer.Option("--athletes", min=1, max=99, help="Number of athletes (default: the library's 3).")] = None,
+    trials: Annotated[Optional[int], typer.Option("--trials", min=0, max=99, help="Motion trials per athlete (default: the library's 4).")] = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Random seed, same seed same files (default: the library's 0).")] = None,
+    marker_set: Annotated[Optional[str], typer.Option("--marker-set", help="plug-in-gait-39 | cmu-41 | a layout file (default: the library's plug-in-gait-39).")]
+    = None,
     faults: Annotated[bool, typer.Option("--faults/--no-faults", help="Noise, gaps, swaps, ghosts (or clean).")]
     = True,
-    noise_mm: Annotated[float, typer.Option("--noise-mm", help="Marker noise, mm per axis.")] = 1.5,
-    gap_rate: Annotated[float, typer.Option("--gap-rate", help="Share of missing samples (occlusion incl.).")] = 0.08,
-    swap_rate: Annotated[float, typer.Option("--swap-rate", help="Share of frames inside a label swap.")] = 0.01,
-    ghost_rate: Annotated[float, typer.Option("--ghost-rate", help="Mean ghost points per frame.")] = 0.5,
-    static: Annotated[bool, typer.Option("--static/--no-static", help="A static calibration trial first.")] = True,
+    noise_mm: Annotated[Optional[float], typer.Option("--noise-mm", help="Marker noise, mm per axis (default: the library's 1.5, simulate.FaultConfig).")] = None,
+    gap_rate: Annotated[Optional[float], typer.Option("--gap-rate", help="Share of missing samples, occlusion incl. (default: the library's 0.08).")] = None,
+    swap_rate: Annotated[Optional[float], typer.Option("--swap-rate", help="Share of frames inside a label swap (default: the library's 0.01).")] = None,
+    ghost_rate: Annotated[Optional[float], typer.Option("--ghost-rate", help="Mean ghost points per frame (default: the library's 0.5).")] = None,
+    static: Annotated[Optional[bool], typer.Option("--static/--no-static", help="A static calibration trial first (default: the library's yes).")] = None,
     body_model: BodyModelOption = "default",
     force: Annotated[bool, typer.Option("--force", help="Replace an earlier simulation in OUT.")] = False,
     json_out: JsonOption = False,
 ) -> None:
     """Write simulated C3D trials, sub-motion annotations, session.toml manifests and ground truth."""
+    import dataclasses
     import json
 
+    from core.options import given
     from simulate import FaultConfig, simulate_session
 
-    cfg = (FaultConfig(noise_mm=noise_mm, gap_rate=gap_rate, swap_rate=swap_rate, ghost_rate=ghost_rate)
+    cfg = (dataclasses.replace(FaultConfig(), **given(noise_mm=noise_mm, gap_rate=gap_rate, swap_rate=swap_rate,
+                                                      ghost_rate=ghost_rate))
            if faults else FaultConfig.clean())
-    sim = simulate_session(out, sport, athletes, trials, seed, marker_set=marker_set, faults=cfg,
-                           body_model=body_model, static=static, overwrite=force)
+    sim = simulate_session(out, faults=cfg, body_model=body_model, overwrite=force,
+                           **given(sport=sport, athletes=athletes, trials=trials, seed=seed, marker_set=marker_set,
+                                   static=static))
     from mocap_ingest.manifest import read_manifest
 
     ids = [read_manifest(d / "session.toml", check_files=False).session_id for d in sim.session_dirs]

@@ -102,3 +102,29 @@ def test_shared_folder_ingests_with_two_clear_refusals(c3d_dir, tmp_path, capsys
     assert rc == 1 and rep["counts"] == {"ingested": 27, "failed": 2}
     errors = sorted(r["error"] for r in rep["results"] if r["status"] == "failed")
     assert "no points (markerless export)" in errors[0] and "truncated" in errors[1]
+
+
+def test_ingest_without_caps_uses_the_library_defaults(tmp_path, monkeypatch):
+    # the command restates no cap: the reader gets safe_read's DEFAULT_TIMEOUT_S / DEFAULT_MEMORY_MB
+    import inspect
+
+    import commands.ingest as cmd
+    import mocap_ingest.safe_read as safe_read
+
+    seen = []
+    real = safe_read.SafeReader
+
+    class Spy(real):
+        def __init__(self, **kw):
+            seen.append(kw)
+            super().__init__(**kw)
+
+    monkeypatch.setattr(safe_read, "SafeReader", Spy)
+    write_simple(tmp_path / "a.c3d")
+    main(["ingest", str(tmp_path / "a.c3d"), "--store", str(tmp_path / "store"), "--json"])
+    assert seen[-1] == {"timeout_s": safe_read.DEFAULT_TIMEOUT_S, "memory_mb": safe_read.DEFAULT_MEMORY_MB}
+    main(["ingest", str(tmp_path / "a.c3d"), "--store", str(tmp_path / "store"), "--json", "--timeout", "7",
+          "--memory-mb", "999"])
+    assert seen[-1] == {"timeout_s": 7.0, "memory_mb": 999}
+    src = inspect.getsource(cmd.ingest)
+    assert f"the library's {safe_read.DEFAULT_TIMEOUT_S:g} s" in src and f"the library's {safe_read.DEFAULT_MEMORY_MB}" in src

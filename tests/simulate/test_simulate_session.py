@@ -173,3 +173,40 @@ def test_load_truth_refuses_what_is_not_ground_truth(tmp_path):
     np.savez(tmp_path / "other.npz", a=np.zeros(3))
     with pytest.raises(UserInputError, match="not a simulation ground-truth"):
         load_truth(tmp_path / "other.npz")
+
+
+def test_simulate_command_passes_only_what_was_given(monkeypatch, tmp_path):
+    # no option restated in the command: simulate_session's and FaultConfig's own defaults apply, and the help
+    # text states the library's values
+    import dataclasses
+    import inspect
+
+    import cli
+    import commands.simulate as cmd
+    import simulate
+
+    class Stop(Exception):
+        pass
+
+    seen = []
+
+    def fake(out, **kw):
+        seen.append(kw)
+        raise Stop
+
+    monkeypatch.setattr(simulate, "simulate_session", fake)
+    with pytest.raises(Stop):
+        cli.main(["simulate", "session", str(tmp_path / "s")])
+    assert seen[-1] == {"faults": simulate.FaultConfig(), "body_model": "default", "overwrite": False}
+    with pytest.raises(Stop):
+        cli.main(["simulate", "session", str(tmp_path / "s"), "--athletes", "2", "--seed", "0", "--noise-mm", "0",
+                  "--no-static"])
+    assert seen[-1]["athletes"] == 2 and seen[-1]["seed"] == 0 and seen[-1]["static"] is False
+    assert seen[-1]["faults"] == dataclasses.replace(simulate.FaultConfig(), noise_mm=0.0)
+    src = inspect.getsource(cmd.session)
+    params = inspect.signature(simulate_session).parameters  # the module's import: the real one
+    for name in ("sport", "athletes", "trials", "seed", "marker_set"):
+        assert f"the library's {params[name].default}" in src, name
+    f = simulate.FaultConfig()
+    for v in (f.noise_mm, f.gap_rate, f.swap_rate, f.ghost_rate):
+        assert f"the library's {v}" in src
