@@ -137,8 +137,8 @@ def calibrate(
     images: Annotated[Path, typer.Argument(help="Folder of images, one image, or a video of the board.")],
     board: Annotated[str, typer.Option("--board", help="COLSxROWS:SQUARE_M:MARKER_M:DICT, e.g. 7x5:0.04:0.03:DICT_5X5_100.")],
     out: Annotated[Path, typer.Option("--out", help="Camera file to write (camera.json).")],
-    max_rms: Annotated[float, typer.Option("--max-rms", help="Refuse a calibration with a larger RMS error, px.")] = 1.0,
-    step: Annotated[int, typer.Option("--step", help="Use every Nth video frame / image.")] = 1,
+    max_rms: Annotated[Optional[float], typer.Option("--max-rms", help="Refuse a calibration with a larger RMS error, px (default: the library's 1.0).")] = None,
+    step: Annotated[Optional[int], typer.Option("--step", help="Use every Nth video frame / image (default: the library's 1).")] = None,
     points: Annotated[Optional[Path], typer.Option("--world-points", help="CSV u,v,x,y,z (px, metres world Y up): also solve the pose.")] = None,
     as_json: JsonOption = False,
 ) -> None:
@@ -147,8 +147,9 @@ def calibrate(
     Refused over --max-rms; with --world-points also the camera -> mocap world pose.
     """
     from capture.session import calibrate_camera
+    from core.options import given
 
-    res = calibrate_camera(images, board, out, max_rms_px=max_rms, step=step, world_points=points)
+    res = calibrate_camera(images, board, out, world_points=points, **given(max_rms_px=max_rms, step=step))
     if as_json:
         typer.echo(json.dumps(res, indent=2))
         return
@@ -180,8 +181,8 @@ def pose(
 @app.command("align")
 def align(
     session: Annotated[Path, typer.Argument(help="Recorded session folder (sync.jsonl + frames.csv).")],
-    first_pulse: Annotated[int, typer.Option("--first-pulse", help="Pulse that exposes mocap frame 0.")] = 1,
-    per_pulse: Annotated[int, typer.Option("--mocap-frames-per-pulse", help="Mocap frames per box pulse.")] = 1,
+    first_pulse: Annotated[Optional[int], typer.Option("--first-pulse", help="Pulse that exposes mocap frame 0 (default: the library's 1).")] = None,
+    per_pulse: Annotated[Optional[int], typer.Option("--mocap-frames-per-pulse", help="Mocap frames per box pulse (default: the library's 1).")] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Map video frames to mocap frames.
@@ -189,8 +190,9 @@ def align(
     Fractional mocap frame per video frame from the sync log; writes SESSION/alignment.csv.
     """
     from capture.align import align_session, write_alignment_csv
+    from core.options import given
 
-    al = align_session(session, first_pulse=first_pulse, mocap_frames_per_pulse=per_pulse)
+    al = align_session(session, **given(first_pulse=first_pulse, mocap_frames_per_pulse=per_pulse))
     path = write_alignment_csv(al, Path(session) / "alignment.csv")
     s = al.summary()
     if as_json:
@@ -212,9 +214,9 @@ def export_pairs(
     trial: Annotated[Optional[str], typer.Option("--trial", help="Trial id: its latest fit.")] = None,
     camera: Annotated[Optional[Path], typer.Option("--camera", help="Posed camera file (default SESSION/camera.json).")] = None,
     labels: Annotated[Optional[Path], typer.Option("--labels", help="Sub-motion file (CSV/JSON start,end,label in frames, end inclusive; default: the trial's annotation in the store).")] = None,
-    crop: Annotated[int, typer.Option("--crop", help="Crop side, pixels.")] = 256,
-    every: Annotated[int, typer.Option("--every", help="Use every Nth video frame.")] = 1,
-    first_pulse: Annotated[int, typer.Option("--first-pulse", help="Pulse that exposes mocap frame 0.")] = 1,
+    crop: Annotated[Optional[int], typer.Option("--crop", help="Crop side, pixels (default: the library's 256).")] = None,
+    every: Annotated[Optional[int], typer.Option("--every", help="Use every Nth video frame (default: the library's 1).")] = None,
+    first_pulse: Annotated[Optional[int], typer.Option("--first-pulse", help="Pulse that exposes mocap frame 0 (default: the library's 1).")] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing dataset.")] = False,
     store: StoreOption = None,
     body_model: BodyModelOption = "default",

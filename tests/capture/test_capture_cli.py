@@ -5,6 +5,7 @@ import json
 
 import cv2
 import numpy as np
+import pytest
 
 import cli
 from capture.boxsim import PtyBox
@@ -71,3 +72,49 @@ def test_record_errors_are_one_line(tmp_path, capsys):
     assert cli.main(["capture", "record", "--camera", str(video), "--session", str(tmp_path / "s"),
                      "--box", str(tmp_path / "nobox")]) == 1
     assert "cannot open sync box port" in capsys.readouterr().err
+
+
+def test_capture_commands_pass_only_what_was_given(monkeypatch, tmp_path):
+    # calibrate / align / export-pairs restate no default: the library functions' own apply, and each help
+    # text states the library's value (read from the signatures, so the two cannot drift apart)
+    import inspect
+
+    import capture.align as align
+    import capture.session as session
+    import commands.capture as cmd
+    import pairs.actions as pairs_actions
+    import pairs.export as pairs_export
+
+    class Stop(Exception):
+        pass
+
+    seen = {}
+
+    def spy(name):
+        def f(*a, **kw):
+            seen[name] = kw
+            raise Stop
+        return f
+
+    def defaults(fn):
+        return {k: p.default for k, p in inspect.signature(fn).parameters.items()}
+
+    cal, al, exp = defaults(session.calibrate_camera), defaults(align.align_frames), defaults(pairs_export.export_pairs)
+    first_pulse = defaults(pairs_export.export_session)["first_pulse"]
+    for name, mod, attr in (("cal", session, "calibrate_camera"), ("al", align, "align_session"),
+                            ("exp", pairs_actions, "export_from_store")):
+        monkeypatch.setattr(mod, attr, spy(name))
+    for args in (["calibrate", str(tmp_path), "--board", "7x5:0.04:0.03:DICT_5X5_100", "--out", str(tmp_path / "c")],
+                 ["align", str(tmp_path)], ["export-pairs", str(tmp_path), "--out", str(tmp_path / "o"), "--fit", "f"]):
+        with pytest.raises(Stop):
+            cli.main(["capture", *args])
+    assert seen["cal"] == {"world_points": None}
+    assert seen["al"] == {}
+    assert seen["exp"]["crop_size"] is None and seen["exp"]["every"] is None and seen["exp"]["first_pulse"] is None
+    with pytest.raises(Stop):
+        cli.main(["capture", "align", str(tmp_path), "--first-pulse", "0", "--mocap-frames-per-pulse", "2"])
+    assert seen["al"] == {"first_pulse": 0, "mocap_frames_per_pulse": 2}
+    src = inspect.getsource(cmd)
+    for v in (cal["max_rms_px"], cal["step"], al["first_pulse"], al["mocap_frames_per_pulse"], exp["crop_size"],
+              exp["every"], first_pulse):
+        assert f"the library's {v})" in src, v
