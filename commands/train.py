@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Optional
 
 import typer
 
@@ -21,36 +21,38 @@ def train(
     prior: PriorOption,
     data: Annotated[Path, typer.Option("--data", help="Paired dataset folder (pairs.h5).")],
     out: Annotated[Path, typer.Option("--out", help="Run folder; an existing run there is resumed.")],
-    epochs: Annotated[int, typer.Option(help="Epochs over the training frames.")] = 10,
-    batch_size: Annotated[int, typer.Option("--batch-size", help="Frames per step.")] = 32,
-    lr: Annotated[float, typer.Option("--lr", help="Adam learning rate.")] = 1e-3,
-    backbone: Annotated[str, typer.Option(help="resnet18, resnet34, resnet50, resnet101 or resnet152.")] = "resnet18",
-    width: Annotated[int, typer.Option(help="ResNet stem channels (64 = the standard ResNets).")] = 64,
-    device: Annotated[str, typer.Option(help="cpu or cuda (cuda trains the encoder in bfloat16 autocast).")] = "cpu",
-    seed: Annotated[int, typer.Option(help="Seed of initialisation, data order and augmentation.")] = 0,
+    epochs: Annotated[Optional[int], typer.Option(help="Epochs over the training frames (default: the library's 10).")] = None,
+    batch_size: Annotated[Optional[int], typer.Option("--batch-size", help="Frames per step (default: the library's 32).")] = None,
+    lr: Annotated[Optional[float], typer.Option("--lr", help="Adam learning rate (default: the library's 0.001).")] = None,
+    backbone: Annotated[Optional[str], typer.Option(help="resnet18, resnet34, resnet50, resnet101 or resnet152 (default: the library's resnet18).")] = None,
+    width: Annotated[Optional[int], typer.Option(help="ResNet stem channels (64 = the standard ResNets) (default: the library's 64).")] = None,
+    device: Annotated[Optional[str], typer.Option(help="cpu or cuda (cuda trains the encoder in bfloat16 autocast) (default: the library's cpu).")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="Seed of initialisation, data order and augmentation (default: the library's 0).")] = None,
     no_prior_loss: Annotated[bool, typer.Option("--no-prior-loss", help="Ablation: regress pose parameters directly, no L_prior.")] = False,
-    space: Annotated[str, typer.Option(help="per-submotion (one space per class) or general (one space for all).")] = "per-submotion",
-    prior_target: Annotated[str, typer.Option("--prior-target", help="alpha_bar of L_prior: mean (paper) or gt.")] = "mean",
+    space: Annotated[Optional[str], typer.Option(help="per-submotion (one space per class) or general (one space for all) (default: the library's per-submotion).")] = None,
+    prior_target: Annotated[Optional[str], typer.Option("--prior-target", help="alpha_bar of L_prior: mean (paper) or gt (default: the library's mean).")] = None,
     no_augment: Annotated[bool, typer.Option("--no-augment", help="Turn off rotation/scale/flip augmentation.")] = False,
-    w_prior: Annotated[float, typer.Option("--w-prior", help="Weight of L_prior.")] = 1.0,
-    w_data: Annotated[float, typer.Option("--w-data", help="Weight of L_data.")] = 10.0,
-    w_smpl: Annotated[float, typer.Option("--w-smpl", help="Weight of L_smpl.")] = 2.0,
-    w_cls: Annotated[float, typer.Option("--w-cls", help="Weight of the sub-motion cross-entropy.")] = 1.0,
-    val_every: Annotated[int, typer.Option("--val-every", help="Validate every N epochs.")] = 1,
+    w_prior: Annotated[Optional[float], typer.Option("--w-prior", help="Weight of L_prior (default: the library's 1.0).")] = None,
+    w_data: Annotated[Optional[float], typer.Option("--w-data", help="Weight of L_data (default: the library's 10.0).")] = None,
+    w_smpl: Annotated[Optional[float], typer.Option("--w-smpl", help="Weight of L_smpl (default: the library's 2.0).")] = None,
+    w_cls: Annotated[Optional[float], typer.Option("--w-cls", help="Weight of the sub-motion cross-entropy (default: the library's 1.0).")] = None,
+    val_every: Annotated[Optional[int], typer.Option("--val-every", help="Validate every N epochs (default: the library's 1).")] = None,
     body_model: BodyModelOption = "default",
     registry: RegistryOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Train the motion embedding network on a prior."""
+    from core.options import given
     from trainer import LossWeights, TrainConfig
     from trainer import train as run_training
 
-    cfg = TrainConfig(prior=prior, data=str(data), out=str(out), epochs=epochs, batch_size=batch_size, lr=lr,
-                      backbone=backbone, width=width, device=device, seed=seed, no_prior_loss=no_prior_loss,
-                      space=space, prior_target=prior_target, augment=not no_augment,
-                      weights=LossWeights(prior=w_prior, data=w_data, smpl=w_smpl, cls=w_cls), val_every=val_every,
-                      body_model=body_model, registry=None if registry is None else str(registry),
-                      progress=not as_json)
+    weights = LossWeights(**given(prior=w_prior, data=w_data, smpl=w_smpl, cls=w_cls))
+    cfg = TrainConfig(prior=prior, data=str(data), out=str(out), no_prior_loss=no_prior_loss,
+                      augment=not no_augment, weights=weights, body_model=body_model,
+                      registry=None if registry is None else str(registry), progress=not as_json,
+                      **given(epochs=epochs, batch_size=batch_size, lr=lr, backbone=backbone, width=width,
+                              device=device, seed=seed, space=space, prior_target=prior_target,
+                              val_every=val_every))
     res = run_training(cfg)
     if as_json:
         typer.echo(json.dumps(_train_json(res), indent=2))
@@ -97,12 +99,12 @@ def _train_lines(res) -> list[str]:
 def synth(
     prior: PriorOption,
     out: Annotated[Path, typer.Option("--out", help="Dataset folder to write (pairs.h5).")],
-    n: Annotated[int, typer.Option("--n", help="Number of images.")] = 3000,
-    size: Annotated[int, typer.Option("--size", help="Crop size in pixels (the paper uses 256).")] = 64,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    held_out: Annotated[float, typer.Option("--held-out", help="Share of frames marked held out.")] = 0.1,
-    yaw: Annotated[float, typer.Option("--yaw", help="Camera yaw range +-degrees around the body (180: all round).")] = 180.0,
-    pitch: Annotated[float, typer.Option("--pitch", help="Camera pitch range +-degrees.")] = 30.0,
+    n: Annotated[Optional[int], typer.Option("--n", help="Number of images (default: the library's 3000).")] = None,
+    size: Annotated[Optional[int], typer.Option("--size", help="Crop size in pixels (the paper uses 256) (default: the library's 64).")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="Random seed (default: the library's 0).")] = None,
+    held_out: Annotated[Optional[float], typer.Option("--held-out", help="Share of frames marked held out (default: the library's 0.1).")] = None,
+    yaw: Annotated[Optional[float], typer.Option("--yaw", help="Camera yaw range +-degrees around the body (180: all round) (default: the library's 180.0).")] = None,
+    pitch: Annotated[Optional[float], typer.Option("--pitch", help="Camera pitch range +-degrees (default: the library's 30.0).")] = None,
     body_model: BodyModelOption = "default",
     registry: RegistryOption = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace a dataset already in --out.")] = False,
@@ -112,13 +114,15 @@ def synth(
     import priors
     from body import load_body_model
     from pairs.format import refuse_existing_pairs, write_pairs
+    from core.options import given
     from trainer import SynthConfig, make_synthetic
 
     if not overwrite:  # before rendering: say it now, not after minutes of work
         refuse_existing_pairs(out)
     space = priors.load(prior, registry=registry)
     model = load_body_model(body_model)
-    cfg = SynthConfig(n=n, size=size, seed=seed, held_out=held_out, yaw_range=yaw, pitch_range=pitch)
+    cfg = SynthConfig(**given(n=n, size=size, seed=seed, held_out=held_out, yaw_range=yaw, pitch_range=pitch))
+    n, size = cfg.n, cfg.size  # the library's, when not given
     with Steps(enabled=not as_json) as steps:
         what = f"rendering {count(n, 'synthetic pair')} ({size}x{size} px) from {space.name}@{space.version}"
         steps.start("render", what, n, info=f"0/{n} pairs")
