@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Optional
 
 import typer
 
@@ -11,12 +11,13 @@ HELP = "Run the whole pipeline on built-in simulated data."
 
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for everything the demo writes.")] = Path("demo-out"),
-    athletes: Annotated[int, typer.Option(min=1, help="Simulated athletes.")] = 3,
-    dives: Annotated[int, typer.Option(min=1, help="Dives per athlete (plus one static trial each).")] = 4,
-    seed: Annotated[int, typer.Option(help="Seed of the simulation.")] = 0,
+    athletes: Annotated[Optional[int], typer.Option(min=1, help="Simulated athletes (default: the library's 3).")] = None,
+    dives: Annotated[Optional[int], typer.Option(min=1, help="Dives per athlete, plus one static trial each (default: the library's 4).")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="Seed of the simulation (default: the library's 0).")] = None,
 ) -> None:
     """Simulate a diving session, ingest it, fit it, build and publish diving@0.1.0, write the reports."""
     from body.loaders.summary import summarize_body_model
+    from core.options import given
     from core.version import __version__
     from pipeline import run_demo
 
@@ -24,7 +25,7 @@ def demo(
     s = summarize_body_model("default")
     typer.echo(f"body model: {s.model_id} ({s.vertices} vertices, {s.joints} joints, {s.betas} betas, "
                f"{s.height_m:.3f} m at beta=0; {s.licence.splitlines()[0][:80]})")
-    res = run_demo(out, athletes=athletes, dives=dives, seed=seed, say=typer.echo)
+    res = run_demo(out, say=typer.echo, **given(athletes=athletes, dives=dives, seed=seed))
     h, t = res.headline, res.timings_s
     typer.echo("")
     typer.echo(f"store      {res.store}")

@@ -16,19 +16,20 @@ def infer(
     source: Annotated[Path, typer.Argument(help="A video file, an image, or a folder of images.")],
     run: Annotated[Path, typer.Option("--run", help="Training run folder (from 'sportscap train').")],
     out: Annotated[Path, typer.Option("--out", help="Output folder: smpl.npz and overlay.webm.")],
-    submotion: Annotated[str, typer.Option(help="'auto' (the classifier decides) or a sub-motion name.")] = "auto",
-    checkpoint: Annotated[str, typer.Option(help="best or last.")] = "best",
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
+    submotion: Annotated[Optional[str], typer.Option(help="'auto' (the classifier decides) or a sub-motion name (default: the library's auto).")] = None,
+    checkpoint: Annotated[Optional[str], typer.Option(help="best or last (default: the library's best).")] = None,
+    device: Annotated[Optional[str], typer.Option(help="cpu or cuda (default: the library's cpu).")] = None,
     prior: Annotated[Optional[str], typer.Option("--prior", help="Refuse unless the run was trained with this prior.")] = None,
     no_overlay: Annotated[bool, typer.Option("--no-overlay", help="Skip the overlay video.")] = False,
     registry: RegistryOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Run a trained network on a video or images."""
+    from core.options import given
     from trainer import infer as run_inference
 
-    res = run_inference(source, run, out, submotion=submotion, device=device, checkpoint=checkpoint, prior=prior,
-                        registry=None if registry is None else str(registry), overlay=not no_overlay)
+    res = run_inference(source, run, out, prior=prior, registry=None if registry is None else str(registry),
+                        overlay=not no_overlay, **given(submotion=submotion, device=device, checkpoint=checkpoint))
     if as_json:
         typer.echo(json.dumps({"npz": str(res.npz), "overlay": None if res.overlay is None else str(res.overlay),
                                "frames": res.frames, "submotions": dict(res.submotions)}, indent=2))

@@ -22,16 +22,17 @@ def trial(
     store: StoreOption = None,
     out: OutOption = None,
     body_model: BodyModelOption = "default",
-    video_frames: Annotated[int, typer.Option(min=0, help="Frames in the turntable video, WebM (0: none).")] = 90,
+    video_frames: Annotated[Optional[int], typer.Option(min=0, help="Frames in the turntable video, WebM, 0: none (default: the library's 90).")] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Verdict (OK / check / redo) and what to do, contact sheet of the frames that matter, residual heatmap,
     turntable video (WebM), shape summary."""
+    from core.options import given
     from reports.actions import report_json, report_trial
 
     with render_progress(f"rendering the report of {fit_or_trial}", enabled=not as_json) as update:
-        rep = report_trial(fit_or_trial, store=store, out=out, body_model=body_model, video_frames=video_frames,
-                           progress=update)
+        rep = report_trial(fit_or_trial, store=store, out=out, body_model=body_model, progress=update,
+                           **given(video_frames=video_frames))
     if as_json:
         typer.echo(json.dumps(report_json(rep), indent=2))
         return

@@ -119,3 +119,32 @@ def test_plain_values_have_no_python_reprs():
     assert plain(["LASI", "RASI"]) == "LASI, RASI" and plain([]) == "none" and plain({"crc": 2}) == "crc 2"
     assert plain(1.4865548654566056) == "1.487" and plain(524.3) == "524.3" and plain(123456.7) == "123,457"
     assert plain(None) == "-" and plain("") == "-" and plain(True) == "yes" and plain(3) == "3"
+
+
+def test_demo_passes_only_what_was_given(monkeypatch, tmp_path):
+    # `sportscap demo` restates no default: run_demo's own athletes / dives / seed apply (the help states them)
+    import inspect
+
+    import commands.demo as cmd
+    import pipeline
+    from pipeline.demo import run_demo as real
+
+    class Stop(Exception):
+        pass
+
+    seen = []
+
+    def fake(out, **kw):
+        seen.append(kw)
+        raise Stop
+
+    monkeypatch.setattr(pipeline, "run_demo", fake)
+    with pytest.raises(Stop):
+        cli.main(["demo", "--out", str(tmp_path)])
+    assert set(seen[-1]) == {"say"}
+    with pytest.raises(Stop):
+        cli.main(["demo", "--out", str(tmp_path), "--seed", "0", "--dives", "2"])
+    assert seen[-1]["seed"] == 0 and seen[-1]["dives"] == 2 and "athletes" not in seen[-1]
+    src, params = inspect.getsource(cmd.demo), inspect.signature(real).parameters
+    for name in ("athletes", "dives", "seed"):
+        assert f"the library's {params[name].default})" in src, name

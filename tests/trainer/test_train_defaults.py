@@ -65,3 +65,27 @@ def test_train_synth_without_options_gives_the_library_config(monkeypatch, tmp_p
     with pytest.raises(Stop):
         cli.main(["train-synth", "--prior", "p@1.0.0", "--out", str(tmp_path / "d")])
     assert seen[-1] == SynthConfig()
+
+
+def test_infer_passes_only_what_was_given(monkeypatch, tmp_path):
+    import commands.infer as cmd
+    import trainer
+    from trainer.inference import infer as real
+
+    seen = []
+
+    def fake(source, run, out, **kw):
+        seen.append(kw)
+        raise Stop
+
+    monkeypatch.setattr(trainer, "infer", fake)
+    base = ["infer", str(tmp_path), "--run", str(tmp_path), "--out", str(tmp_path / "o")]
+    with pytest.raises(Stop):
+        cli.main(base)
+    assert seen[-1] == {"prior": None, "registry": None, "overlay": True}
+    with pytest.raises(Stop):
+        cli.main(base + ["--device", "cuda", "--checkpoint", "last"])
+    assert seen[-1]["device"] == "cuda" and seen[-1]["checkpoint"] == "last" and "submotion" not in seen[-1]
+    src, params = inspect.getsource(cmd.infer), inspect.signature(real).parameters
+    for name in ("submotion", "checkpoint", "device"):
+        assert f"the library's {params[name].default})" in src, name
