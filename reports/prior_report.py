@@ -158,12 +158,17 @@ def write_prior_report(space, out_dir: str | Path, body_model=None,
             k = np.arange(1, len(cum) + 1)
             series[m] = (k, cum)
     if series:
+        # the line is the share this prior was built to explain (its --variance), not a restated 0.95; none when
+        # K was fixed (--components) or the spaces were imported
+        shares = {space.space(m).variance_threshold for m in space.spaces}
+        share = shares.pop() if len(shares) == 1 and all(np.isfinite(list(shares))) else None
         page.heading("Cumulative explained variance (per sub-motion vs general)")
         p = figures.curves(series, out / "explained_variance.png", "number of components K",
-                           "cumulative share of variance (1 = all)", "cumulative explained variance", hline=0.95,
+                           "cumulative share of variance (1 = all)", "cumulative explained variance", hline=share,
                            xmax=min(space.dim, 30) + 0.5)
         images.append(p)
-        page.image(p.name, "dashed: the general space over all sub-motions; dotted line: 95 % of the variance")
+        page.image(p.name, "dashed: the general space over all sub-motions" +
+                   (f"; dotted line: {100 * share:g} % of the variance (the build's --variance)" if share else ""))
     else:
         page.heading("Cumulative explained variance")
         page.paragraph("No explained-variance plot: the spaces carry no total variance to divide by (imported SMES "

@@ -339,3 +339,25 @@ def test_prior_report_says_why_there_is_no_held_out_plot(tmp_path, toy):
     html = rep.html.read_text()
     assert "heldout_error.png" not in html
     assert "No held-out plot: fewer than two athletes" in html
+
+
+def test_prior_report_variance_line_is_the_builds_threshold(tmp_path, toy):
+    # the dotted line is the share the prior was built for (BuildConfig.variance), not a restated 0.95
+    from body.model import BodyModel
+    from priors.build import BuildConfig, build_prior
+    from priors.space import EmbeddingSpace
+    from priors.synthetic import make_synthetic_sequences
+    from priors.taxonomy import load_taxonomy
+    from reports.prior_report import write_prior_report
+
+    seqs = make_synthetic_sequences(n_athletes=2, trials_per_athlete=1, frames_per_segment=30, seed=3)
+    for variance, n_components, caption in ((0.8, None, "dotted line: 80 % of the variance"), (None, 2, None)):
+        art = build_prior(seqs, load_taxonomy("diving"), BuildConfig("diving", "1.0.2", variance=variance,
+                                                                     n_components=n_components), toy,
+                          created_utc="2026-01-01T00:00:00Z").artifact
+        html = write_prior_report(EmbeddingSpace(art), tmp_path / str(n_components), BodyModel(toy)).html.read_text()
+        assert "explained_variance.png" in html
+        if caption:
+            assert caption in html and "95 %" not in html
+        else:
+            assert "dotted line" not in html
