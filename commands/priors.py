@@ -27,15 +27,15 @@ def build(
     version: Annotated[str, typer.Option("--version", help="Semantic version, e.g. 1.0.0.")],
     store: StoreOption = None,
     fits: Annotated[Optional[Path], typer.Option("--fits", help="Folder of AMASS-style .npz fits (instead of --store).")] = None,
-    representation: Annotated[str, typer.Option("--representation", help="smpl_body, smpl_full, joints3d or joints2d.")] = "smpl_body",
+    representation: Annotated[Optional[str], typer.Option("--representation", help="smpl_body, smpl_full, joints3d or joints2d (default: the library's smpl_body).")] = None,
     variance: Annotated[Optional[float], typer.Option("--variance", help="Share of variance K must explain, in (0, 1] (default: the library's 0.95, priors.pca.DEFAULT_VARIANCE).")] = None,
     components: Annotated[Optional[int], typer.Option("--components", help="Fixed K (overrides --variance).")] = None,
-    stride: Annotated[int, typer.Option("--stride", help="Keep every n-th frame.")] = 1,
+    stride: Annotated[Optional[int], typer.Option("--stride", help="Keep every n-th frame (default: the library's 1).")] = None,
     mirror: Annotated[bool, typer.Option("--mirror", help="Add left/right mirrored frames.")] = False,
     max_residual_mm: Annotated[Optional[float], typer.Option("--max-residual-mm", help="Quality gate: max fit residual (default: the library's 30 mm, priors.bins.GateConfig).")] = None,
     max_outlier_frac: Annotated[Optional[float], typer.Option("--max-outlier-frac", help="Quality gate: max outlier share (default: the library's 0.25, priors.bins.GateConfig).")] = None,
     held_out: Annotated[Optional[list[str]], typer.Option("--held-out", help="Athlete (with --split-by trial: trial id) held out for evaluation (repeat).")] = None,
-    split_by: Annotated[str, typer.Option("--split-by", help="Hold out whole athletes, or trials (one-athlete data).")] = "athlete",
+    split_by: Annotated[Optional[str], typer.Option("--split-by", help="Hold out whole athletes, or trials, for one-athlete data (default: the library's athlete).")] = None,
     default_label: Annotated[Optional[str], typer.Option("--default-label", help="Sub-motion of trials no other source labels.")] = None,
     taxonomy: Annotated[Optional[str], typer.Option("--taxonomy", help="Taxonomy .toml (default: the sport's built-in one).")] = None,
     parent: Annotated[str, typer.Option("--parent", help="Version this one derives from.")] = "",
@@ -77,13 +77,13 @@ _DROPPED = {"nan": "without a pose (NaN)", "invalid": "the fit marks invalid",
             "unlabeled": "without a sub-motion label"}
 
 
-def _frames_line(binning: dict, stride: int) -> str:
+def _frames_line(binning: dict, stride: int | None) -> str:
     """'frames: 579 read, 568 kept; dropped: 11 without a pose (NaN)' (no dict repr, zero counts left out)."""
     dropped = binning.get("dropped", {})
     total = int(binning.get("total_frames", 0))
     kept = total - sum(int(n) for n in dropped.values())
     parts = [f"{n} {_DROPPED.get(k, k)}" for k, n in dropped.items() if n and k != "stride"]
-    if dropped.get("stride"):
+    if dropped.get("stride"):  # frames fall between strides only when --stride was given
         parts.append(f"{dropped['stride']} between strides (every {ordinal(stride)} frame kept)")
     mirrored = " (+ as many mirrored)" if binning.get("mirrored") else ""
     return f"frames: {total} read, {kept} kept{mirrored}; dropped: {', '.join(parts) or 'none'}"

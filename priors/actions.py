@@ -54,22 +54,25 @@ def _body_model(spec: str | None, needed: bool):
 
 
 def build(*, sport: str, name: str, version: str, fits: Path | None = None, store: Path | None = None,
-          representation: str = "smpl_body", variance: float | None = None, n_components: int | None = None,
-          stride: int = 1, mirror: bool = False, max_residual_mm: float | None = None,
+          representation: str | None = None, variance: float | None = None, n_components: int | None = None,
+          stride: int | None = None, mirror: bool = False, max_residual_mm: float | None = None,
           max_outlier_frac: float | None = None,
-          held_out: tuple[str, ...] | None = None, split_by: str = "athlete", default_label: str | None = None,
+          held_out: tuple[str, ...] | None = None, split_by: str | None = None, default_label: str | None = None,
           taxonomy: str | None = None,
           parent_version: str = "", body_model: str | None = "default", registry: Path | None = None,
           out: Path | None = None) -> BuildOutcome:
     """Build from a fits folder (AMASS-style .npz) or the lab store, then publish (or write to `out`).
 
-    variance, max_residual_mm, max_outlier_frac: None is the library's default (`BuildConfig.variance`,
-    `GateConfig`); a space with every component is n_components, not variance=None.
+    representation, variance, split_by, stride, max_residual_mm, max_outlier_frac: None is the library's
+    default (`BuildConfig`, `BinningConfig`, `GateConfig`); a space with every component is n_components, not
+    variance=None.
     """
     from priors.sources import sequences_from_npz_folder, sequences_from_store
 
     check_name(name)
     parse_semver(version)  # before the work: a version no file name can hold is refused here
+    if representation is None:
+        representation = BuildConfig.representation  # the dataclass's default: its one home
     rep = get_representation(representation)
     tax = load_taxonomy(taxonomy or sport)
     reg = Registry(registry) if out is None else None  # a registry that is a file: refused before the work
@@ -82,10 +85,10 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
         seqs = sequences_from_store(store, sport)
     gate = dataclasses.replace(GateConfig(), **given(max_residual_mm=max_residual_mm,
                                                       max_outlier_frac=max_outlier_frac))
-    config = BuildConfig(name=name, version=version, representation=representation, **given(variance=variance),
-                         n_components=n_components, held_out=held_out or None, split_by=split_by,
-                         parent_version=parent_version,
-                         binning=BinningConfig(gate, stride, mirror, default_label))
+    config = BuildConfig(name=name, version=version, representation=representation, n_components=n_components,
+                         held_out=held_out or None, parent_version=parent_version,
+                         binning=BinningConfig(gate, mirror=mirror, default_label=default_label, **given(stride=stride)),
+                         **given(variance=variance, split_by=split_by))
     result = build_prior(seqs, tax, config, arrays)
     if arrays is not None and not any(s.body_model_digest for s in seqs):
         warnings += (f"the fits record no body model; recorded {arrays.model_id} (--body-model) as theirs",)

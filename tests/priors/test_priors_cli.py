@@ -198,6 +198,9 @@ def test_build_without_options_uses_the_library_defaults(monkeypatch, tmp_path):
     config = run_build()
     assert config.variance == BuildConfig("x", "1.0.0").variance == DEFAULT_VARIANCE
     assert config.binning.gate == GateConfig()
+    library = BuildConfig("x", "1.0.0")
+    assert (config.representation, config.split_by, config.binning.stride) == (
+        library.representation, library.split_by, library.binning.stride)
     config = run_build("--variance", "0.8", "--max-residual-mm", "12", "--max-outlier-frac", "0")
     assert config.variance == 0.8 and config.binning.gate == GateConfig(12.0, 0.0)  # 0 is given, not dropped
 
@@ -209,7 +212,8 @@ def test_build_command_passes_only_what_was_given(monkeypatch, tmp_path):
     monkeypatch.setattr(actions, "build", lambda **kw: seen.update(kw) or (_ for _ in ()).throw(_Captured()))
     with pytest.raises(_Captured):
         cli.main(["priors", "build", "--fits", str(tmp_path), "--sport", "diving", "--name", "d", "--version", "1.0.0"])
-    assert seen["variance"] is None and seen["max_residual_mm"] is None and seen["max_outlier_frac"] is None
+    assert all(seen[k] is None for k in ("variance", "max_residual_mm", "max_outlier_frac", "representation",
+                                         "stride", "split_by"))
 
 
 def test_build_help_states_the_library_defaults(capsys):
@@ -222,3 +226,7 @@ def test_build_help_states_the_library_defaults(capsys):
     assert f"the library's {DEFAULT_VARIANCE}" in src
     assert f"the library's {GateConfig().max_residual_mm:g} mm" in src
     assert f"the library's {GateConfig().max_outlier_frac}" in src
+    from priors.build import BuildConfig
+    library = BuildConfig("x", "1.0.0")
+    for v in (library.representation, library.split_by, library.binning.stride):
+        assert f"the library's {v})" in src, v
