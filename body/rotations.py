@@ -10,9 +10,18 @@ import numpy as np
 
 __all__ = ["rotvec_to_rotmat", "rotmat_to_rotvec", "rotmat_to_unitquat", "rotvec_to_unitquat", "unitquat_to_rotvec",
            "unitquat_angle", "rotvec_geodesic_angle", "canonicalize_rotvecs", "right_jacobian_inv",
-           "interpolate_rotmats"]
+           "interpolate_rotmats", "skew"]
 
 TWO_PI = 2.0 * np.pi
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3) float64 -> (..., 3, 3): the cross-product matrix [v]x (skew(v) @ u == cross(v, u))."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    K = np.zeros(v.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 0] = -z, y, z
+    K[..., 1, 2], K[..., 2, 0], K[..., 2, 1] = -x, -y, x
+    return K
 
 
 def rotvec_to_rotmat(rotvec: np.ndarray) -> np.ndarray:
@@ -24,10 +33,7 @@ def rotvec_to_rotmat(rotvec: np.ndarray) -> np.ndarray:
     safe = np.where(small, 1.0, th)
     a = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
     b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    K = np.zeros(v.shape[:-1] + (3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 0] = -z, y, z
-    K[..., 1, 2], K[..., 2, 0], K[..., 2, 1] = -x, -y, x
+    K = skew(v)
     K2 = K @ K
     return np.eye(3) + a[..., None, None] * K + b[..., None, None] * K2
 
@@ -154,10 +160,7 @@ def right_jacobian_inv(rotvec: np.ndarray) -> np.ndarray:
     safe = np.where(small, 1.0, th)
     c = np.where(small, 1.0 / 12.0 + th2 / 720.0,
                  1.0 / (safe * safe) - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(np.where(small, 1.0, safe))))
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    K = np.zeros(v.shape[:-1] + (3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 0] = -z, y, z
-    K[..., 1, 2], K[..., 2, 0], K[..., 2, 1] = -x, -y, x
+    K = skew(v)
     return np.eye(3) + 0.5 * K + c[..., None, None] * (K @ K)
 
 
