@@ -50,3 +50,25 @@ def pinhole_board_views():
     views = [render_board_view(spec, K, np.zeros(5), size, r, t, rng=rng, rays=rays).image
              for r, t in random_board_poses(spec, K, size, 12, rng)]
     return spec, K, views
+
+
+class CallStopped(Exception):
+    """Raised in place of a library call that `stop_at` replaced: the command under test stopped right there."""
+
+
+@pytest.fixture
+def stop_at(monkeypatch):
+    """stop_at(owner, name) -> calls: `owner.name` becomes a fake that appends each call's keyword arguments (a
+    dict) to `calls` and raises `stop_at.Stopped`, so a command test checks what the command would have passed."""
+    def install(owner, name: str) -> list[dict]:
+        calls: list[dict] = []
+
+        def fake(*args, **kwargs):
+            calls.append(kwargs)
+            raise CallStopped(name)
+
+        monkeypatch.setattr(owner, name, fake)
+        return calls
+
+    install.Stopped = CallStopped
+    return install

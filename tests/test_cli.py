@@ -121,7 +121,7 @@ def test_plain_values_have_no_python_reprs():
     assert plain(None) == "-" and plain("") == "-" and plain(True) == "yes" and plain(3) == "3"
 
 
-def test_demo_passes_only_what_was_given(monkeypatch, tmp_path):
+def test_demo_passes_only_what_was_given(stop_at, tmp_path):
     # `sportscap demo` restates no default: run_demo's own athletes / dives / seed apply (the help states them)
     import inspect
 
@@ -129,20 +129,11 @@ def test_demo_passes_only_what_was_given(monkeypatch, tmp_path):
     import pipeline
     from pipeline.demo import run_demo as real
 
-    class Stop(Exception):
-        pass
-
-    seen = []
-
-    def fake(out, **kw):
-        seen.append(kw)
-        raise Stop
-
-    monkeypatch.setattr(pipeline, "run_demo", fake)
-    with pytest.raises(Stop):
+    seen = stop_at(pipeline, "run_demo")
+    with pytest.raises(stop_at.Stopped):
         cli.main(["demo", "--out", str(tmp_path)])
     assert set(seen[-1]) == {"say"}
-    with pytest.raises(Stop):
+    with pytest.raises(stop_at.Stopped):
         cli.main(["demo", "--out", str(tmp_path), "--seed", "0", "--dives", "2"])
     assert seen[-1]["seed"] == 0 and seen[-1]["dives"] == 2 and "athletes" not in seen[-1]
     src, params = inspect.getsource(cmd.demo), inspect.signature(real).parameters

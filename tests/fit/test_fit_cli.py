@@ -146,7 +146,7 @@ def test_fit_show_and_export_read_as_plain_text_and_json(stored, capsys):
     assert line.startswith(f"wrote {c3d} (C3D, 90 frames at 120 Hz, ") and line.endswith(" virtual markers)")
 
 
-def test_fit_run_without_device_gives_the_library_config(monkeypatch, tmp_path):
+def test_fit_run_without_device_gives_the_library_config(stop_at, tmp_path):
     # `fit` restates no --device default: FitConfig's own applies (the help states it)
     import inspect
 
@@ -154,20 +154,11 @@ def test_fit_run_without_device_gives_the_library_config(monkeypatch, tmp_path):
     import fit
     from fit import FitConfig
 
-    class Stop(Exception):
-        pass
-
-    seen = []
-
-    def fake(store, target, **kw):
-        seen.append(kw["cfg"])
-        raise Stop
-
-    monkeypatch.setattr(fit, "fit_store", fake)
-    with pytest.raises(Stop):
+    seen = stop_at(fit, "fit_store")
+    with pytest.raises(stop_at.Stopped):
         cli.main(["fit", "t", "--store", str(tmp_path)])
-    assert seen[-1] == FitConfig()
-    with pytest.raises(Stop):
+    assert seen[-1]["cfg"] == FitConfig()
+    with pytest.raises(stop_at.Stopped):
         cli.main(["fit", "t", "--store", str(tmp_path), "--device", "cuda"])
-    assert seen[-1].device == "cuda"
+    assert seen[-1]["cfg"].device == "cuda"
     assert f"the library's {FitConfig().device}," in inspect.getsource(cmd.run)

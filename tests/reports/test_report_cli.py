@@ -108,7 +108,7 @@ def test_video_caption_says_every_3rd_frame(fitted_store, capsys):
     assert "20 frames of the trial, every 3rd frame" in html and "3th" not in html  # 60 frames / 20
 
 
-def test_report_trial_passes_only_what_was_given(monkeypatch, tmp_path):
+def test_report_trial_passes_only_what_was_given(stop_at, tmp_path):
     # `report trial` restates no --video-frames default: report_trial's own applies (the help states it)
     import inspect
 
@@ -118,21 +118,12 @@ def test_report_trial_passes_only_what_was_given(monkeypatch, tmp_path):
     import commands.report as cmd
     import reports.actions as actions
 
-    class Stop(Exception):
-        pass
-
-    seen = []
-
-    def fake(fit_or_trial, **kw):
-        seen.append(kw)
-        raise Stop
-
     real = actions.report_trial
-    monkeypatch.setattr(actions, "report_trial", fake)
-    with pytest.raises(Stop):
+    seen = stop_at(actions, "report_trial")
+    with pytest.raises(stop_at.Stopped):
         cli.main(["report", "trial", "f", "--store", str(tmp_path), "--json"])
     assert "video_frames" not in seen[-1]
-    with pytest.raises(Stop):
+    with pytest.raises(stop_at.Stopped):
         cli.main(["report", "trial", "f", "--store", str(tmp_path), "--json", "--video-frames", "0"])
     assert seen[-1]["video_frames"] == 0
     assert f"the library's {inspect.signature(real).parameters['video_frames'].default})" in inspect.getsource(cmd)

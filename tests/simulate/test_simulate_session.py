@@ -175,7 +175,7 @@ def test_load_truth_refuses_what_is_not_ground_truth(tmp_path):
         load_truth(tmp_path / "other.npz")
 
 
-def test_simulate_command_passes_only_what_was_given(monkeypatch, tmp_path):
+def test_simulate_command_passes_only_what_was_given(stop_at, tmp_path):
     # no option restated in the command: simulate_session's and FaultConfig's own defaults apply, and the help
     # text states the library's values
     import dataclasses
@@ -185,20 +185,11 @@ def test_simulate_command_passes_only_what_was_given(monkeypatch, tmp_path):
     import commands.simulate as cmd
     import simulate
 
-    class Stop(Exception):
-        pass
-
-    seen = []
-
-    def fake(out, **kw):
-        seen.append(kw)
-        raise Stop
-
-    monkeypatch.setattr(simulate, "simulate_session", fake)
-    with pytest.raises(Stop):
+    seen = stop_at(simulate, "simulate_session")
+    with pytest.raises(stop_at.Stopped):
         cli.main(["simulate", "session", str(tmp_path / "s")])
     assert seen[-1] == {"faults": simulate.FaultConfig(), "body_model": "default", "overwrite": False}
-    with pytest.raises(Stop):
+    with pytest.raises(stop_at.Stopped):
         cli.main(["simulate", "session", str(tmp_path / "s"), "--athletes", "2", "--seed", "0", "--noise-mm", "0",
                   "--no-static"])
     assert seen[-1]["athletes"] == 2 and seen[-1]["seed"] == 0 and seen[-1]["static"] is False
