@@ -14,7 +14,7 @@ from body.kinematics import BodyShape
 from body.model import BodyModel
 from body.testing import make_toy_smpl_arrays
 from fit import FitConfig, LayoutSpec, fit_trials
-from fit.synthetic import make_synthetic_trial
+from simulate.synthetic_trial import make_synthetic_trial
 
 FAST = FitConfig(calib_frames=12, calib_iters=4, anneal=(1.0, 0.25), chunk_frames=100)
 

@@ -15,7 +15,7 @@ torch.set_num_threads(1)
 from body.markers import MarkerLayout
 from body.testing import make_toy_smpl_arrays
 from fit import FitConfig, fit_trials
-from fit.synthetic import make_synthetic_trial
+from simulate.synthetic_trial import make_synthetic_trial
 toy = make_toy_smpl_arrays(num_betas=4)
 st = make_synthetic_trial(toy, frames=60, noise_m=0.001, seed=3)
 ids = np.asarray(st.vertex_ids, np.int64)

@@ -16,7 +16,7 @@ from body.loaders import DEFAULT_MODEL_PATH, load_body_arrays
 from body.testing import make_toy_smpl_arrays, write_smplx_npz
 from mocap_ingest.axes import y_up_to_lab
 from mocap_ingest.c3d_write import write_c3d
-from fit.synthetic import make_synthetic_trial
+from simulate.synthetic_trial import make_synthetic_trial
 
 FAST = {"calib_frames": 10, "calib_iters": 3, "anneal": (1.0, 0.25)}
 # AMASS's world from ours, written out: x stays, y (up) becomes z, z becomes -y.

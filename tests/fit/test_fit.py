@@ -16,7 +16,7 @@ from fit.pipeline import fit_trial
 from fit.prior import default_pose_prior, fit_pose_prior
 from body.kinematics import BodyShape, build_marker_rig
 from body.rotations import rotvec_to_rotmat
-from fit.synthetic import make_synthetic_trial
+from simulate.synthetic_trial import make_synthetic_trial
 
 # Small calibration for speed; the real settings are exercised by bench/fit_accuracy.py.
 FAST = FitConfig(calib_frames=12, calib_iters=4, anneal=(1.0, 0.25), chunk_frames=100)

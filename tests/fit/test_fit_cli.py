@@ -9,7 +9,7 @@ import pytest
 import cli
 from body.testing import make_toy_smpl_arrays
 from mocap_ingest.c3d_write import write_c3d
-from fit.synthetic import make_synthetic_trial
+from simulate.synthetic_trial import make_synthetic_trial
 
 FAST = {"calib_frames": 10, "calib_iters": 3, "anneal": (1.0, 0.25)}
 

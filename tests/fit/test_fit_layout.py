@@ -12,7 +12,7 @@ from body.loaders import load_body_arrays
 from body.markers import LayoutMismatchError, MarkerLayout, save_layout
 from body.testing import make_toy_smpl_arrays, write_smplx_npz
 from mocap_ingest.c3d_write import write_c3d
-from fit.synthetic import make_synthetic_trial
+from simulate.synthetic_trial import make_synthetic_trial
 from mocap_ingest.store import Store
 
 FAST = {"calib_frames": 10, "calib_iters": 3, "anneal": (1.0, 0.25)}

@@ -11,7 +11,7 @@ from fit.calibrate import CalibrationInput, calibrate_subject, calibration_steps
 from fit.pipeline import fit_trial
 from fit.prior import default_pose_prior
 from body.kinematics import BodyShape
-from fit.synthetic import make_synthetic_trial
+from simulate.synthetic_trial import make_synthetic_trial
 
 FAST = FitConfig(calib_frames=12, calib_iters=4, anneal=(1.0, 0.25), chunk_frames=100)
 

@@ -20,7 +20,7 @@ def fitted_store(tmp_path, monkeypatch, capsys):
     from body.testing import make_toy_smpl_arrays
     from mocap_ingest.c3d_write import write_c3d
     from fit import config
-    from fit.synthetic import make_synthetic_trial
+    from simulate.synthetic_trial import make_synthetic_trial
 
     names = list(config.FitConfig.__dataclass_fields__)
     defaults = tuple(FAST.get(n, d) for n, d in zip(names, config.FitConfig.__init__.__defaults__))

@@ -1,4 +1,5 @@
-"""Synthetic marker trials with ground truth, for the fitter's tests and benchmark (no simulator needed).
+"""Synthetic marker trials with ground truth for the fitter's tests and benchmarks: one body, sinusoid motion
+(`simulate_session` is the full lab simulator; this is the small, fast one the fit tests need).
 
 Smooth motion: each joint angle is a sum of two sinusoids (amplitudes per joint group), the root turns
 and walks; markers sit on random or given vertices at the skin distance along the posed normal, posed by
