@@ -40,7 +40,7 @@ class FaultPlan:
     """Faults to inject. Counts are of box->host lines (1-based) unless named for pulses."""
 
     disconnect_at_pulse: int | None = None   # close the link right after this pulse ...
-    disconnect_for_s: float = 0.3            # ... for this long, then come back on a new pty
+    disconnect_for_s: float = 1.0            # ... for this long, then come back on a new pty
     corrupt_every: int = 0                   # flip the checksum of every Nth line (0: never)
     drop_every: int = 0                      # silently lose every Nth line (its seq number is used up)
 

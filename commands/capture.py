@@ -17,57 +17,36 @@ app = group(HELP)
 
 @app.command("simulate-box")
 def simulate_box(
-    rate: Annotated[float, typer.Option("--rate", help="Pulse rate, Hz.")] = 120.0,
-    drift_ppm: Annotated[float, typer.Option("--drift-ppm", help="Box clock drift vs the host, ppm.")] = 0.0,
-    offset: Annotated[float, typer.Option("--offset", help="Box clock at start, seconds.")] = 1000.0,
+    rate: Annotated[Optional[float], typer.Option("--rate", help="Pulse rate, Hz (default: the library's 120.0).")] = None,
+    drift_ppm: Annotated[Optional[float], typer.Option("--drift-ppm", help="Box clock drift vs the host, ppm (default: the library's 0.0).")] = None,
+    offset: Annotated[Optional[float], typer.Option("--offset", help="Box clock at start, seconds (default: the library's 1000.0).")] = None,
     link: Annotated[Optional[Path], typer.Option("--link", help="Port name to create (a symlink to the pty).")] = None,
     disconnect_at: Annotated[Optional[int], typer.Option("--disconnect-at", help="Pull the cable after this pulse.")] = None,
-    disconnect_for: Annotated[float, typer.Option("--disconnect-for", help="Outage length, seconds.")] = 1.0,
-    corrupt_every: Annotated[int, typer.Option("--corrupt-every", help="Bad checksum on every Nth line (0: never).")] = 0,
-    drop_every: Annotated[int, typer.Option("--drop-every", help="Lose every Nth line (0: never).")] = 0,
+    disconnect_for: Annotated[Optional[float], typer.Option("--disconnect-for", help="Outage length, seconds (default: the library's 1.0).")] = None,
+    corrupt_every: Annotated[Optional[int], typer.Option("--corrupt-every", help="Bad checksum on every Nth line (0: never) (default: the library's 0).")] = None,
+    drop_every: Annotated[Optional[int], typer.Option("--drop-every", help="Lose every Nth line (0: never) (default: the library's 0).")] = None,
 ) -> None:
     """Run a simulated sync box on a pty.
 
     Serves until Ctrl-C and prints the port to connect to.
     """
-    import signal
-    import tempfile
-    import threading
-    import time
+    from capture.actions import simulate_box as serve
 
-    from capture.boxsim import BoxParams, FaultPlan, serve_forever
-    from core.errors import UserInputError
-
-    if not 0 < rate <= 2000:
-        raise UserInputError(f"--rate must lie in (0, 2000] Hz, got {rate}")
-    faults = FaultPlan(disconnect_at, disconnect_for, corrupt_every, drop_every)
-    tmp = None
-    if link is None:
-        tmp = tempfile.TemporaryDirectory(prefix="sportscap-box-")
-        link = Path(tmp.name) / "box"
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-
-    def report(kind: str, *values: object) -> None:
+    def report(sim, kind: str, *values: object) -> None:
         if kind == "ready":
-            typer.echo(f"sync box simulator on {link} (rate {rate:g} Hz, drift {drift_ppm:g} ppm); Ctrl-C to stop")
+            typer.echo(f"sync box simulator on {sim.link} (rate {sim.params.rate_hz:g} Hz, drift "
+                       f"{sim.params.drift_ppm:g} ppm); Ctrl-C to stop")
         else:
             typer.echo(f"box sim: {kind} {' '.join(map(str, values))}")
 
-    try:
-        serve_forever(BoxParams(rate, drift_ppm, offset, time.monotonic(), faults), str(link), stop.is_set, report)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        Path(link).unlink(missing_ok=True)
-        if tmp is not None:
-            tmp.cleanup()
+    serve(link=link, report=report, rate_hz=rate, drift_ppm=drift_ppm, offset_s=offset, disconnect_at=disconnect_at,
+          disconnect_for_s=disconnect_for, corrupt_every=corrupt_every, drop_every=drop_every)
 
 
 @app.command("probe")
 def probe(
     port: Annotated[str, typer.Argument(help="Serial port or pyserial URL of the box.")],
-    seconds: Annotated[float, typer.Option("--seconds", help="How long to ping for the clock estimate.")] = 3.0,
+    seconds: Annotated[Optional[float], typer.Option("--seconds", help="How long to ping for the clock estimate (default: the library's 3.0).")] = None,
     log: Annotated[Optional[Path], typer.Option("--log", help="Sync log to append to.")] = None,
     as_json: JsonOption = False,
 ) -> None:
@@ -76,8 +55,9 @@ def probe(
     Estimates the clock offset and drift from PING round trips.
     """
     from capture.session import probe_box
+    from core.options import given
 
-    res = probe_box(port, seconds=seconds, log_path=log)
+    res = probe_box(port, log_path=log, **given(seconds=seconds))
     if as_json:
         typer.echo(json.dumps(res, indent=2))
         return
@@ -92,14 +72,14 @@ def record(
     box: Annotated[Optional[str], typer.Option("--box", help="Sync box port: ARM/START it and stamp its pulses.")] = None,
     frames: Annotated[Optional[int], typer.Option("--frames", help="Stop after N frames.")] = None,
     seconds: Annotated[Optional[float], typer.Option("--seconds", help="Stop after S seconds.")] = None,
-    codec: Annotated[str, typer.Option("--codec", help="MJPG (AVI) or mp4v (MP4).")] = "MJPG",
+    codec: Annotated[Optional[str], typer.Option("--codec", help="MJPG (AVI) or mp4v (MP4) (default: the library's MJPG).")] = None,
     rate: Annotated[Optional[float], typer.Option("--rate", help="Pulse rate to ARM the box with, Hz.")] = None,
     pace: Annotated[Optional[bool], typer.Option("--pace/--no-pace", help="Read a file at its fps (default for files).")] = None,
     vicon: Annotated[Optional[str], typer.Option("--vicon", help="Start/stop Nexus over UDP at HOST:PORT (e.g. 255.255.255.255:30).")] = None,
     vicon_name: Annotated[Optional[str], typer.Option("--vicon-name", help="Nexus trial name (default: the session folder's name).")] = None,
-    vicon_path: Annotated[str, typer.Option("--vicon-path", help="Nexus database folder for the trial.")] = "",
+    vicon_path: Annotated[Optional[str], typer.Option("--vicon-path", help="Nexus database folder for the trial (default: none).")] = None,
     follow_vicon: Annotated[Optional[int], typer.Option("--follow-vicon", help="UDP port: record from Nexus's capture start to its stop.")] = None,
-    follow_timeout: Annotated[float, typer.Option("--follow-timeout", help="Seconds to wait for Nexus's start.")] = 60.0,
+    follow_timeout: Annotated[Optional[float], typer.Option("--follow-timeout", help="Seconds to wait for Nexus's start (default: the library's 60.0).")] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Record a reference camera into a session.
@@ -109,10 +89,11 @@ def record(
     Without --frames/--seconds a live camera records until Ctrl-C (the take is kept; twice aborts).
     """
     from capture.session import record_session
+    from core.options import given
 
-    res = record_session(camera, session, box_port=box, frames=frames, duration_s=seconds, codec=codec,
-                         rate_hz=rate, pace=pace, vicon=vicon, vicon_name=vicon_name, vicon_path=vicon_path,
-                         follow_vicon=follow_vicon, follow_timeout_s=follow_timeout)
+    res = record_session(camera, session, box_port=box, frames=frames, duration_s=seconds, rate_hz=rate, pace=pace,
+                         vicon=vicon, vicon_name=vicon_name, follow_vicon=follow_vicon,
+                         **given(codec=codec, vicon_path=vicon_path, follow_timeout_s=follow_timeout))
     if as_json:
         typer.echo(json.dumps(res, indent=2))
         return
@@ -189,14 +170,12 @@ def align(
 
     Fractional mocap frame per video frame from the sync log; writes SESSION/alignment.csv.
     """
-    from capture.align import align_session, write_alignment_csv
-    from core.options import given
+    from capture.actions import align as run_align
 
-    al = align_session(session, **given(first_pulse=first_pulse, mocap_frames_per_pulse=per_pulse))
-    path = write_alignment_csv(al, Path(session) / "alignment.csv")
-    s = al.summary()
+    res = run_align(session, first_pulse=first_pulse, mocap_frames_per_pulse=per_pulse)
+    s, path = res.summary, res.path
     if as_json:
-        typer.echo(json.dumps({**s, "alignment": str(path)}, indent=2))
+        typer.echo(json.dumps(res.to_dict(), indent=2))
         return
     typer.echo(f"{s['frames_in_capture']}/{s['frames']} frames inside the capture, mocap frames "
                f"{s['mocap_frames'][0]:.2f}..{s['mocap_frames'][1]:.2f}" if s["mocap_frames"] else
@@ -238,9 +217,9 @@ def export_pairs(
 def vicon(
     action: Annotated[str, typer.Argument(help="start or stop.")],
     name: Annotated[str, typer.Option("--name", help="Nexus trial name.")],
-    to: Annotated[str, typer.Option("--to", help="HOST:PORT Nexus listens on.")] = "255.255.255.255:30",
-    path: Annotated[str, typer.Option("--path", help="Nexus database folder for the trial.")] = "",
-    delay_ms: Annotated[int, typer.Option("--delay-ms", help="Nexus acts after this delay.")] = 0,
+    to: Annotated[Optional[str], typer.Option("--to", help="HOST:PORT Nexus listens on (default: the library's 255.255.255.255:30).")] = None,
+    path: Annotated[Optional[str], typer.Option("--path", help="Nexus database folder for the trial (default: none).")] = None,
+    delay_ms: Annotated[Optional[int], typer.Option("--delay-ms", help="Nexus acts after this delay (default: the library's 0).")] = None,
     cancel: Annotated[bool, typer.Option("--cancel", help="stop: discard the trial (RESULT=CANCEL).")] = False,
     log: Annotated[Optional[Path], typer.Option("--log", help="JSON-lines log to append the packet to.")] = None,
     as_json: JsonOption = False,
@@ -249,24 +228,19 @@ def vicon(
 
     Sends Nexus's UDP remote-trigger packet (CaptureStart / CaptureStop).
     """
-    from capture.vicon_udp import ViconTrigger
-    from core.errors import UserInputError
+    from capture.actions import send_vicon
 
-    if action not in ("start", "stop"):
-        raise UserInputError(f"action must be 'start' or 'stop', got {action!r}")
-    with ViconTrigger(to, log_path=log) as trig:
-        pkt = trig.start(name, database_path=path, delay_ms=delay_ms) if action == "start" else \
-            trig.stop(name, database_path=path, delay_ms=delay_ms, cancel=cancel)
+    sent = send_vicon(action, name=name, to=to, path=path, delay_ms=delay_ms, cancel=cancel, log=log)
     if as_json:
-        typer.echo(json.dumps({"to": to, **pkt.to_dict()}, indent=2))
+        typer.echo(json.dumps(sent.to_dict(), indent=2))
         return
-    typer.echo(f"sent {action} of trial {name!r} to {to} (packet id {pkt.packet_id})")
+    typer.echo(f"sent {action} of trial {name!r} to {sent.to} (packet id {sent.packet.packet_id})")
 
 
 @app.command("vicon-listen")
 def vicon_listen(
-    port: Annotated[int, typer.Option("--port", help="UDP port Nexus sends its announcements to.")] = 30,
-    seconds: Annotated[float, typer.Option("--seconds", help="Listen this long.")] = 30.0,
+    port: Annotated[Optional[int], typer.Option("--port", help="UDP port Nexus sends its announcements to (default: the library's 30).")] = None,
+    seconds: Annotated[Optional[float], typer.Option("--seconds", help="Listen this long (default: the library's 30.0).")] = None,
     count: Annotated[Optional[int], typer.Option("--count", help="Stop after N packets.")] = None,
     log: Annotated[Optional[Path], typer.Option("--log", help="JSON-lines log to append the packets to.")] = None,
     as_json: JsonOption = False,
@@ -275,28 +249,19 @@ def vicon_listen(
 
     Shows each start/stop packet that arrives on the port: a check of Nexus's settings and the network path.
     """
-    import time
+    from capture.actions import listen_vicon
+    from core.options import given
 
-    from capture.vicon_udp import ViconListener
+    def show(p) -> None:
+        typer.echo(f"{p.kind:<5} trial {p.name!r} packet {p.packet_id} delay {p.delay_ms} ms"
+                   + (f" result {p.result}" if p.kind == "stop" else "")
+                   + (f" from {p.host_name}" if p.host_name else ""))
 
-    got = []
-    with ViconListener(port, log_path=log) as lis:
-        end = time.monotonic() + seconds
-        while (count is None or len(got) < count) and (left := end - time.monotonic()) > 0:
-            r = lis.receive(left)
-            if r is None:
-                break
-            got.append(r[1].to_dict())
-            if not as_json:
-                p = r[1]
-                typer.echo(f"{p.kind:<5} trial {p.name!r} packet {p.packet_id} delay {p.delay_ms} ms"
-                           + (f" result {p.result}" if p.kind == "stop" else "")
-                           + (f" from {p.host_name}" if p.host_name else ""))
-        rejected = lis.rejected
+    heard = listen_vicon(count=count, log=log, on_packet=None if as_json else show, **given(port=port, seconds=seconds))
     if as_json:
-        typer.echo(json.dumps({"port": port, "packets": got, "rejected": rejected}, indent=2))
-    elif not got:
-        typer.echo(f"no trigger packet on UDP port {port} in {seconds:g} s ({rejected} malformed)")
+        typer.echo(json.dumps(heard.to_dict(), indent=2))
+    elif not heard.packets:
+        typer.echo(f"no trigger packet on UDP port {heard.port} in {heard.seconds:g} s ({heard.rejected} malformed)")
 
 
 def register(root: typer.Typer, name: str) -> None:

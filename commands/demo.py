@@ -20,6 +20,7 @@ def demo(
     from core.options import given
     from core.version import __version__
     from pipeline import run_demo
+    from priors.pca import DEFAULT_VARIANCE  # the variance the demo's build keeps (BuildConfig's default)
 
     typer.echo(f"sportscap {__version__}")
     s = summarize_body_model("default")
@@ -35,7 +36,7 @@ def demo(
     typer.echo(f"report     {res.prior_report}")
     typer.echo(f"fitted {h['trials']} trials, {h['frames_fitted']} frames; marker residual median "
                f"{h['residual_median_mm']:.1f} mm (mean over trials), worst trial p95 {h['residual_p95_mm']:.1f} mm")
-    typer.echo("components (95 % variance): " + ", ".join(f"{m} {k}" for m, k in h["components"].items()))
+    typer.echo(f"components ({100 * DEFAULT_VARIANCE:g} % variance): " + ", ".join(f"{m} {k}" for m, k in h["components"].items()))
     if h["k_for_general_error"]:
         typer.echo(f"held-out athlete(s) {', '.join(h['held_out'])}: components each sub-motion's own space needs "
                    "for the general space's error at its K: "

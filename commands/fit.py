@@ -95,9 +95,9 @@ def show(
     as_json: JsonOption = False,
 ) -> None:
     """Print a fit's quality summary."""
-    from fit.cli_support import fit_summary
+    from fit.actions import show as fit_show
 
-    summary = fit_summary(store, fit_id)
+    summary = fit_show(fit_id, store=store).to_dict()
     if as_json:
         typer.echo(json.dumps(summary, indent=2, default=str))
         return
@@ -111,17 +111,17 @@ def export(
     out: Annotated[Path, typer.Option("--out", help="Output file: .npz (AMASS) or .c3d (virtual markers).")],
     fmt: Annotated[Optional[str], typer.Option(
         "--format", help="amass or c3d (default: from the --out suffix; a mismatch is refused).")] = None,
-    pose_width: Annotated[int, typer.Option(
-        "--pose-width", help="AMASS poses: 156 (SMPL-H order, zero hands) or 72 (SMPL's 24 joints).")] = 156,
+    pose_width: Annotated[Optional[int], typer.Option(
+        "--pose-width", help="AMASS poses: 156 (SMPL-H order, zero hands) or 72 (SMPL's 24 joints) (default: the library's 156).")] = None,
     store: StoreOption = None,
     body_model: BodyModelOption = "default",
     as_json: JsonOption = False,
 ) -> None:
     """Export a fit as AMASS .npz (Z-up, SMPL-H poses) or as C3D of the fitted virtual markers."""
-    from fit.cli_support import export_fit
+    from fit.actions import export as fit_export
 
-    path = export_fit(store, fit_id, fmt, out, body_model, pose_width=pose_width)
-    info = _exported(fit_id, path)
+    res = fit_export(fit_id, out, fmt=fmt, store=store, body_model=body_model, pose_width=pose_width)
+    info, path = res.to_dict(), res.path
     if as_json:
         typer.echo(json.dumps(info, indent=2))
         return
@@ -131,23 +131,6 @@ def export(
     else:
         what = f"C3D, {info['frames']} frames at {info['rate_hz']:g} Hz, {info['markers']} virtual markers"
     typer.echo(f"wrote {path} ({what})")
-
-
-def _exported(fit_id: str, path: Path) -> dict:
-    """Paths and figures of an exported file, read back from it (what another tool will see)."""
-    if path.suffix.lower() == ".c3d":
-        from mocap_ingest.c3d_read import read_trial
-
-        t = read_trial(path)
-        return {"fit_id": fit_id, "format": "c3d", "path": str(path), "frames": t.num_frames,
-                "rate_hz": float(t.rate_hz), "markers": t.num_markers}
-    import numpy as np
-
-    with np.load(path, allow_pickle=False) as d:
-        return {"fit_id": fit_id, "format": "amass", "path": str(path), "frames": int(d["poses"].shape[0]),
-                "rate_hz": float(d["mocap_framerate"]), "pose_width": int(d["poses"].shape[1]),
-                "betas": int(d["betas"].shape[-1]), "gender": str(d["gender"]),
-                "surface_model_type": str(d["surface_model_type"])}
 
 
 def register(root: typer.Typer, name: str) -> None:

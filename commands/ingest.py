@@ -12,38 +12,6 @@ from commands._common import JsonOption, StoreOption
 HELP = "Ingest C3D files or session folders into the lab store."
 
 
-def _label_map(values: list[str]) -> dict[str, str]:
-    """--label-map values: 'OLD=NEW[,OLD=NEW...]' or a TOML file of "OLD" = "NEW" (top level or [labels])."""
-    import sys
-
-    from core.errors import UserInputError
-    from mocap_ingest.manifest import check_label_map
-
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover - Python 3.10
-        import tomli as tomllib
-    out: dict[str, str] = {}
-    for value in values:
-        path = Path(value)
-        if "=" not in value and path.suffix.lower() == ".toml":
-            try:
-                doc = tomllib.loads(path.read_text(encoding="utf-8"))
-            except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-                raise UserInputError(f"cannot read the label map ({' '.join(str(exc).split())})", path=path) from None
-            out.update(check_label_map(doc.get("labels", doc), where=path, what="label map"))
-            continue
-        pairs = {}
-        for item in filter(None, (x.strip() for x in value.split(","))):
-            old, eq, new = item.partition("=")
-            if not eq:
-                raise UserInputError(f"--label-map {item!r} is not OLD=NEW", hint="e.g. --label-map RKNE#2=RKNEM "
-                                     "or --label-map labels.toml")
-            pairs[old.strip().strip("'\"")] = new.strip().strip("'\"")
-        out.update(check_label_map(pairs, what="--label-map"))
-    return out
-
-
 def ingest(
     paths: Annotated[list[Path], typer.Argument(help="C3D files and/or session folders (with or without session.toml).")],
     store: StoreOption = None,
@@ -58,17 +26,11 @@ def ingest(
 ) -> None:
     """Ingest files into the store; prints one row per trial; exits 1 if any file failed (the rest still go in)."""
     from commands._ingest_view import print_report, progress_bar
-    from mocap_ingest.axes import parse_axis
-    from mocap_ingest.ingest import ingest_paths
-    from mocap_ingest.store import Store
+    from mocap_ingest.actions import ingest as run_ingest
 
-    if up_axis is not None:
-        parse_axis(up_axis)  # a bad axis is a usage error before anything is opened or written
-
-    labels = _label_map(label_map or [])
-    with Store.open(store) as st, progress_bar(enabled=not as_json) as progress:
-        report = ingest_paths(paths, st, up_axis=up_axis, allow_truncated=allow_truncated, timeout_s=timeout,
-                              memory_mb=memory_mb, progress=progress, **({"label_map": labels} if labels else {}))
+    with progress_bar(enabled=not as_json) as progress:
+        report = run_ingest(paths, store=store, up_axis=up_axis, allow_truncated=allow_truncated, timeout_s=timeout,
+                            memory_mb=memory_mb, label_map=label_map or (), progress=progress)
     if as_json:
         typer.echo(json.dumps(report.to_json(), indent=2, default=str))
     else:

@@ -214,17 +214,18 @@ def export_smes(spec: SpecArg, out: Annotated[Path, typer.Option("--out", help="
 
 @app.command("example-fits")
 def example_fits(out: Annotated[Path, typer.Option("--out", help="Folder to write the simulated fits into.")],
-                 athletes: Annotated[int, typer.Option("--athletes", help="Number of athletes.")] = 6,
-                 trials: Annotated[int, typer.Option("--trials", help="Trials per athlete.")] = 3,
-                 seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
+                 athletes: Annotated[Optional[int], typer.Option("--athletes", help="Number of athletes (default: the library's 6).")] = None,
+                 trials: Annotated[Optional[int], typer.Option("--trials", help="Trials per athlete (default: the library's 3).")] = None,
+                 seed: Annotated[Optional[int], typer.Option("--seed", help="Random seed (default: the library's 0).")] = None,
                  as_json: JsonOption = False) -> None:
     """Write simulated fits to try the build.
 
     AMASS-style .npz fits with sub-motion annotations, for `priors build --fits`.
     """
+    from core.options import given
     from priors.synthetic import write_example_fits
 
-    paths = write_example_fits(out, n_athletes=athletes, trials_per_athlete=trials, seed=seed)
+    paths = write_example_fits(out, **given(n_athletes=athletes, trials_per_athlete=trials, seed=seed))
     _echo_json({"out": str(out), "fits": len(paths)}) if as_json else typer.echo(f"{len(paths)} fits in {out}")
 
 

@@ -17,21 +17,6 @@ def _echo_json(data) -> None:
     typer.echo(json.dumps(data, indent=2, sort_keys=True, default=str))
 
 
-def _marker_set_ref(value: str, folder: Path) -> str:
-    """`--marker-set FILE` names a file from the current folder; session.toml holds it relative to the session
-    folder (when inside it, so the folder can move) or absolute."""
-    from body.markers import MARKER_SETS
-
-    path = Path(value).expanduser()
-    if value in MARKER_SETS or not path.is_file():
-        return value  # a name, or a path validation resolves against the session folder (or refuses)
-    path = path.resolve()
-    try:
-        return path.relative_to(folder.resolve()).as_posix()
-    except ValueError:
-        return str(path)
-
-
 @app.command("init")
 def init(
     folder: Annotated[Path, typer.Argument(help="Session folder holding the .c3d files.")],
@@ -46,24 +31,23 @@ def init(
     as_json: JsonOption = False,
 ) -> None:
     """Write FOLDER/session.toml listing every .c3d file in FOLDER as a trial."""
-    from mocap_ingest.manifest import scan_session_folder, write_manifest
+    from mocap_ingest.actions import session_init
 
-    m = scan_session_folder(folder, session_id=session_id, date=date, athlete=athlete, sex=sex, sport=sport,
-                            marker_set=_marker_set_ref(marker_set, folder), up_axis=up_axis)
-    path = write_manifest(m, folder, overwrite=force)
+    res = session_init(folder, sport=sport, athlete=athlete, sex=sex, marker_set=marker_set, session_id=session_id,
+                       date=date, up_axis=up_axis, force=force)
     if as_json:
-        return _echo_json({"path": str(path), **m.to_json()})
-    typer.echo(f"wrote {path}: session {m.session_id}, {len(m.trials)} trials "
+        return _echo_json(res.to_dict())
+    m = res.manifest
+    typer.echo(f"wrote {res.path}: session {m.session_id}, {len(m.trials)} trials "
                f"({sum(t.kind == 'static' for t in m.trials)} static)")
 
 
 @app.command("list")
 def list_(store: StoreOption = None, as_json: JsonOption = False) -> None:
     """List the sessions in the store."""
-    from mocap_ingest.store import Store
+    from mocap_ingest.actions import session_list
 
-    with Store.open(store, create=False) as st:
-        recs = st.sessions()
+    recs = session_list(store=store)
     if as_json:
         return _echo_json([r.to_json() for r in recs])
     if not recs:
@@ -79,21 +63,15 @@ def list_(store: StoreOption = None, as_json: JsonOption = False) -> None:
 def show(session_id: Annotated[str, typer.Argument(help="Session id (see 'session list').")],
          store: StoreOption = None, as_json: JsonOption = False) -> None:
     """Show one session and its trials (latest revision of each)."""
-    from mocap_ingest.store import Store
+    from mocap_ingest.actions import session_show
 
-    with Store.open(store, create=False) as st:
-        rec = st.session(session_id)
-        trials = st.trials(session_id)
+    view = session_show(session_id, store=store)
+    rec, trials = view.session, view.trials
     if as_json:
-        return _echo_json({"session": rec.to_json(), "trials": [t.to_json() for t in trials]})
+        return _echo_json(view.to_dict())
     typer.echo(f"session {rec.session_id}: date {rec.date or '-'}, athlete {rec.athlete or '-'}, sex {rec.sex or '-'}, "
                f"sport {rec.sport or '-'}, marker set {rec.marker_set or '-'}")
-    # the lab frame: one up axis per session, and how it was found (trials ingested before it was kept: '?')
-    frames = {}
-    for t in trials:
-        d = t.summary.get("details", {})
-        how = (d.get("up_axis_session") or {}).get("how", "?")
-        frames.setdefault((d.get("up_axis_found", "?"), how), []).append(t.name)
+    frames = view.up_axes()  # the lab frame: one up axis per session, and how it was found
     for (axis, how), names in frames.items():
         typer.echo(f"  up axis {axis} ({how})" + (f": {', '.join(dict.fromkeys(names))}" if len(frames) > 1 else ""))
     rows = [("trial", "rev", "kind", "frames", "rate", "markers", "missing", "subject", "sha256")]

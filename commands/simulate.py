@@ -74,16 +74,17 @@ def session(
 def preview(
     truth: Annotated[Path, typer.Argument(help="A simulated trial's .truth.npz.")],
     out: Annotated[Path, typer.Argument(help="PNG to write.")],
-    per_submotion: Annotated[int, typer.Option("--per-submotion", min=1, max=12, help="Frames per sub-motion.")] = 3,
+    per_submotion: Annotated[Optional[int], typer.Option("--per-submotion", min=1, max=12, help="Frames per sub-motion (default: the library's 3).")] = None,
     body_model: BodyModelOption = "default",
 ) -> None:
     """Render the true body and markers at a few frames of every sub-motion into one PNG (off screen)."""
     from body.loaders import load_body_model
+    from core.options import given
     from simulate import load_truth
     from simulate.preview import render_contact_sheet
 
-    path = render_contact_sheet(load_truth(truth), load_body_model(body_model), out, per_submotion=per_submotion,
-                                views=("side", "front"))
+    path = render_contact_sheet(load_truth(truth), load_body_model(body_model), out, views=("side", "front"),
+                                **given(per_submotion=per_submotion))
     typer.echo(f"wrote {path}")
 
 

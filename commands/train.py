@@ -42,32 +42,18 @@ def train(
     as_json: JsonOption = False,
 ) -> None:
     """Train the motion embedding network on a prior."""
-    from core.options import given
-    from trainer import LossWeights, TrainConfig
-    from trainer import train as run_training
+    from trainer.actions import train as run_training, train_json
 
-    weights = LossWeights(**given(prior=w_prior, data=w_data, smpl=w_smpl, cls=w_cls))
-    cfg = TrainConfig(prior=prior, data=str(data), out=str(out), no_prior_loss=no_prior_loss,
-                      augment=not no_augment, weights=weights, body_model=body_model,
-                      registry=None if registry is None else str(registry), progress=not as_json,
-                      **given(epochs=epochs, batch_size=batch_size, lr=lr, backbone=backbone, width=width,
-                              device=device, seed=seed, space=space, prior_target=prior_target,
-                              val_every=val_every))
-    res = run_training(cfg)
+    res = run_training(prior=prior, data=data, out=out, epochs=epochs, batch_size=batch_size, lr=lr, backbone=backbone,
+                       width=width, device=device, seed=seed, no_prior_loss=no_prior_loss, space=space,
+                       prior_target=prior_target, augment=not no_augment, w_prior=w_prior, w_data=w_data,
+                       w_smpl=w_smpl, w_cls=w_cls, val_every=val_every, body_model=body_model, registry=registry,
+                       progress=not as_json)
     if as_json:
-        typer.echo(json.dumps(_train_json(res), indent=2))
+        typer.echo(json.dumps(train_json(res), indent=2))
         return
     for line in _train_lines(res):
         typer.echo(line)
-
-
-def _train_json(res) -> dict:
-    """Paths (run, checkpoints, metrics file) and the held-out figures of a training run."""
-    ck = res.run / "checkpoints"
-    return {"run": str(res.run), "steps": res.steps, "epochs_done": res.epochs_done, "finished": res.finished,
-            "seconds_per_step": round(res.seconds_per_step, 4),
-            "checkpoints": {n: str(ck / f"{n}.pt") if (ck / f"{n}.pt").is_file() else None for n in ("best", "last")},
-            "metrics_file": str(res.run / "metrics.json"), "metrics": res.metrics, "baseline": res.baseline}
 
 
 def _train_lines(res) -> list[str]:
@@ -111,32 +97,22 @@ def synth(
     as_json: JsonOption = False,
 ) -> None:
     """Render a synthetic paired dataset from a prior: images, 2D/3D joints, visibility, SMPL truth."""
-    import priors
-    from body import load_body_model
-    from pairs.format import refuse_existing_pairs, write_pairs
-    from core.options import given
-    from trainer import SynthConfig, make_synthetic
+    from trainer.actions import synthesize
 
-    if not overwrite:  # before rendering: say it now, not after minutes of work
-        refuse_existing_pairs(out)
-    space = priors.load(prior, registry=registry)
-    model = load_body_model(body_model)
-    cfg = SynthConfig(**given(n=n, size=size, seed=seed, held_out=held_out, yaw_range=yaw, pitch_range=pitch))
-    n, size = cfg.n, cfg.size  # the library's, when not given
     with Steps(enabled=not as_json) as steps:
-        what = f"rendering {count(n, 'synthetic pair')} ({size}x{size} px) from {space.name}@{space.version}"
-        steps.start("render", what, n, info=f"0/{n} pairs")
-        data = make_synthetic(space, model, cfg, progress=lambda d, t: steps.update("render", d, info=f"{d}/{t} pairs"))
-    path = write_pairs(out, data, overwrite=overwrite)
-    held = int((data.split == 1).sum())
+        def start(plan) -> None:
+            steps.start("render", f"rendering {count(plan.n, 'synthetic pair')} ({plan.size}x{plan.size} px) from "
+                        f"{plan.prior}", plan.n, info=f"0/{plan.n} pairs")
+
+        res = synthesize(prior, out, n=n, size=size, seed=seed, held_out=held_out, yaw=yaw, pitch=pitch,
+                         body_model=body_model, registry=registry, overwrite=overwrite, start=start,
+                         progress=lambda d, t: steps.update("render", d, info=f"{d}/{t} pairs"))
     if as_json:
-        typer.echo(json.dumps({"path": str(path), "pairs": len(data), "size": size, "held_out": held,
-                               "prior": f"{space.name}@{space.version}", "submotions": {
-                                   m: int((data.submotion == i).sum()) for i, m in enumerate(data.submotions)}},
-                              indent=2))
+        typer.echo(json.dumps(res.to_dict(), indent=2))
         return
-    per = ", ".join(f"{m} {int((data.submotion == i).sum())}" for i, m in enumerate(data.submotions))
-    typer.echo(f"wrote {count(len(data), 'pair')} ({size}x{size} px, {held} held out; sub-motions: {per}) to {path}")
+    per = ", ".join(f"{m} {k}" for m, k in res.submotions.items())
+    typer.echo(f"wrote {count(res.pairs, 'pair')} ({res.size}x{res.size} px, {res.held_out} held out; sub-motions: "
+               f"{per}) to {res.path}")
 
 
 def register(root: typer.Typer, name: str) -> None:

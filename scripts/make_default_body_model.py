@@ -17,7 +17,6 @@ What it does (Anny frame: metres, Z up, -Y forward, +X = body's left):
 from __future__ import annotations
 
 import argparse
-import datetime
 import io
 import json
 import logging
@@ -35,6 +34,7 @@ from scipy.sparse.csgraph import connected_components
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 from core.atomic import atomic_write_bytes  # noqa: E402  (stdlib only: fine in the Anny venv)
+from core.timestamps import utc_now  # noqa: E402  (stdlib only too)
 
 OUT_DEFAULT = REPO / "body" / "data" / "anny_smpl24.npz"
 log = logging.getLogger("make_default_body_model")
@@ -388,7 +388,7 @@ def main(argv: list[str] | None = None) -> int:
                        "24 SMPL joints, T-pose at zero pose, Y up, +Z forward, metres.",
         "anny_version": _anny.__version__,
         "generator": "scripts/make_default_body_model.py",
-        "created_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "created_utc": utc_now(),
         "phenotype_sampling": {
             "n": N, "seed": args.seed,
             "distribution": "anny.shape_distribution.SimpleShapeDistribution (WHO-calibrated height/"
