@@ -35,14 +35,12 @@ def run(
     store: StoreOption = None,
     body_model: BodyModelOption = "default",
     layout: Annotated[Optional[str], typer.Option("--layout", help="Marker layout: a standard name or a layout file made for the body model (default: the session's marker_set; the best match only for files ingested without a session.toml).")] = None,
-    device: Annotated[Optional[str], typer.Option("--device", help="cpu (numpy) or cuda (default: the library's cpu, FitConfig.device).")] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Fit the trial(s); resumes an interrupted fit; an identical earlier fit is reused (says 'unchanged')."""
-    from core.options import given
     from fit import FitConfig, fit_store
 
-    cfg = FitConfig(**given(device=device))
+    cfg = FitConfig()
     with Steps(enabled=not as_json) as steps:
         rates: dict[str, Rate] = {}
         calib = {"n": 0}

@@ -19,13 +19,14 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from fit.config import FitConfig
 from fit.prior import PosePrior
 from body.kinematics import BodyShape, build_marker_rig
 from body.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 from fit.solver import _sub, assemble, robust_weights
-from fit.track import track_frames
+from fit.track import markers, track_frames
 
 __all__ = ["CalibrationInput", "SubjectCalibration", "calibrate_subject", "calibration_steps"]
 
@@ -116,6 +117,13 @@ def calibrate_subject(
 ) -> SubjectCalibration:
     """Fit betas, marker placement and F frames' poses; see the module docstring.
     progress(done, total): after each trial's quick track and each Gauss-Newton iteration (`calibration_steps`)."""
+    # One BLAS thread: the products and solves here are small (24 frames x 75 x 133); threaded OpenBLAS made
+    # them 10-40x slower on the shared 2-core machine (its threads spin against the fitter's own).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, progress)
+
+
+def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, progress):
     t_start = time.perf_counter()
     total_steps = calibration_steps(len(inputs), cfg)
     done = 0
@@ -169,7 +177,7 @@ def calibrate_subject(
     diag = np.arange(n)
 
     def total(rig, R, tr, w, betas, tang, surf, lay_pts, a):
-        x = rig.forward(R, tr)
+        x = markers(rig, R, tr, cfg)
         r = np.where(vis[..., None], x - obs0, 0.0)
         c = np.einsum("fm,fmc,fmc->", w * inv_s2, r, r)
         theta = rotmat_to_rotvec(R)[:, 1:]
@@ -186,7 +194,7 @@ def calibrate_subject(
             pts, surf, basis = geometry(betas, anchors, tang, normals)
             lay_pts = shape.rest_vertices(betas, lay)
             rig = build_marker_rig(shape, betas, anchors, pts)
-            x = rig.forward(R, tr)
+            x = markers(rig, R, tr, cfg)
             res = np.linalg.norm(np.where(vis[..., None], x - obs0, 0.0), axis=-1)
             w = robust_weights(res, vis, cfg.robust_sigma_m, rig.neighbors)
             wd = w * inv_s2
@@ -206,21 +214,23 @@ def calibrate_subject(
                 for sign in (1.0, -1.0):
                     p2, _, _ = geometry(betas + sign * e, anchors, tang, normals)
                     rg = dataclasses.replace(rig, rest_joints=shape.rest_joints(betas + sign * e), points=p2)
-                    xs.append(rg.forward(R, tr))
+                    xs.append(markers(rg, R, tr, cfg))
                 Jg[..., s] = (xs[0] - xs[1]) / (2 * eps_b)
             for c in range(3):
                 e = np.zeros((M, 3))
                 e[:, c] = eps_t
-                xp = dataclasses.replace(rig, points=geometry(betas, anchors, tang + e, normals)[0]).forward(R, tr)
-                xm = dataclasses.replace(rig, points=geometry(betas, anchors, tang - e, normals)[0]).forward(R, tr)
+                xp = markers(dataclasses.replace(rig, points=geometry(betas, anchors, tang + e, normals)[0]), R, tr, cfg)
+                xm = markers(dataclasses.replace(rig, points=geometry(betas, anchors, tang - e, normals)[0]), R, tr, cfg)
                 dx = (xp - xm) / (2 * eps_t)                       # (F, M, 3): marker m w.r.t. its own t_c
                 Jg[:, np.arange(M), :, S + 3 * np.arange(M) + c] = np.swapaxes(dx, 0, 1)
             Ju = Ju.reshape(F, 3 * M, n)
             Jg = Jg.reshape(F, 3 * M, G)
             wr = np.repeat(wd, 3, axis=1)
-            Hug = np.einsum("fri,fr,frk->fik", Ju, wr, Jg)
-            Hgg = np.einsum("fri,fr,frk->ik", Jg, wr, Jg)
-            gg = np.einsum("fri,fr,fr->i", Jg, wr, r.reshape(F, -1))
+            # matmul (BLAS), not three-operand einsum: the same sums, ~20x faster at these sizes
+            Jgw = Jg * wr[..., None]
+            Hug = np.matmul(np.swapaxes(Ju, 1, 2), Jgw)
+            Hgg = Jgw.reshape(-1, G).T @ Jg.reshape(-1, G)
+            gg = Jgw.reshape(-1, G).T @ r.reshape(-1)
             # priors on the globals
             Hgg[np.arange(S), np.arange(S)] += a * cfg.betas_weight
             gg[:S] += a * cfg.betas_weight * betas
@@ -247,7 +257,7 @@ def calibrate_subject(
                 A = Hgg * 1.0
                 A[np.arange(G), np.arange(G)] *= 1.0 + lam
                 A[np.arange(G), np.arange(G)] += 1e-9
-                A -= np.einsum("fik,fil->kl", Hug, Hinv_ug[..., :G])
+                A -= Hug.reshape(-1, G).T @ Hinv_ug[..., :G].reshape(-1, G)
                 bg = gg - np.einsum("fik,fi->k", Hug, Hinv_ug[..., G])
                 dg = -np.linalg.solve(A, bg)
                 du = -(Hinv_ug[..., G] + np.einsum("fik,k->fi", Hinv_ug[..., :G], dg))

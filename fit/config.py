@@ -8,7 +8,11 @@ from typing import Any
 from body.markers.layouts import DEFAULT_OFFSET_M
 from core.errors import UserInputError
 
-__all__ = ["FitConfig"]
+__all__ = ["FitConfig", "SOLVERS"]
+
+SOLVERS = ("compiled", "numpy")
+# Keys older fit configs carried that no longer change anything: dropped when such a config is read back.
+_RETIRED = ("device",)  # the numpy fitter's always-refused --device cuda
 
 
 @dataclass(frozen=True)
@@ -49,14 +53,14 @@ class FitConfig:
     hidden_velocity_tau_s: float = 0.1  # ... and its last measured velocity fades with this time constant
     min_markers: int = 3                # fewer usable markers: the frame is left NaN and flagged
     chunk_frames: int = 1200            # frames per resumable chunk on disk
-    device: str = "cpu"
+    solver: str = "compiled"            # "compiled" (numba, fit.compiled) or "numpy" (fit.solver, the reference)
 
     def __post_init__(self) -> None:
         for name in ("num_betas", "calib_frames", "key_stride", "chunk_frames", "min_markers"):
             if getattr(self, name) < 1:
                 raise UserInputError(f"fit config: {name} must be >= 1, got {getattr(self, name)}")
-        if self.device not in ("cpu", "cuda"):
-            raise UserInputError(f"fit config: device must be 'cpu' or 'cuda', got {self.device!r}")
+        if self.solver not in SOLVERS:
+            raise UserInputError(f"fit config: solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -66,16 +70,18 @@ class FitConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "FitConfig":
         known = {f.name for f in dataclasses.fields(cls)}
+        d = {k: v for k, v in d.items() if k not in _RETIRED}
         unknown = set(d) - known
         if unknown:
             raise UserInputError(f"fit config: unknown keys {sorted(unknown)}")
-        d = dict(d)
         if "anneal" in d:
             d["anneal"] = tuple(float(a) for a in d["anneal"])
         return cls(**d)
 
     def identity(self) -> dict[str, Any]:
-        """The part of the config that changes results (the device does not)."""
+        """The part of the config that changes results. The solver does not: the compiled one and the numpy
+        reference agree to 1e-6 rad (tests/fit/test_compiled_solver.py), so a fit stored by one is the same
+        fit for the other and is not recomputed."""
         d = self.to_dict()
-        d.pop("device")
+        d.pop("solver")
         return d

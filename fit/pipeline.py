@@ -31,7 +31,7 @@ from fit.prior import PosePrior, default_pose_prior
 from fit.result import Fit, quality_summary
 from body.kinematics import BodyShape, build_marker_rig
 from body.rotations import rotmat_to_rotvec
-from fit.track import Carry, TrackResult, track_frames
+from fit.track import Carry, TrackResult, markers, track_frames
 from mocap_ingest.trial import Trial
 
 __all__ = ["FITTER_VERSION", "FitOutcome", "session_layout", "fit_trials", "fit_store",
@@ -184,7 +184,7 @@ def fit_trial(
     seconds = time.perf_counter() - t0
     x = np.full((T, M, 3), np.nan)
     if valid.any():
-        x[valid] = rig.forward(R[valid], trans[valid])
+        x[valid] = markers(rig, R[valid], trans[valid], cfg)
     res = np.linalg.norm(x - obs, axis=2) * 1000.0
     res = np.where(vis & valid[:, None], res, np.nan)
     outlier = np.nan_to_num(res, nan=0.0) > cfg.outlier_mm
@@ -327,9 +327,6 @@ def fit_store(
     from mocap_ingest.store import Store
 
     cfg = cfg or FitConfig()
-    if cfg.device != "cpu":
-        raise UserInputError(f"--device {cfg.device}: this fitter runs on the CPU (numpy); it needs no GPU",
-                             hint="use --device cpu")
     if model is None:
         from body.loaders import load_body_arrays
         model = load_body_arrays(body_model)

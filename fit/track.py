@@ -30,9 +30,10 @@ from fit.config import FitConfig
 from fit.prior import PosePrior
 from body.kinematics import MarkerRig, ancestry
 from body.rotations import interpolate_rotmats, rotmat_to_rotvec, rotvec_to_rotmat
+from fit import compiled
 from fit.solver import Prediction, marker_residuals, solve_frames
 
-__all__ = ["Carry", "TrackResult", "track_frames", "usable_frames", "rigid_init"]
+__all__ = ["Carry", "TrackResult", "track_frames", "usable_frames", "rigid_init", "markers"]
 
 _BATCH = 256  # frames per solver call (keeps the normal matrices in cache)
 
@@ -126,8 +127,10 @@ def hidden_share(rig: MarkerRig, vis: np.ndarray) -> np.ndarray:
     return np.maximum(below, chain * below[:, :1])
 
 
-def _robust_cost(rig, R, trans, obs, vis) -> np.ndarray:
+def _robust_cost(rig, R, trans, obs, vis, cfg: FitConfig) -> np.ndarray:
     """(B,) mean of min(residual, 5 cm)^2 over visible markers (m^2): a track-loss score."""
+    if cfg.solver == "compiled":
+        return compiled.robust_cost(rig, R, trans, obs, vis)
     res = np.nan_to_num(marker_residuals(rig, R, trans, obs, vis), nan=0.0)
     n = np.maximum(vis.sum(axis=1), 1)
     return (np.minimum(res, 0.05) ** 2 * vis).sum(axis=1) / n
@@ -148,22 +151,34 @@ def out_of_range(R: np.ndarray, prior: PosePrior) -> np.ndarray:
 
 def _limited_cost(rig, R, trans, obs, vis, prior: PosePrior, cfg: FitConfig) -> np.ndarray:
     """(B,) robust marker cost in units of data_sigma_m, summed over visible markers, plus the limit term."""
-    data = _robust_cost(rig, R, trans, obs, vis) * np.maximum(vis.sum(axis=1), 1) / cfg.data_sigma_m ** 2
+    data = _robust_cost(rig, R, trans, obs, vis, cfg) * np.maximum(vis.sum(axis=1), 1) / cfg.data_sigma_m ** 2
     over = _limit_excess(R, prior)
     return data + cfg.limit_weight * np.einsum("bji,bji->b", over, over)
 
 
+def markers(rig: MarkerRig, R: np.ndarray, trans: np.ndarray, cfg: FitConfig) -> np.ndarray:
+    """`rig.forward(R, trans)` (B, M, 3), compiled unless cfg.solver is the numpy reference."""
+    return compiled.marker_forward(rig, R, trans) if cfg.solver == "compiled" else rig.forward(R, trans)
+
+
+_CPUS = os.cpu_count() or 1
+
+
 def _threads() -> int:
-    return max(1, min(os.cpu_count() or 1, int(os.environ.get("SPORTSCAP_FIT_THREADS", "2"))))
+    return max(1, min(_CPUS, int(os.environ.get("SPORTSCAP_FIT_THREADS", "2"))))
 
 
 _POOL: ThreadPoolExecutor | None = None
 
 
 def _solve_batched(rig, R, trans, obs, vis, prior, cfg, iters, pred, stiff):
-    """solve_frames over batches of <= _BATCH frames; big levels run on a small thread pool (numpy releases
-    the GIL in the heavy calls). Batches are independent, so the result does not depend on the threading."""
+    """solve_frames over all frames. The compiled solver takes them in one call (its frame loop is spread over
+    the threads); the numpy one in batches of <= _BATCH frames, big levels on a small thread pool (numpy
+    releases the GIL in the heavy calls). Frames are independent, so the result does not depend on threading."""
     global _POOL
+    if cfg.solver == "compiled":
+        compiled.set_threads(_threads())
+        return compiled.solve_frames(rig, R, trans, obs, vis, prior, cfg, iters, pred=pred, stiff=stiff)
     outR, outT = np.empty_like(R), np.empty_like(trans)
 
     def one(s):
@@ -261,7 +276,7 @@ def track_frames(
         rep = np.repeat(np.asarray(pos), 4)
         Rc, Tc = _solve_batched(rig, R0, T0, obs_v[rep], vis_v[rep], prior, cfg, cfg.cold_iters, None,
                                 stiff_all[vidx[rep]])
-        cost = _robust_cost(rig, Rc, Tc, obs_v[rep], vis_v[rep]).reshape(P, 4)
+        cost = _robust_cost(rig, Rc, Tc, obs_v[rep], vis_v[rep], cfg).reshape(P, 4)
         best = np.argmin(cost, axis=1) + 4 * np.arange(P)
         return Rc[best], Tc[best], cost.min(axis=1)
 
@@ -310,7 +325,7 @@ def track_frames(
         sr, st = _sigmas(dt, cfg)
         solve_at(pos, Rp, tp, Prediction(Rp, tp, sr[:, None] * hscale_v[pos], st), cfg.chain_iters)
         # Lost track (fast turn, long gap, bad start)? Re-initialize those keys cold and keep the better.
-        cost = _robust_cost(rig, R_v[pos], t_v[pos], obs_v[pos], vis_v[pos])
+        cost = _robust_cost(rig, R_v[pos], t_v[pos], obs_v[pos], vis_v[pos], cfg)
         lost = cost > (cfg.lost_mm / 1000.0) ** 2
         if np.any(lost):
             Rc, Tc, cc = cold(pos[lost])
@@ -360,8 +375,8 @@ def track_frames(
             # of a solve. Only the data decides; fast or jerky frames fail the test and are solved.
             need = np.unique(np.concatenate([a, b])[np.isnan(rms_v[np.concatenate([a, b])])])
             if len(need):
-                rms_v[need] = np.sqrt(_robust_cost(rig, R_v[need], t_v[need], obs_v[need], vis_v[need]))
-            rms_i = np.sqrt(_robust_cost(rig, Ri, ti, obs_v[mid], vis_v[mid]))
+                rms_v[need] = np.sqrt(_robust_cost(rig, R_v[need], t_v[need], obs_v[need], vis_v[need], cfg))
+            rms_i = np.sqrt(_robust_cost(rig, Ri, ti, obs_v[mid], vis_v[mid], cfg))
             keep = rms_i <= np.maximum(rms_v[a], rms_v[b]) + cfg.interp_tol_mm / 1000.0
             R_v[mid[keep]], t_v[mid[keep]] = Ri[keep], ti[keep]
             solved[mid[keep]] = True

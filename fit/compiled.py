@@ -1,0 +1,876 @@
+"""Compiled (numba) twin of `fit.solver.solve_frames`: the same Levenberg-Marquardt, frame by frame.
+
+The numpy solver spends its time on numpy call overhead over small batched arrays (a 41-marker frame is a
+(75, 75) system); here each frame runs its whole LM loop in compiled code: forward kinematics at the markers,
+the analytic Jacobian marker by marker (only the joints that move it), robust weights (the same median and
+neighbour rules), prior + limits, temporal term, and a Cholesky solve of the damped normal equations that
+skips exact zeros (a joint couples only to the joints on its chains, so the factor stays sparse when the
+leaves are eliminated first). Frames are independent: `prange` spreads them over the threads and every
+frame's arithmetic is the same whichever thread runs it, so results do not depend on the thread count.
+
+The numpy solver stays the reference (`FitConfig.solver = "numpy"`); `tests/fit/test_compiled_solver.py`
+checks the two agree (poses 1e-6 rad, costs 1e-9 relative). Compiled functions are cached on disk
+(`cache=True`): numba writes next to this file when it can, else under NUMBA_CACHE_DIR or the user's cache
+folder, so only the first process on a machine compiles (see `warm_up`).
+"""
+from __future__ import annotations
+
+import time
+import weakref
+
+import numpy as np
+from numba import njit, prange
+import numba
+
+__all__ = ["solve_frames", "frame_costs", "marker_forward", "warm_up", "set_threads"]
+
+_NB = dict(cache=True, fastmath=False, nogil=True)
+
+
+def set_threads(n: int) -> int:
+    """Threads for the frame loops (capped at numba's pool, the core count); returns the number set."""
+    n = max(1, min(int(n), numba.config.NUMBA_NUM_THREADS))
+    if numba.get_num_threads() != n:
+        numba.set_num_threads(n)
+    return n
+
+
+# ----------------------------------------------------------------------------------------------- rotations
+@njit(**_NB)
+def _exp(v0, v1, v2, out):
+    """Rodrigues, as body.rotations.rotvec_to_rotmat (Taylor below 1e-6 rad)."""
+    th2 = v0 * v0 + v1 * v1 + v2 * v2
+    th = np.sqrt(th2)
+    if th < 1e-6:
+        a = 1.0 - th2 / 6.0
+        b = 0.5 - th2 / 24.0
+    else:
+        a = np.sin(th) / th
+        b = (1.0 - np.cos(th)) / (th * th)
+    K = np.empty((3, 3))
+    K[0, 0], K[0, 1], K[0, 2] = 0.0, -v2, v1
+    K[1, 0], K[1, 1], K[1, 2] = v2, 0.0, -v0
+    K[2, 0], K[2, 1], K[2, 2] = -v1, v0, 0.0
+    for i in range(3):
+        for j in range(3):
+            k2 = K[i, 0] * K[0, j] + K[i, 1] * K[1, j] + K[i, 2] * K[2, j]
+            out[i, j] = (1.0 if i == j else 0.0) + a * K[i, j] + b * k2
+
+
+@njit(**_NB)
+def _log(R, out):
+    """Rotation matrix -> rotvec, as body.rotations.rotmat_to_rotvec (Shepperd quaternion near pi)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    c = min(max((tr - 1.0) * 0.5, -1.0), 1.0)
+    ang = np.arccos(c)
+    if ang > np.pi - 0.1:
+        q = np.empty(4)
+        k = 0
+        best = tr
+        for i in range(3):
+            if R[i, i] > best:
+                best = R[i, i]
+                k = i + 1
+        if k == 0:
+            s = 2.0 * np.sqrt(max(1.0 + tr, 1e-300))
+            q[0] = (R[2, 1] - R[1, 2]) / s
+            q[1] = (R[0, 2] - R[2, 0]) / s
+            q[2] = (R[1, 0] - R[0, 1]) / s
+            q[3] = 0.25 * s
+        else:
+            i = k - 1
+            j = (i + 1) % 3
+            l = (i + 2) % 3
+            s = 2.0 * np.sqrt(max(1.0 + R[i, i] - R[j, j] - R[l, l], 1e-300))
+            q[3] = (R[l, j] - R[j, l]) / s
+            q[i] = 0.25 * s
+            q[j] = (R[j, i] + R[i, j]) / s
+            q[l] = (R[l, i] + R[i, l]) / s
+        if q[3] < 0:
+            for i in range(4):
+                q[i] = -q[i]
+        n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
+        a2 = 2.0 * np.arctan2(n, q[3])
+        sc = 2.0 if n < 1e-12 else a2 / n
+        out[0], out[1], out[2] = q[0] * sc, q[1] * sc, q[2] * sc
+        return
+    sn = np.sin(ang)
+    sc = 1.0 + ang * ang / 6.0 if ang < 1e-4 else ang / sn
+    out[0] = 0.5 * (R[2, 1] - R[1, 2]) * sc
+    out[1] = 0.5 * (R[0, 2] - R[2, 0]) * sc
+    out[2] = 0.5 * (R[1, 0] - R[0, 1]) * sc
+
+
+@njit(**_NB)
+def _jr_inv(v, out):
+    """body.rotations.right_jacobian_inv for one rotvec."""
+    th2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    th = np.sqrt(th2)
+    if th < 1e-4:
+        c = 1.0 / 12.0 + th2 / 720.0
+    else:
+        c = 1.0 / (th * th) - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th))
+    K = np.empty((3, 3))
+    K[0, 0], K[0, 1], K[0, 2] = 0.0, -v[2], v[1]
+    K[1, 0], K[1, 1], K[1, 2] = v[2], 0.0, -v[0]
+    K[2, 0], K[2, 1], K[2, 2] = -v[1], v[0], 0.0
+    for i in range(3):
+        for j in range(3):
+            k2 = K[i, 0] * K[0, j] + K[i, 1] * K[1, j] + K[i, 2] * K[2, j]
+            out[i, j] = (1.0 if i == j else 0.0) + 0.5 * K[i, j] + c * k2
+
+
+# ---------------------------------------------------------------------------------------------- kinematics
+@njit(**_NB)
+def _forward(Rl, t, order, parents, rest, points, bones, bone_w, posedirs, Rw, pw, y, x):
+    """One frame: world rotations Rw (J,3,3), joint positions pw (J,3), skinned bone points y (M,K,3) and
+    markers x (M,3) for local rotations Rl (J,3,3) and trans t (3,) (MarkerRig.forward)."""
+    J = Rl.shape[0]
+    for jj in range(J):
+        j = order[jj]
+        p = parents[j]
+        if p < 0:
+            for a in range(3):
+                pw[j, a] = rest[j, a]
+                for b in range(3):
+                    Rw[j, a, b] = Rl[j, a, b]
+        else:
+            d0 = rest[j, 0] - rest[p, 0]
+            d1 = rest[j, 1] - rest[p, 1]
+            d2 = rest[j, 2] - rest[p, 2]
+            for a in range(3):
+                pw[j, a] = Rw[p, a, 0] * d0 + Rw[p, a, 1] * d1 + Rw[p, a, 2] * d2 + pw[p, a]
+                for b in range(3):
+                    Rw[j, a, b] = Rw[p, a, 0] * Rl[j, 0, b] + Rw[p, a, 1] * Rl[j, 1, b] + Rw[p, a, 2] * Rl[j, 2, b]
+    M, K = bones.shape
+    P = posedirs.shape[2]
+    pt = np.empty(3)
+    feat = np.empty(P)
+    for q in range(P):  # pose blend-shape features (R_j - I), j >= 1, flattened as in MarkerRig.forward
+        r = (q % 9) // 3
+        cc = q % 3
+        feat[q] = Rl[q // 9 + 1, r, cc] - (1.0 if r == cc else 0.0)
+    for m in range(M):
+        for c in range(3):
+            v = points[m, c]
+            if P > 0:
+                s = 0.0
+                for q in range(P):
+                    s += posedirs[m, c, q] * feat[q]
+                v += s
+            pt[c] = v
+        for c in range(3):
+            x[m, c] = 0.0
+        for k in range(K):
+            bk = bones[m, k]
+            l0 = pt[0] - rest[bk, 0]
+            l1 = pt[1] - rest[bk, 1]
+            l2 = pt[2] - rest[bk, 2]
+            for c in range(3):
+                v = Rw[bk, c, 0] * l0 + Rw[bk, c, 1] * l1 + Rw[bk, c, 2] * l2 + pw[bk, c]
+                y[m, k, c] = v
+                x[m, c] += bone_w[m, k] * v
+        for c in range(3):
+            x[m, c] += t[c]
+
+
+@njit(**_NB)
+def _residuals(x, obs, vis, res):
+    M = x.shape[0]
+    for m in range(M):
+        if vis[m]:
+            d0 = x[m, 0] - obs[m, 0]
+            d1 = x[m, 1] - obs[m, 1]
+            d2 = x[m, 2] - obs[m, 2]
+            res[m] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        else:
+            res[m] = 0.0
+
+
+@njit(**_NB)
+def _robust(res, vis, sigma, nb, has_nb, w):
+    """fit.solver.robust_weights for one frame."""
+    M = res.shape[0]
+    cnt = 0
+    for m in range(M):
+        if vis[m]:
+            cnt += 1
+    if cnt > 0:
+        buf = np.empty(cnt)
+        i = 0
+        for m in range(M):
+            if vis[m]:
+                buf[i] = res[m]
+                i += 1
+        buf.sort()
+        med = buf[(cnt - 1) // 2]
+    else:
+        med = sigma
+    s = max(sigma, 2.0 * med)
+    s2 = s * s
+    for m in range(M):
+        r = res[m] if vis[m] else 0.0
+        u = s2 / (s2 + r * r)
+        w[m] = u * u
+    if has_nb:
+        bad = np.zeros(M)
+        for m in range(M):
+            r = res[m] if vis[m] else 0.0
+            if vis[m] and r > s:
+                bad[m] = 1.0
+        for m in range(M):
+            nvis = 0.0
+            nbad = 0.0
+            for k in range(M):
+                if vis[k]:
+                    nvis += nb[k, m]
+                nbad += bad[k] * nb[k, m]
+            frac = nbad / max(nvis, 1.0)
+            if frac >= 0.5 and nvis >= 2:
+                w[m] = 1.0
+    for m in range(M):
+        if not vis[m]:
+            w[m] = 0.0
+
+
+# ------------------------------------------------------------------------------------------------ the cost
+@njit(**_NB)
+def _prior(Rl, mean, prec, lo, hi, sw, lw, H, g, want_grad):
+    """Prior + limit cost over joints 1..J-1; adds gradient and Hessian blocks into g, H when want_grad."""
+    J = Rl.shape[0]
+    th = np.empty(3)
+    Jr = np.empty((3, 3))
+    Pd = np.empty(3)
+    ov = np.empty(3)
+    JP = np.empty((3, 3))
+    cost = 0.0
+    lcost = 0.0
+    for j in range(1, J):
+        _log(Rl[j], th)
+        for a in range(3):
+            v = 0.0
+            for b in range(3):
+                v += prec[j, a, b] * (th[b] - mean[j, b])
+            Pd[a] = v * sw
+        for a in range(3):
+            cost += (th[a] - mean[j, a]) * Pd[a]
+            ov[a] = max(th[a] - hi[j, a], 0.0) + min(th[a] - lo[j, a], 0.0)
+            lcost += ov[a] * ov[a]
+        if want_grad:
+            _jr_inv(th, Jr)
+            o = 3 * j
+            for a in range(3):
+                ga = 0.0
+                for b in range(3):
+                    ga += Jr[b, a] * Pd[b]
+                    v = 0.0
+                    for c in range(3):
+                        v += Jr[c, a] * prec[j, c, b]
+                    JP[a, b] = v
+                g[o + a] += ga
+            for a in range(3):
+                for b in range(3):
+                    v = 0.0
+                    for c in range(3):
+                        v += JP[a, c] * Jr[c, b]
+                    H[o + a, o + b] += v * sw
+            if ov[0] != 0.0 or ov[1] != 0.0 or ov[2] != 0.0:
+                for a in range(3):
+                    ga = 0.0
+                    for b in range(3):
+                        ga += Jr[b, a] * ov[b]
+                    g[o + a] += lw * ga
+                for a in range(3):
+                    for b in range(3):
+                        v = 0.0
+                        for c in range(3):
+                            if ov[c] != 0.0:
+                                v += Jr[c, a] * Jr[c, b]
+                        H[o + a, o + b] += lw * v
+    return cost + lw * lcost
+
+
+@njit(**_NB)
+def _temporal(Rl, t, pR, pt, ir, it, H, g, want_grad):
+    J = Rl.shape[0]
+    rel = np.empty((3, 3))
+    e = np.empty(3)
+    cost = 0.0
+    for j in range(J):
+        for a in range(3):
+            for b in range(3):
+                rel[a, b] = pR[j, 0, a] * Rl[j, 0, b] + pR[j, 1, a] * Rl[j, 1, b] + pR[j, 2, a] * Rl[j, 2, b]
+        _log(rel, e)
+        for a in range(3):
+            cost += e[a] * e[a] * ir[j]
+            if want_grad:
+                g[3 * j + a] += e[a] * ir[j]
+                H[3 * j + a, 3 * j + a] += ir[j]
+    o = 3 * J
+    for a in range(3):
+        d = t[a] - pt[a]
+        cost += d * d * it
+        if want_grad:
+            g[o + a] += d * it
+            H[o + a, o + a] += it
+    return cost
+
+
+@njit(**_NB)
+def _assemble(Rl, t, x, Rw, pw, y, obs, vis, wd, act, nact, coef, W, pairs, G, S, q, H, g):
+    """Data term of the normal equations into H (n, n) and g (n,); returns the data cost.
+
+    The Jacobian of marker m w.r.t. joint a's increment is J_a = -[c_a]x Rw_a (module docstring of
+    body.kinematics), so a block of J^T W J is Rw_a^T (sum_m w_m [c_a]x^T [c_b]x) Rw_b with
+    [c_a]x^T [c_b]x = (c_a . c_b) I - c_b c_a^T: the sums G_ab are accumulated in world axes (12 products a
+    marker and joint pair instead of 54) and rotated once per coupled pair. Trans columns are the identity:
+    H_at = Rw_a^T [S_a]x with S_a = sum_m w_m c_a, g_a = Rw_a^T q_a with q_a = sum_m w_m c_a x r_m."""
+    M = x.shape[0]
+    J = Rl.shape[0]
+    n = 3 * J + 3
+    K = y.shape[1]
+    A_max = act.shape[1]
+    for i in range(n):
+        g[i] = 0.0
+        for j in range(n):
+            H[i, j] = 0.0
+    for p in range(pairs.shape[0]):
+        a = pairs[p, 0]
+        b = pairs[p, 1]
+        for i in range(3):
+            for j in range(3):
+                G[a, b, i, j] = 0.0
+    for a in range(J):
+        for i in range(3):
+            S[a, i] = 0.0
+            q[a, i] = 0.0
+    cost = 0.0
+    wsum = 0.0
+    gt0 = 0.0
+    gt1 = 0.0
+    gt2 = 0.0
+    c = np.empty((A_max, 3))
+    for m in range(M):
+        if not vis[m] or wd[m] == 0.0:
+            continue
+        r0 = x[m, 0] - obs[m, 0]
+        r1 = x[m, 1] - obs[m, 1]
+        r2 = x[m, 2] - obs[m, 2]
+        w = wd[m]
+        cost += w * (r0 * r0 + r1 * r1 + r2 * r2)
+        wsum += w
+        gt0 += w * r0
+        gt1 += w * r1
+        gt2 += w * r2
+        A = nact[m]
+        for ai in range(A):
+            a = act[m, ai]
+            for cc in range(3):
+                s = 0.0
+                for k in range(K):
+                    s += coef[m, ai, k] * y[m, k, cc]
+                c[ai, cc] = s - W[m, ai] * pw[a, cc]
+            S[a, 0] += w * c[ai, 0]
+            S[a, 1] += w * c[ai, 1]
+            S[a, 2] += w * c[ai, 2]
+            q[a, 0] += w * (c[ai, 1] * r2 - c[ai, 2] * r1)
+            q[a, 1] += w * (c[ai, 2] * r0 - c[ai, 0] * r2)
+            q[a, 2] += w * (c[ai, 0] * r1 - c[ai, 1] * r0)
+        for ai in range(A):
+            a = act[m, ai]
+            ca0 = w * c[ai, 0]
+            ca1 = w * c[ai, 1]
+            ca2 = w * c[ai, 2]
+            for bi in range(ai, A):
+                b = act[m, bi]
+                cb0 = c[bi, 0]
+                cb1 = c[bi, 1]
+                cb2 = c[bi, 2]
+                d = ca0 * cb0 + ca1 * cb1 + ca2 * cb2
+                Gab = G[a, b]
+                Gab[0, 0] += d - cb0 * ca0
+                Gab[0, 1] -= cb0 * ca1
+                Gab[0, 2] -= cb0 * ca2
+                Gab[1, 0] -= cb1 * ca0
+                Gab[1, 1] += d - cb1 * ca1
+                Gab[1, 2] -= cb1 * ca2
+                Gab[2, 0] -= cb2 * ca0
+                Gab[2, 1] -= cb2 * ca1
+                Gab[2, 2] += d - cb2 * ca2
+    T = np.empty((3, 3))
+    for p in range(pairs.shape[0]):
+        a = pairs[p, 0]
+        b = pairs[p, 1]
+        Gab = G[a, b]
+        for i in range(3):  # T = Rw_a^T G_ab
+            for j in range(3):
+                T[i, j] = Rw[a, 0, i] * Gab[0, j] + Rw[a, 1, i] * Gab[1, j] + Rw[a, 2, i] * Gab[2, j]
+        for i in range(3):
+            for j in range(3):
+                v = T[i, 0] * Rw[b, 0, j] + T[i, 1] * Rw[b, 1, j] + T[i, 2] * Rw[b, 2, j]
+                H[3 * a + i, 3 * b + j] = v
+                H[3 * b + j, 3 * a + i] = v
+    o = 3 * J
+    for a in range(J):
+        s0 = S[a, 0]
+        s1 = S[a, 1]
+        s2 = S[a, 2]
+        for i in range(3):  # Rw_a^T [S_a]x, rows i
+            e0 = Rw[a, 0, i]
+            e1 = Rw[a, 1, i]
+            e2 = Rw[a, 2, i]
+            h0 = e1 * s2 - e2 * s1  # row i of Rw_a^T [S_a]x is e_i x S_a (e_i: column i of Rw_a)
+            h1 = e2 * s0 - e0 * s2
+            h2 = e0 * s1 - e1 * s0
+            H[3 * a + i, o] = h0
+            H[3 * a + i, o + 1] = h1
+            H[3 * a + i, o + 2] = h2
+            H[o, 3 * a + i] = h0
+            H[o + 1, 3 * a + i] = h1
+            H[o + 2, 3 * a + i] = h2
+            g[3 * a + i] = e0 * q[a, 0] + e1 * q[a, 1] + e2 * q[a, 2]
+    for i in range(3):
+        H[o + i, o + i] = wsum
+    g[o] = gt0
+    g[o + 1] = gt1
+    g[o + 2] = gt2
+    return cost
+
+
+@njit(**_NB)
+def _data_cost(x, obs, vis, w, inv_s2):
+    cost = 0.0
+    for m in range(x.shape[0]):
+        if vis[m]:
+            d0 = x[m, 0] - obs[m, 0]
+            d1 = x[m, 1] - obs[m, 1]
+            d2 = x[m, 2] - obs[m, 2]
+            cost += w[m] * (d0 * d0 + d1 * d1 + d2 * d2)
+    return cost * inv_s2
+
+
+@njit(**_NB)
+def _chol_solve(H, g, perm, U, step, tmp, nz):
+    """step = -H^-1 g by a right-looking Cholesky (H = U^T U, rows contiguous) of H permuted by `perm`
+    (leaves first, so a joint's row meets only its chains); rows whose multiplier is exactly zero are skipped.
+    Returns False when H is not positive definite (the caller then rejects the step)."""
+    n = H.shape[0]
+    for i in range(n):
+        pi = perm[i]
+        for j in range(i, n):
+            U[i, j] = H[pi, perm[j]]
+    for k in range(n):
+        d = U[k, k]
+        if not d > 0.0:
+            return False
+        d = np.sqrt(d)
+        U[k, k] = d
+        cnt = 0
+        for j in range(k + 1, n):
+            if U[k, j] != 0.0:
+                U[k, j] /= d
+                nz[cnt] = j
+                cnt += 1
+        for a in range(cnt):
+            i = nz[a]
+            u = U[k, i]
+            for b in range(a, cnt):
+                j = nz[b]
+                U[i, j] -= u * U[k, j]
+    for i in range(n):
+        tmp[i] = g[perm[i]]
+    for k in range(n):  # U^T z = P g
+        z = tmp[k] / U[k, k]
+        tmp[k] = z
+        for i in range(k + 1, n):
+            tmp[i] -= U[k, i] * z
+    for i in range(n - 1, -1, -1):  # U u = z
+        s = tmp[i]
+        for j in range(i + 1, n):
+            s -= U[i, j] * tmp[j]
+        tmp[i] = s / U[i, i]
+    for i in range(n):
+        step[perm[i]] = -tmp[i]
+    return True
+
+
+# --------------------------------------------------------------------------------------------- one frame
+@njit(**_NB)
+def _solve_one(Rl0, t0, obs, vis, stiff, iters, robust, has_pred, pR, pt, ir, it,
+               order, parents, rest, points, bones, bone_w, posedirs, act, nact, coef, W, pairs, nb, has_nb, perm,
+               mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR, outT):
+    J = Rl0.shape[0]
+    M, K = bones.shape
+    n = 3 * J + 3
+    Rc = Rl0.copy()
+    tc = t0.copy()
+    Rn = np.empty_like(Rc)
+    tn = np.empty(3)
+    Rw = np.empty((J, 3, 3))
+    pwc = np.empty((J, 3))
+    yc = np.empty((M, K, 3))
+    xc = np.empty((M, 3))
+    Rw2 = np.empty((J, 3, 3))
+    pw2 = np.empty((J, 3))
+    y2 = np.empty((M, K, 3))
+    x2 = np.empty((M, 3))
+    res = np.empty(M)
+    res2 = np.empty(M)
+    w = np.empty(M)
+    wd = np.empty(M)
+    H = np.empty((n, n))
+    g = np.empty(n)
+    L = np.empty((n, n))
+    step = np.empty(n)
+    tmp = np.empty(n)
+    nz = np.empty(n, dtype=np.int64)
+    G = np.empty((J, J, 3, 3))
+    S = np.empty((J, 3))
+    q = np.empty((J, 3))
+    E = np.empty((3, 3))
+    sw = pw_prior * stiff
+    _forward(Rc, tc, order, parents, rest, points, bones, bone_w, posedirs, Rw, pwc, yc, xc)
+    _residuals(xc, obs, vis, res)
+    lam = 1e-3
+    for _it in range(iters):
+        if robust:
+            _robust(res, vis, rsig, nb, has_nb, w)
+        else:
+            for m in range(M):
+                w[m] = 1.0 if vis[m] else 0.0
+        for m in range(M):
+            wd[m] = w[m] * inv_s2
+        cost0 = _assemble(Rc, tc, xc, Rw, pwc, yc, obs, vis, wd, act, nact, coef, W, pairs, G, S, q, H, g)
+        cost0 += _prior(Rc, mean, prec, lo, hi, sw, lw, H, g, True)
+        if has_pred:
+            cost0 += _temporal(Rc, tc, pR, pt, ir, it, H, g, True)
+        for i in range(n):
+            H[i, i] = H[i, i] * (1.0 + lam) + 1e-9
+        ok = _chol_solve(H, g, perm, L, step, tmp, nz)
+        if ok:
+            for j in range(J):
+                _exp(step[3 * j], step[3 * j + 1], step[3 * j + 2], E)
+                for a in range(3):
+                    for b in range(3):
+                        Rn[j, a, b] = Rc[j, a, 0] * E[0, b] + Rc[j, a, 1] * E[1, b] + Rc[j, a, 2] * E[2, b]
+            for a in range(3):
+                tn[a] = tc[a] + step[3 * J + a]
+            _forward(Rn, tn, order, parents, rest, points, bones, bone_w, posedirs, Rw2, pw2, y2, x2)
+            cost1 = _data_cost(x2, obs, vis, w, inv_s2) + _prior(Rn, mean, prec, lo, hi, sw, lw, H, g, False)
+            if has_pred:
+                cost1 += _temporal(Rn, tn, pR, pt, ir, it, H, g, False)
+            ok = cost1 <= cost0
+        if ok:
+            Rc, Rn = Rn, Rc
+            tc, tn = tn, tc
+            Rw, Rw2 = Rw2, Rw
+            pwc, pw2 = pw2, pwc
+            yc, y2 = y2, yc
+            xc, x2 = x2, xc
+            _residuals(xc, obs, vis, res)
+            lam = max(lam / 3.0, 1e-7)
+        else:
+            lam = min(lam * 5.0, 1e4)
+    outR[:] = Rc
+    outT[:] = tc
+
+
+@njit(parallel=True, **_NB)
+def _solve_all(R, trans, obs, vis, stiff, iters, robust, has_pred, pR, pT, ir, it,
+               order, parents, rest, points, bones, bone_w, posedirs, act, nact, coef, W, pairs, nb, has_nb, perm,
+               mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR, outT):
+    B = R.shape[0]
+    for b in prange(B):
+        bp = np.int64(b) if has_pred else np.int64(0)
+        _solve_one(R[b], trans[b], obs[b], vis[b], stiff[b], iters, robust, has_pred, pR[bp], pT[bp], ir[bp],
+                   it[bp], order, parents, rest, points, bones, bone_w, posedirs, act, nact, coef, W, pairs, nb,
+                   has_nb, perm, mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR[b], outT[b])
+
+
+@njit(**_NB)
+def _solve_all_serial(R, trans, obs, vis, stiff, iters, robust, has_pred, pR, pT, ir, it,
+               order, parents, rest, points, bones, bone_w, posedirs, act, nact, coef, W, pairs, nb, has_nb, perm,
+               mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR, outT):
+    B = R.shape[0]
+    for b in range(B):
+        bp = np.int64(b) if has_pred else np.int64(0)
+        _solve_one(R[b], trans[b], obs[b], vis[b], stiff[b], iters, robust, has_pred, pR[bp], pT[bp], ir[bp],
+                   it[bp], order, parents, rest, points, bones, bone_w, posedirs, act, nact, coef, W, pairs, nb,
+                   has_nb, perm, mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR[b], outT[b])
+
+
+@njit(parallel=True, **_NB)
+def _forward_all(R, trans, order, parents, rest, points, bones, bone_w, posedirs, x):
+    B, J = R.shape[:2]
+    M, K = bones.shape
+    for b in prange(B):
+        Rw = np.empty((J, 3, 3))
+        pw = np.empty((J, 3))
+        y = np.empty((M, K, 3))
+        _forward(R[b], trans[b], order, parents, rest, points, bones, bone_w, posedirs, Rw, pw, y, x[b])
+
+
+@njit(**_NB)
+def _forward_all_serial(R, trans, order, parents, rest, points, bones, bone_w, posedirs, x):
+    B, J = R.shape[:2]
+    M, K = bones.shape
+    for b in range(B):
+        Rw = np.empty((J, 3, 3))
+        pw = np.empty((J, 3))
+        y = np.empty((M, K, 3))
+        _forward(R[b], trans[b], order, parents, rest, points, bones, bone_w, posedirs, Rw, pw, y, x[b])
+
+
+@njit(parallel=True, **_NB)
+def _robust_cost_all(R, trans, obs, vis, order, parents, rest, points, bones, bone_w, posedirs, out):
+    """fit.track._robust_cost: mean of min(residual, 5 cm)^2 over visible markers."""
+    B, J = R.shape[:2]
+    M, K = bones.shape
+    for b in prange(B):
+        Rw = np.empty((J, 3, 3))
+        pw = np.empty((J, 3))
+        y = np.empty((M, K, 3))
+        x = np.empty((M, 3))
+        res = np.empty(M)
+        _forward(R[b], trans[b], order, parents, rest, points, bones, bone_w, posedirs, Rw, pw, y, x)
+        _residuals(x, obs[b], vis[b], res)
+        s = 0.0
+        cnt = 0
+        for m in range(M):
+            if vis[b, m]:
+                r = min(res[m], 0.05)
+                s += r * r
+                cnt += 1
+        out[b] = s / max(cnt, 1)
+
+
+@njit(**_NB)
+def _robust_cost_all_serial(R, trans, obs, vis, order, parents, rest, points, bones, bone_w, posedirs, out):
+    """fit.track._robust_cost: mean of min(residual, 5 cm)^2 over visible markers."""
+    B, J = R.shape[:2]
+    M, K = bones.shape
+    for b in range(B):
+        Rw = np.empty((J, 3, 3))
+        pw = np.empty((J, 3))
+        y = np.empty((M, K, 3))
+        x = np.empty((M, 3))
+        res = np.empty(M)
+        _forward(R[b], trans[b], order, parents, rest, points, bones, bone_w, posedirs, Rw, pw, y, x)
+        _residuals(x, obs[b], vis[b], res)
+        s = 0.0
+        cnt = 0
+        for m in range(M):
+            if vis[b, m]:
+                r = min(res[m], 0.05)
+                s += r * r
+                cnt += 1
+        out[b] = s / max(cnt, 1)
+
+
+@njit(parallel=True, **_NB)
+def _costs_all(R, trans, obs, vis, w, stiff, has_pred, pR, pT, ir, it, order, parents, rest, points, bones,
+               bone_w, posedirs, mean, prec, lo, hi, inv_s2, pw_prior, lw, out):
+    B, J = R.shape[:2]
+    M, K = bones.shape
+    n = 3 * J + 3
+    for b in prange(B):
+        Rw = np.empty((J, 3, 3))
+        pw = np.empty((J, 3))
+        y = np.empty((M, K, 3))
+        x = np.empty((M, 3))
+        H = np.zeros((n, n))
+        g = np.zeros(n)
+        _forward(R[b], trans[b], order, parents, rest, points, bones, bone_w, posedirs, Rw, pw, y, x)
+        c = _data_cost(x, obs[b], vis[b], w[b], inv_s2)
+        c += _prior(R[b], mean, prec, lo, hi, pw_prior * stiff[b], lw, H, g, False)
+        if has_pred:
+            c += _temporal(R[b], trans[b], pR[b], pT[b], ir[b], it[b], H, g, False)
+        out[b] = c
+
+
+# ------------------------------------------------------------------------------------------ python side
+_ORDERS: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}  # parents -> (chain order, elimination permutation)
+
+
+class _Packed:
+    """A MarkerRig's arrays in the layout the kernels want (per-marker active joints, elimination order)."""
+
+    def __init__(self, rig):
+        # own writable copies: a read-only input (a model loaded from disk) would compile a second signature
+        par = np.array(rig.parents, dtype=np.int64)
+        J = len(par)
+        # parents before children for the chain; the Cholesky eliminates leaves first (no fill-in on a tree)
+        key = par.tobytes()
+        if key not in _ORDERS:
+            depth = np.zeros(J, dtype=np.int64)
+            for _ in range(J):
+                for j in range(J):
+                    depth[j] = 0 if par[j] < 0 else depth[par[j]] + 1
+            order = np.argsort(depth, kind="stable").astype(np.int64)
+            elim = order[::-1]
+            _ORDERS[key] = (order, np.concatenate([(3 * elim[:, None] + np.arange(3)).ravel(),
+                                                   3 * J + np.arange(3)]).astype(np.int64))
+        self.order, self.perm = _ORDERS[key]
+        self.parents = par
+        self.rest = np.array(rig.rest_joints, dtype=np.float64)
+        self.points = np.array(rig.points, dtype=np.float64)
+        self.bones = np.array(rig.bones, dtype=np.int64)
+        self.bone_w = np.array(rig.bone_w, dtype=np.float64)
+        M, K = self.bones.shape
+        self.posedirs = (np.zeros((M, 3, 0)) if rig.posedirs is None
+                         else np.array(rig.posedirs, dtype=np.float64))
+        self._rig = weakref.ref(rig)
+        self._jac = None
+
+    def jac(self):
+        """(act, nact, coef, W, pairs, nb, has_nb, perm): the Jacobian's layout, built on first use (a rig
+        only evaluated, as in stage 1's finite differences, never needs it)."""
+        if self._jac is None:
+            self._jac = self._build_jac(self._rig())
+        return self._jac
+
+    def _build_jac(self, rig):
+        J = len(self.parents)
+        M, K = self.bones.shape
+        # a marker's active joints and coefficients from its Jacobian group (the same numbers as jacobian_blocks)
+        A = max(len(act) for _, act, _ in rig.groups)
+        act_ = np.zeros((M, A), dtype=np.int64)
+        nact = np.zeros(M, dtype=np.int64)
+        coef_ = np.zeros((M, A, K))
+        W = np.zeros((M, A))
+        for mids, act, coef in rig.groups:
+            Wg = coef.sum(axis=2)
+            for r, m in enumerate(mids):
+                keep = np.flatnonzero(np.any(coef[r] != 0, axis=1))
+                nact[m] = len(keep)
+                act_[m, :len(keep)] = act[keep]
+                coef_[m, :len(keep)] = coef[r, keep]
+                W[m, :len(keep)] = Wg[r, keep]
+        # joint pairs (a <= b) that some marker's Jacobian couples: the only off-zero blocks of the data term
+        co = np.zeros((J, J), dtype=bool)
+        for m in range(M):
+            a = act_[m, :nact[m]]
+            co[np.ix_(a, a)] = True
+        pairs = np.argwhere(np.triu(co)).astype(np.int64)
+        has_nb = rig.neighbors is not None
+        nb = np.array(rig.neighbors if has_nb else np.zeros((1, 1)), dtype=np.float64)
+        return act_, nact, coef_, W, pairs, nb, has_nb, self.perm
+
+    def kin(self):
+        return (self.order, self.parents, self.rest, self.points, self.bones, self.bone_w, self.posedirs)
+
+
+_PACKED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+# Below this many frames a call runs on the calling thread: waking the worker threads costs more than it saves
+# (milliseconds on a loaded machine, where they wait for a core), and most key-frame steps are a few frames.
+PARALLEL_MIN_FRAMES = 64
+
+
+def _pick(parallel, serial, B: int):
+    return parallel if B >= PARALLEL_MIN_FRAMES and numba.get_num_threads() > 1 else serial
+
+
+def _packed(rig) -> _Packed:
+    p = _PACKED.get(rig)
+    if p is None:
+        p = _PACKED[rig] = _Packed(rig)
+    return p
+
+
+def _prior_arrays(prior):
+    return tuple(np.array(a, dtype=np.float64) for a in (prior.mean, prior.precision, prior.lo, prior.hi))
+
+
+def _c(a, dtype=np.float64):
+    """C-contiguous and writable (read-only arrays would compile another signature)."""
+    a = np.ascontiguousarray(a, dtype=dtype)
+    return a if a.flags.writeable else a.copy()
+
+
+def _pred_arrays(pred, B, J):
+    if pred is None:
+        return False, np.zeros((1, J, 3, 3)), np.zeros((1, 3)), np.zeros((1, J)), np.zeros(1)
+    ir = 1.0 / np.asarray(pred.sig_rot, dtype=np.float64) ** 2
+    ir = np.broadcast_to(ir[:, None], (B, J)) if ir.ndim == 1 else ir
+    it = 1.0 / np.asarray(pred.sig_trans, dtype=np.float64) ** 2
+    return (True, _c(pred.R), _c(pred.trans),
+            _c(ir), _c(it))
+
+
+def solve_frames(rig, R, trans, obs, vis, prior, cfg, iters, *, pred=None, stiff=None, robust=True):
+    """`fit.solver.solve_frames`, compiled: same arguments, same result (to rounding)."""
+    B, J = R.shape[:2]
+    if B == 0:
+        return np.empty_like(R), np.empty_like(trans)
+    pk = _packed(rig)
+    stiff = np.ones(B) if stiff is None else _c(stiff)
+    obs0 = _c(np.where(vis[..., None], obs, 0.0))
+    visc = _c(vis, np.bool_)
+    has_pred, pR, pT, ir, it = _pred_arrays(pred, B, J)
+    outR = np.empty((B, J, 3, 3))
+    outT = np.empty((B, 3))
+    _pick(_solve_all, _solve_all_serial, B)(_c(R), _c(trans), obs0, visc,
+               stiff, int(iters), bool(robust), has_pred, pR, pT, ir, it, *pk.kin(), *pk.jac(), *_prior_arrays(prior), 1.0 / cfg.data_sigma_m ** 2, cfg.robust_sigma_m,
+               cfg.pose_prior_weight, cfg.limit_weight, outR, outT)
+    return outR, outT
+
+
+def marker_forward(rig, R, trans) -> np.ndarray:
+    """`MarkerRig.forward(R, trans)` compiled: markers (B, M, 3)."""
+    pk = _packed(rig)
+    x = np.empty((R.shape[0], rig.num_markers, 3))
+    if len(R):
+        _pick(_forward_all, _forward_all_serial, len(R))(_c(R), _c(trans),
+                     *pk.kin(), x)
+    return x
+
+
+def robust_cost(rig, R, trans, obs, vis) -> np.ndarray:
+    """`fit.track._robust_cost` compiled: (B,) mean of min(residual, 5 cm)^2 over visible markers (m^2)."""
+    pk = _packed(rig)
+    out = np.empty(R.shape[0])
+    if len(R):
+        _pick(_robust_cost_all, _robust_cost_all_serial, len(R))(_c(R), _c(trans), _c(np.where(vis[..., None], obs, 0.0)), _c(vis, np.bool_), *pk.kin(), out)
+    return out
+
+
+def frame_costs(rig, R, trans, obs, vis, w, prior, cfg, *, pred=None, stiff=None) -> np.ndarray:
+    """(B,) the solver's cost at (R, trans) with data weights w (B, M) (for the tests: what both solvers minimize)."""
+    B, J = R.shape[:2]
+    pk = _packed(rig)
+    stiff = np.ones(B) if stiff is None else _c(stiff)
+    has_pred, pR, pT, ir, it = _pred_arrays(pred, B, J)
+    out = np.empty(B)
+    _costs_all(_c(R), _c(trans),
+               _c(np.where(vis[..., None], obs, 0.0)), _c(vis, np.bool_),
+               _c(w), stiff, has_pred, pR, pT, ir, it, *pk.kin(),
+               *_prior_arrays(prior), 1.0 / cfg.data_sigma_m ** 2, cfg.pose_prior_weight, cfg.limit_weight, out)
+    return out
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's disk cache) every kernel on a tiny toy body; returns the seconds it took.
+    Every later call with real data reuses these (the kernels take the same argument types)."""
+    from body.kinematics import BodyShape, build_marker_rig
+    from body.testing import make_toy_smpl_arrays
+    from fit.config import FitConfig
+    from fit.prior import default_pose_prior
+
+    t0 = time.perf_counter()
+    toy = make_toy_smpl_arrays(num_betas=2)
+    shape = BodyShape.from_model(toy)
+    ids = np.arange(0, toy.num_vertices, max(1, toy.num_vertices // 12))[:12]
+    rig = build_marker_rig(shape, np.zeros(shape.num_betas), ids, shape.rest_vertices(np.zeros(shape.num_betas), ids))
+    J = rig.num_joints
+    prior, cfg = default_pose_prior(J), FitConfig()
+    from fit.solver import Prediction
+
+    for B in (2, PARALLEL_MIN_FRAMES):  # the serial and the parallel kernels
+        R = np.broadcast_to(np.eye(3), (B, J, 3, 3)).copy()
+        tr = np.zeros((B, 3))
+        obs = marker_forward(rig, R, tr)
+        vis = np.ones(obs.shape[:2], dtype=bool)
+        solve_frames(rig, R, tr, obs, vis, prior, cfg, 1, pred=Prediction(R, tr, np.ones(B), np.ones(B)))
+        robust_cost(rig, R, tr, obs, vis)
+    frame_costs(rig, R, tr, obs, vis, vis.astype(np.float64), prior, cfg)
+    return time.perf_counter() - t0
