@@ -87,8 +87,6 @@ def test_fit_errors_are_one_line(stored, capsys):
     assert cli.main(["fit", "show", "fit-nope", "--store", stored["store"]]) == 1
     assert cli.main(["fit", "export", "fit-nope", "--out", "x.npz", "--store", stored["store"]]) == 1
     assert cli.main(["fit", "export", "fit-nope", "--format", "bvh", "--out", "x", "--store", stored["store"]]) == 2
-    assert cli.main(["fit", stored["trial"], "--store", stored["store"], "--device", "cuda",
-                     "--body-model", stored["npz"], "--layout", stored["layout"]]) == 2
 
 
 def test_fit_shows_stage1_and_stage2_progress_lines(stored, capsys):
@@ -146,11 +144,8 @@ def test_fit_show_and_export_read_as_plain_text_and_json(stored, capsys):
     assert line.startswith(f"wrote {c3d} (C3D, 90 frames at 120 Hz, ") and line.endswith(" virtual markers)")
 
 
-def test_fit_run_without_device_gives_the_library_config(stop_at, tmp_path):
-    # `fit` restates no --device default: FitConfig's own applies (the help states it)
-    import inspect
-
-    import commands.fit as cmd
+def test_fit_run_gives_the_library_config_and_has_no_device_option(stop_at, tmp_path, capsys):
+    # `fit` restates no FitConfig default; --device (which refused anything but the CPU) is gone
     import fit
     from fit import FitConfig
 
@@ -158,7 +153,7 @@ def test_fit_run_without_device_gives_the_library_config(stop_at, tmp_path):
     with pytest.raises(stop_at.Stopped):
         cli.main(["fit", "t", "--store", str(tmp_path)])
     assert seen[-1]["cfg"] == FitConfig()
-    with pytest.raises(stop_at.Stopped):
-        cli.main(["fit", "t", "--store", str(tmp_path), "--device", "cuda"])
-    assert seen[-1]["cfg"].device == "cuda"
-    assert f"the library's {FitConfig().device}," in inspect.getsource(cmd.run)
+    capsys.readouterr()
+    assert cli.main(["fit", "t", "--store", str(tmp_path), "--device", "cpu"]) == 2
+    assert "No such option: --device" in capsys.readouterr().err
+    assert not hasattr(FitConfig(), "device")
