@@ -3,14 +3,21 @@ speed (stage 2 frames/s, ratio to 120 Hz real time, stage 1 seconds) and the sta
 
     python bench/fit_accuracy.py            # everything (a few minutes on the 2-core lab machine)
     python bench/fit_accuracy.py --quick    # shorter simulated trials, real files cut to 1,200 frames
+    python bench/fit_accuracy.py --solvers compiled   # one solver only (default: numpy,compiled side by side)
 
-Prints one table (plus the drift table). Speed is wall clock of this process; the machine may be shared,
-so the CPU-time rate (process time; 2 threads may add up to 2x wall) is printed beside it.
+Prints one table, a row per data set and solver (FitConfig.solver: the numpy reference and the compiled
+numba one fit the same data in the same run), then per data set the compiled/numpy speed ratio and the largest
+difference of the accuracy columns, the compiled solver's first-compile and cached warm-up times (fresh
+processes, kept out of the per-trial figures) and the drift table. Speed is wall clock of this process; the
+machine may be shared, so the CPU-time rate (process time; 2 threads may add up to 2x wall) and the load
+average are printed beside it.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -63,17 +70,23 @@ def _all_vertices(shape, fit, frames):
     return rig.forward(rotvec_to_rotmat(fit.poses[frames]), fit.trans[frames])
 
 
-def simulated(model, cfg, quick: bool, clean: bool, seed: int, sport: str = "gymnastics", athletes: int = 1,
+def simulated(model, cfgs, quick: bool, clean: bool, seed: int, sport: str = "gymnastics", athletes: int = 1,
               trials: int = 2):
-    from mocap_ingest.c3d_read import read_trial
-    from body.kinematics import chain_transforms
-    from body.rotations import rotvec_to_rotmat
+    """One row per solver (cfgs: {name: FitConfig}) on the same simulated session."""
     from simulate import FaultConfig, simulate_session
 
     faults = FaultConfig.clean() if clean else FaultConfig(noise_mm=2.0, gap_rate=0.10, swap_rate=0.01, ghost_rate=0.5)
     out = Path(tempfile.mkdtemp(prefix="fitbench-"))
     sim = simulate_session(out, sport, athletes=athletes, trials=1 if quick else trials, seed=seed, faults=faults,
                            marker_set="plug-in-gait-39")
+    return [dict(_simulated_fit(model, cfg, sim, sport, athletes, clean), solver=name) for name, cfg in cfgs.items()]
+
+
+def _simulated_fit(model, cfg, sim, sport, athletes, clean):
+    from mocap_ingest.c3d_read import read_trial
+    from body.kinematics import chain_transforms
+    from body.rotations import rotvec_to_rotmat
+
     # one subject calibration per athlete, as the lab fits them
     pairs, frames_s, cpu_s, heights, stage1 = [], 0.0, 0.0, [], []  # heights: error per athlete (the worst is reported)
     for athlete in sorted({t.athlete for t in sim.trials}):
@@ -114,11 +127,11 @@ def simulated(model, cfg, quick: bool, clean: bool, seed: int, sport: str = "gym
     }
 
 
-def real(model, cfg, path: Path, quick: bool):
+def real(model, cfgs, path: Path, quick: bool):
     from mocap_ingest.c3d_read import read_trials
 
     rows = []
-    for trial in read_trials(path):
+    for trial, (solver, cfg) in ((t, c) for t in read_trials(path) for c in cfgs.items()):
         if quick and trial.num_frames > 1200:
             trial = dataclasses.replace(trial, markers=trial.markers[:1200], missing=trial.missing[:1200],
                                         residuals=trial.residuals[:1200], unlabeled=trial.unlabeled[:1200])
@@ -130,9 +143,20 @@ def real(model, cfg, path: Path, quick: bool):
             "height_mm": None, "swaps": "-", "median": float(np.median(r)), "p95": float(np.percentile(r, 95)),
             "lost": int(trial.num_frames - fit.frame_valid.sum()), "fps": fps, "cpu_fps": cpu_fps,
             "stage1": calib.seconds, "drift": (spec.name, dict(zip(fit.marker_labels, fit.marker_drift_mm))),
-            "height_fit": fit.summary["height_m"],
+            "height_fit": fit.summary["height_m"], "solver": solver,
         })
     return rows
+
+
+def compile_times() -> tuple[float, float]:
+    """Seconds the compiled solver's `warm_up` takes in a fresh process with an empty numba cache (the first
+    compile) and in a second fresh process that finds the first one's cache."""
+    code = "from fit import compiled; print(compiled.warm_up())"
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        out = [float(subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, check=True, text=True,
+                                    capture_output=True).stdout.split()[-1]) for _ in range(2)]
+    return out[0], out[1]
 
 
 def main() -> None:
@@ -142,40 +166,60 @@ def main() -> None:
     ap.add_argument("--skip-real", action="store_true")
     ap.add_argument("--skip-sim", action="store_true")
     ap.add_argument("--sim-athletes", type=int, default=3, help="simulated athletes per sport (faulty data)")
+    ap.add_argument("--solvers", default="numpy,compiled", help="FitConfig.solver values, side by side")
+    ap.add_argument("--skip-compile-time", action="store_true", help="do not time the first compile")
     args = ap.parse_args()
     import logging
 
     logging.basicConfig(level=logging.WARNING)
     from body.loaders import load_body_arrays
-    from fit import FitConfig
+    from fit import FitConfig, compiled
 
+    compile_s = None if args.skip_compile_time else compile_times()
+    warm = compiled.warm_up()  # this process: load the kernels before any timed fit
     model = load_body_arrays("default")
-    cfg = FitConfig()
+    cfgs = {name: FitConfig(solver=name) for name in args.solvers.split(",")}
     rows = []
     if not args.skip_sim:
         # faulty data: several athletes of two sports, so that swaps and heights are counted over many
-        rows.append(simulated(model, cfg, args.quick, clean=False, seed=args.seed, sport="gymnastics",
+        rows.extend(simulated(model, cfgs, args.quick, clean=False, seed=args.seed, sport="gymnastics",
                               athletes=args.sim_athletes))
-        rows.append(simulated(model, cfg, args.quick, clean=False, seed=args.seed, sport="diving",
+        rows.extend(simulated(model, cfgs, args.quick, clean=False, seed=args.seed, sport="diving",
                               athletes=args.sim_athletes, trials=4))
-        rows.append(simulated(model, cfg, args.quick, clean=True, seed=args.seed + 1))
+        rows.extend(simulated(model, cfgs, args.quick, clean=True, seed=args.seed + 1))
     if not args.skip_real:
         for p in REAL:
             if p.is_file():
-                rows.extend(real(model, cfg, p, args.quick))
+                rows.extend(real(model, cfgs, p, args.quick))
             else:
                 print(f"(missing {p}, skipped)")
     f = lambda v, d=1: "-" if v is None else (f"{v:.{d}f}" if isinstance(v, float) else str(v))  # noqa: E731
-    head = ["data", "joint mm", "vertex mm", "height err mm", "swaps flagged", "residual median mm",
+    head = ["data", "solver", "joint mm", "vertex mm", "height err mm", "swaps flagged", "residual median mm",
             "residual p95 mm", "frames without fit", "stage 2 frames/s (x 120 Hz)", "cpu frames/s", "stage 1 s"]
-    table = [[r["data"], f(r["joint_mm"]), f(r["vertex_mm"]), f(r["height_mm"]), r["swaps"], f(r["median"]),
-              f(r["p95"]), r["lost"], f"{r['fps']:.0f} ({r['fps'] / 120:.1f}x)", f"{r['cpu_fps']:.0f}",
-              f(r["stage1"])] for r in rows]
+    table = [[r["data"], r["solver"], f(r["joint_mm"]), f(r["vertex_mm"]), f(r["height_mm"]), r["swaps"],
+              f(r["median"]), f(r["p95"]), r["lost"], f"{r['fps']:.0f} ({r['fps'] / 120:.1f}x)",
+              f"{r['cpu_fps']:.0f}", f(r["stage1"])] for r in rows]
     print(_rows_fmt(table, head))
-    # drift table: how far stage 1 moved each marker from its layout vertex (mm), per real file
+    print(f"load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    if compile_s is not None:
+        print(f"compiled solver warm-up, fresh processes: first compile (empty numba cache) {compile_s[0]:.1f} s, "
+              f"second process (cached) {compile_s[1]:.1f} s; this process {warm:.1f} s (not in the figures above)")
+    names = list(cfgs)
+    if "numpy" in names and "compiled" in names:
+        cols = ("joint_mm", "vertex_mm", "height_mm", "median", "p95")
+        cmp = []
+        for a, b in zip(*(([r for r in rows if r["solver"] == n]) for n in ("numpy", "compiled"))):
+            diff = [abs(a[c] - b[c]) for c in cols if a[c] is not None]
+            cmp.append([a["data"], f"{b['fps'] / a['fps']:.1f}x", f"{b['cpu_fps'] / a['cpu_fps']:.1f}x",
+                        f"{a['stage1'] / b['stage1']:.1f}x", f"{max(diff):.3f}",
+                        "yes" if (a["lost"], a["swaps"]) == (b["lost"], b["swaps"]) else "NO"])
+        print("\ncompiled vs numpy, same run")
+        print(_rows_fmt(cmp, ["data", "stage 2 speed-up (wall)", "stage 2 speed-up (cpu)", "stage 1 speed-up",
+                              "largest accuracy difference mm", "frames without fit, swaps equal"]))
+    # drift table: how far stage 1 moved each marker from its layout vertex (mm), per real file (one solver)
     by_layout: dict[str, list[tuple[str, dict]]] = {}
     for r in rows:
-        if r["drift"]:
+        if r["drift"] and r["solver"] == names[-1]:
             by_layout.setdefault(r["drift"][0], []).append((r["data"].split(" (")[0], r["drift"][1]))
     for lay, items in by_layout.items():
         labels = list(items[0][1])
