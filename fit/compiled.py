@@ -15,12 +15,39 @@ folder, so only the first process on a machine compiles (see `warm_up`).
 """
 from __future__ import annotations
 
+import os
+import tempfile
 import time
 import weakref
+from pathlib import Path
 
 import numpy as np
-from numba import njit, prange
 import numba
+from numba import njit, prange
+from numba.misc.appdirs import AppDirs
+
+
+def _writable(d: Path) -> bool:
+    while not d.exists():
+        d = d.parent
+    return os.access(d, os.W_OK)
+
+
+def fallback_cache_dir(configured: str, here: Path, user_cache: Path, writable=_writable) -> str | None:
+    """Where numba should cache when it cannot itself, else None. Numba caches beside this file when the
+    install is writable, else in NUMBA_CACHE_DIR or the user's cache folder; when none of these is writable
+    (a read-only install run by a user without a home) it would refuse to decorate the kernels at import, so
+    they go to a per-user folder under the temp folder instead."""
+    if configured or writable(here / "__pycache__") or writable(user_cache):
+        return None
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    return str(Path(tempfile.gettempdir()) / f"sportscap-numba-{uid}")
+
+
+_fallback = fallback_cache_dir(numba.config.CACHE_DIR, Path(__file__).parent,
+                               Path(AppDirs(appname="numba", appauthor=False).user_cache_dir))
+if _fallback:
+    numba.config.CACHE_DIR = _fallback
 
 __all__ = ["solve_frames", "frame_costs", "marker_forward", "warm_up", "set_threads"]
 

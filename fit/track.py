@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from fit.config import FitConfig
 from fit.prior import PosePrior
@@ -225,6 +226,12 @@ def track_frames(
 ) -> TrackResult:
     """Fit T frames. obs (T, M, 3) m (NaN where missing), vis (T, M) bool, times (T,) s.
     progress(solved, usable): after each key-frame step and each fill-in level (frames with a pose so far)."""
+    # One BLAS thread: every product here is small; threaded OpenBLAS only spins against the solver's threads.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _track_frames(rig, obs, vis, times, prior, cfg, carry, progress)
+
+
+def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress) -> TrackResult:
     T, M = vis.shape
     J = rig.num_joints
     obs = np.where(vis[..., None], obs, 0.0)
@@ -293,32 +300,36 @@ def track_frames(
         todo = [(i, int(sg[step])) for i, sg in enumerate(segs) if step < len(sg) and not solved[sg[step]]]
         if not todo:
             continue
-        Rp_l, tp_l, dt_l = [], [], []
-        for i, pos in todo:
-            tm2 = tim_v[pos]
-            h = hist[i]
-            if not h:  # segment 0 after a carry
-                c = carry
-                Rp, tp = _extrapolate(c.R[:1], c.trans[:1], c.time[:1], c.R[1:], c.trans[1:], c.time[1:],
-                                      np.array([tm2]))
-                Rp, tp, dt = Rp[0], tp[0], tm2 - c.time[1]
-            elif len(h) == 1:
-                Rp, tp, dt = R_v[h[-1]], t_v[h[-1]], tm2 - tim_v[h[-1]]
-            else:
-                a, b = h[-2], h[-1]
-                Rp, tp = _extrapolate(R_v[a][None], t_v[a][None], tim_v[a:a + 1], R_v[b][None], t_v[b][None],
-                                      tim_v[b:b + 1], np.array([tm2]))
-                Rp, tp, dt = Rp[0], tp[0], tm2 - tim_v[b]
-            Rp_l.append(Rp), tp_l.append(tp), dt_l.append(dt)
+        # constant-velocity predictions for all segments of this step in one call: from the carry (segment 0
+        # of a later chunk, no key yet), from the last two keys, or (one key so far) the last key itself
         pos = np.array([p for _, p in todo])
-        Rp, tp = np.stack(Rp_l), np.stack(tp_l)
+        tm2 = tim_v[pos]
+        two = [k for k, (i, _) in enumerate(todo) if len(hist[i]) != 1]
+        one = [k for k, (i, _) in enumerate(todo) if len(hist[i]) == 1]
+        b_idx = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
+        Rp, tp = np.empty((len(todo), J, 3, 3)), np.empty((len(todo), 3))
+        tm1 = np.where(b_idx >= 0, tim_v[np.maximum(b_idx, 0)], carry.time[1] if carry is not None else 0.0)
+        if one:
+            Rp[one], tp[one] = R_v[b_idx[one]], t_v[b_idx[one]]
+        if two:
+            R0, t0, tm0, R1, t1 = [], [], [], [], []
+            for k in two:
+                h = hist[todo[k][0]]
+                if not h:  # segment 0 after a carry
+                    R0.append(carry.R[0]), t0.append(carry.trans[0]), tm0.append(carry.time[0])
+                    R1.append(carry.R[1]), t1.append(carry.trans[1])
+                else:
+                    R0.append(R_v[h[-2]]), t0.append(t_v[h[-2]]), tm0.append(tim_v[h[-2]])
+                    R1.append(R_v[h[-1]]), t1.append(t_v[h[-1]])
+            Rp[two], tp[two] = _extrapolate(np.stack(R0), np.stack(t0), np.array(tm0), np.stack(R1), np.stack(t1),
+                                            tm1[two], tm2[two])
+        dt = tm2 - tm1
         # A hidden joint's velocity was measured by frames that saw it: it keeps the seen share of it, and
         # at least a part that fades with hidden_velocity_tau_s (limbs decelerate; a constant velocity
         # would carry a joint through its range, stopping it at once leaves it where it was last seen).
         last = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
         Rlast = np.where((last >= 0)[:, None, None, None], R_v[np.maximum(last, 0)],
                          carry.R[1][None] if carry is not None else Rp)
-        dt = np.array(dt_l)
         fade = np.exp(-np.abs(dt) / max(cfg.hidden_velocity_tau_s, 1e-6))
         hold = np.minimum(hidden_v[pos], 1.0 - fade[:, None])
         Rp = interpolate_rotmats(Rlast, Rp, 1.0 - hold)

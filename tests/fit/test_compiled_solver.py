@@ -1,6 +1,8 @@
 """The compiled solver (fit.compiled, numba) against the numpy reference (fit.solver) on the same inputs."""
 from __future__ import annotations
 
+import tempfile
+
 import numpy as np
 import pytest
 
@@ -142,3 +144,12 @@ def test_an_old_fit_config_with_device_still_loads():
     assert cfg.identity() == {k: v for k, v in old.items() if k != "device"}
     with pytest.raises(UserInputError, match="unknown keys"):
         FitConfig.from_dict({**old, "devices": "cpu"})
+
+
+def test_kernel_cache_falls_back_to_the_temp_folder_only_when_numba_has_nowhere_to_write(tmp_path):
+    here, user = tmp_path / "site-packages" / "fit", tmp_path / "home" / ".cache" / "numba"
+    assert compiled.fallback_cache_dir("", here, user, writable=lambda d: True) is None       # beside the code
+    assert compiled.fallback_cache_dir("", here, user, writable=lambda d: d == user) is None  # numba's user cache
+    assert compiled.fallback_cache_dir("/given", here, user, writable=lambda d: False) is None  # NUMBA_CACHE_DIR
+    got = compiled.fallback_cache_dir("", here, user, writable=lambda d: False)
+    assert got is not None and got.startswith(tempfile.gettempdir()) and "sportscap-numba" in got
