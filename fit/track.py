@@ -25,14 +25,16 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from fit.config import FitConfig
 from fit.prior import PosePrior
 from body.kinematics import MarkerRig, ancestry
 from body.rotations import interpolate_rotmats, rotmat_to_rotvec, rotvec_to_rotmat
+from fit import compiled
 from fit.solver import Prediction, marker_residuals, solve_frames
 
-__all__ = ["Carry", "TrackResult", "track_frames", "usable_frames", "rigid_init"]
+__all__ = ["Carry", "TrackResult", "track_frames", "usable_frames", "rigid_init", "markers"]
 
 _BATCH = 256  # frames per solver call (keeps the normal matrices in cache)
 
@@ -126,8 +128,10 @@ def hidden_share(rig: MarkerRig, vis: np.ndarray) -> np.ndarray:
     return np.maximum(below, chain * below[:, :1])
 
 
-def _robust_cost(rig, R, trans, obs, vis) -> np.ndarray:
+def _robust_cost(rig, R, trans, obs, vis, cfg: FitConfig) -> np.ndarray:
     """(B,) mean of min(residual, 5 cm)^2 over visible markers (m^2): a track-loss score."""
+    if cfg.solver == "compiled":
+        return compiled.robust_cost(rig, R, trans, obs, vis)
     res = np.nan_to_num(marker_residuals(rig, R, trans, obs, vis), nan=0.0)
     n = np.maximum(vis.sum(axis=1), 1)
     return (np.minimum(res, 0.05) ** 2 * vis).sum(axis=1) / n
@@ -148,22 +152,34 @@ def out_of_range(R: np.ndarray, prior: PosePrior) -> np.ndarray:
 
 def _limited_cost(rig, R, trans, obs, vis, prior: PosePrior, cfg: FitConfig) -> np.ndarray:
     """(B,) robust marker cost in units of data_sigma_m, summed over visible markers, plus the limit term."""
-    data = _robust_cost(rig, R, trans, obs, vis) * np.maximum(vis.sum(axis=1), 1) / cfg.data_sigma_m ** 2
+    data = _robust_cost(rig, R, trans, obs, vis, cfg) * np.maximum(vis.sum(axis=1), 1) / cfg.data_sigma_m ** 2
     over = _limit_excess(R, prior)
     return data + cfg.limit_weight * np.einsum("bji,bji->b", over, over)
 
 
+def markers(rig: MarkerRig, R: np.ndarray, trans: np.ndarray, cfg: FitConfig) -> np.ndarray:
+    """`rig.forward(R, trans)` (B, M, 3), compiled unless cfg.solver is the numpy reference."""
+    return compiled.marker_forward(rig, R, trans) if cfg.solver == "compiled" else rig.forward(R, trans)
+
+
+_CPUS = os.cpu_count() or 1
+
+
 def _threads() -> int:
-    return max(1, min(os.cpu_count() or 1, int(os.environ.get("SPORTSCAP_FIT_THREADS", "2"))))
+    return max(1, min(_CPUS, int(os.environ.get("SPORTSCAP_FIT_THREADS", "2"))))
 
 
 _POOL: ThreadPoolExecutor | None = None
 
 
 def _solve_batched(rig, R, trans, obs, vis, prior, cfg, iters, pred, stiff):
-    """solve_frames over batches of <= _BATCH frames; big levels run on a small thread pool (numpy releases
-    the GIL in the heavy calls). Batches are independent, so the result does not depend on the threading."""
+    """solve_frames over all frames. The compiled solver takes them in one call (its frame loop is spread over
+    the threads); the numpy one in batches of <= _BATCH frames, big levels on a small thread pool (numpy
+    releases the GIL in the heavy calls). Frames are independent, so the result does not depend on threading."""
     global _POOL
+    if cfg.solver == "compiled":
+        compiled.set_threads(_threads())
+        return compiled.solve_frames(rig, R, trans, obs, vis, prior, cfg, iters, pred=pred, stiff=stiff)
     outR, outT = np.empty_like(R), np.empty_like(trans)
 
     def one(s):
@@ -210,6 +226,12 @@ def track_frames(
 ) -> TrackResult:
     """Fit T frames. obs (T, M, 3) m (NaN where missing), vis (T, M) bool, times (T,) s.
     progress(solved, usable): after each key-frame step and each fill-in level (frames with a pose so far)."""
+    # One BLAS thread: every product here is small; threaded OpenBLAS only spins against the solver's threads.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _track_frames(rig, obs, vis, times, prior, cfg, carry, progress)
+
+
+def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress) -> TrackResult:
     T, M = vis.shape
     J = rig.num_joints
     obs = np.where(vis[..., None], obs, 0.0)
@@ -261,7 +283,7 @@ def track_frames(
         rep = np.repeat(np.asarray(pos), 4)
         Rc, Tc = _solve_batched(rig, R0, T0, obs_v[rep], vis_v[rep], prior, cfg, cfg.cold_iters, None,
                                 stiff_all[vidx[rep]])
-        cost = _robust_cost(rig, Rc, Tc, obs_v[rep], vis_v[rep]).reshape(P, 4)
+        cost = _robust_cost(rig, Rc, Tc, obs_v[rep], vis_v[rep], cfg).reshape(P, 4)
         best = np.argmin(cost, axis=1) + 4 * np.arange(P)
         return Rc[best], Tc[best], cost.min(axis=1)
 
@@ -278,39 +300,43 @@ def track_frames(
         todo = [(i, int(sg[step])) for i, sg in enumerate(segs) if step < len(sg) and not solved[sg[step]]]
         if not todo:
             continue
-        Rp_l, tp_l, dt_l = [], [], []
-        for i, pos in todo:
-            tm2 = tim_v[pos]
-            h = hist[i]
-            if not h:  # segment 0 after a carry
-                c = carry
-                Rp, tp = _extrapolate(c.R[:1], c.trans[:1], c.time[:1], c.R[1:], c.trans[1:], c.time[1:],
-                                      np.array([tm2]))
-                Rp, tp, dt = Rp[0], tp[0], tm2 - c.time[1]
-            elif len(h) == 1:
-                Rp, tp, dt = R_v[h[-1]], t_v[h[-1]], tm2 - tim_v[h[-1]]
-            else:
-                a, b = h[-2], h[-1]
-                Rp, tp = _extrapolate(R_v[a][None], t_v[a][None], tim_v[a:a + 1], R_v[b][None], t_v[b][None],
-                                      tim_v[b:b + 1], np.array([tm2]))
-                Rp, tp, dt = Rp[0], tp[0], tm2 - tim_v[b]
-            Rp_l.append(Rp), tp_l.append(tp), dt_l.append(dt)
+        # constant-velocity predictions for all segments of this step in one call: from the carry (segment 0
+        # of a later chunk, no key yet), from the last two keys, or (one key so far) the last key itself
         pos = np.array([p for _, p in todo])
-        Rp, tp = np.stack(Rp_l), np.stack(tp_l)
+        tm2 = tim_v[pos]
+        two = [k for k, (i, _) in enumerate(todo) if len(hist[i]) != 1]
+        one = [k for k, (i, _) in enumerate(todo) if len(hist[i]) == 1]
+        b_idx = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
+        Rp, tp = np.empty((len(todo), J, 3, 3)), np.empty((len(todo), 3))
+        tm1 = np.where(b_idx >= 0, tim_v[np.maximum(b_idx, 0)], carry.time[1] if carry is not None else 0.0)
+        if one:
+            Rp[one], tp[one] = R_v[b_idx[one]], t_v[b_idx[one]]
+        if two:
+            R0, t0, tm0, R1, t1 = [], [], [], [], []
+            for k in two:
+                h = hist[todo[k][0]]
+                if not h:  # segment 0 after a carry
+                    R0.append(carry.R[0]), t0.append(carry.trans[0]), tm0.append(carry.time[0])
+                    R1.append(carry.R[1]), t1.append(carry.trans[1])
+                else:
+                    R0.append(R_v[h[-2]]), t0.append(t_v[h[-2]]), tm0.append(tim_v[h[-2]])
+                    R1.append(R_v[h[-1]]), t1.append(t_v[h[-1]])
+            Rp[two], tp[two] = _extrapolate(np.stack(R0), np.stack(t0), np.array(tm0), np.stack(R1), np.stack(t1),
+                                            tm1[two], tm2[two])
+        dt = tm2 - tm1
         # A hidden joint's velocity was measured by frames that saw it: it keeps the seen share of it, and
         # at least a part that fades with hidden_velocity_tau_s (limbs decelerate; a constant velocity
         # would carry a joint through its range, stopping it at once leaves it where it was last seen).
         last = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
         Rlast = np.where((last >= 0)[:, None, None, None], R_v[np.maximum(last, 0)],
                          carry.R[1][None] if carry is not None else Rp)
-        dt = np.array(dt_l)
         fade = np.exp(-np.abs(dt) / max(cfg.hidden_velocity_tau_s, 1e-6))
         hold = np.minimum(hidden_v[pos], 1.0 - fade[:, None])
         Rp = interpolate_rotmats(Rlast, Rp, 1.0 - hold)
         sr, st = _sigmas(dt, cfg)
         solve_at(pos, Rp, tp, Prediction(Rp, tp, sr[:, None] * hscale_v[pos], st), cfg.chain_iters)
         # Lost track (fast turn, long gap, bad start)? Re-initialize those keys cold and keep the better.
-        cost = _robust_cost(rig, R_v[pos], t_v[pos], obs_v[pos], vis_v[pos])
+        cost = _robust_cost(rig, R_v[pos], t_v[pos], obs_v[pos], vis_v[pos], cfg)
         lost = cost > (cfg.lost_mm / 1000.0) ** 2
         if np.any(lost):
             Rc, Tc, cc = cold(pos[lost])
@@ -360,8 +386,8 @@ def track_frames(
             # of a solve. Only the data decides; fast or jerky frames fail the test and are solved.
             need = np.unique(np.concatenate([a, b])[np.isnan(rms_v[np.concatenate([a, b])])])
             if len(need):
-                rms_v[need] = np.sqrt(_robust_cost(rig, R_v[need], t_v[need], obs_v[need], vis_v[need]))
-            rms_i = np.sqrt(_robust_cost(rig, Ri, ti, obs_v[mid], vis_v[mid]))
+                rms_v[need] = np.sqrt(_robust_cost(rig, R_v[need], t_v[need], obs_v[need], vis_v[need], cfg))
+            rms_i = np.sqrt(_robust_cost(rig, Ri, ti, obs_v[mid], vis_v[mid], cfg))
             keep = rms_i <= np.maximum(rms_v[a], rms_v[b]) + cfg.interp_tol_mm / 1000.0
             R_v[mid[keep]], t_v[mid[keep]] = Ri[keep], ti[keep]
             solved[mid[keep]] = True
