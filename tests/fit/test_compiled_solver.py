@@ -14,7 +14,7 @@ from core.errors import UserInputError
 from fit import compiled, solver
 from fit.config import FitConfig
 from fit.prior import default_pose_prior
-from fit.synthetic import plausible_layout
+from simulate.synthetic_trial import plausible_layout
 
 
 def _problem(model_name: str, B: int = 48, seed: int = 0):
@@ -107,7 +107,7 @@ def test_compiled_solver_is_the_same_on_any_thread_count_and_batch_split():
 
 
 def test_track_frames_with_either_solver_gives_the_same_fit():
-    from fit.synthetic import make_synthetic_trial
+    from simulate.synthetic_trial import make_synthetic_trial
     from fit.track import track_frames
 
     toy = make_toy_smpl_arrays(num_betas=4)
