@@ -24,7 +24,7 @@ from trainer.errors import UserInputError
 from trainer.prior import GENERAL
 from trainer.skeleton import body25_layout
 
-__all__ = ["SynthConfig", "make_synthetic"]
+__all__ = ["SceneConfig", "SynthConfig", "make_synthetic", "render_poses"]
 
 log = logging.getLogger(__name__)
 _FOV_DEG = 30.0
@@ -248,3 +248,174 @@ def make_synthetic(space, body_model, cfg: SynthConfig = SynthConfig(),
     return PairedData(images=images, joints2d=joints2d, visibility=vis, bbox=bbox, submotion=labels.astype(np.int16),
                       submotions=tuple(classes), poses=poses.astype(np.float32), betas=betas,
                       joints3d=joints.astype(np.float32), split=split, source="synthetic", meta=meta)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """How `render_poses` films given poses. Angles in degrees, lengths in metres.
+
+    yaw_range:  camera azimuth about the athlete, uniform in +-yaw_range.
+    distance:   horizontal camera distance; height: camera height above the pelvis (sets the elevation).
+    clutter:    random shapes drawn on every background (`trainer.clutter.background`).
+    occluder:   probability that a bar hides one limb keypoint (`trainer.clutter.limb_occluder`).
+    source_px:  (lo, hi) or None: the crop is first resampled to a side uniform in lo..hi pixels, then to
+                `size`: the athlete as filmed at a varying resolution (None: straight to `size`).
+    Motion blur comes from the poses: give several sub-frame poses per image (see `render_poses`).
+    """
+
+    size: int = 64
+    seed: int = 0
+    yaw_range: float = 180.0
+    distance: tuple[float, float] = (5.0, 8.0)
+    height: tuple[float, float] = (-1.0, 3.0)
+    clutter: int = 6
+    occluder: float = 0.3
+    source_px: tuple[int, int] | None = (64, 128)
+    occlusion_tol: float = 0.2
+    surface_tol: float = 0.03
+
+    def check(self) -> "SceneConfig":
+        if not 16 <= self.size <= 1024:
+            raise UserInputError(f"crop size must lie in 16..1024 pixels, got {self.size}")
+        if not 0.0 <= self.yaw_range <= 180.0:
+            raise UserInputError(f"yaw range must lie in [0, 180] degrees, got {self.yaw_range}")
+        if not 0.5 <= self.distance[0] <= self.distance[1]:
+            raise UserInputError(f"camera distance must be an increasing range >= 0.5 m, got {self.distance}")
+        if not self.height[0] <= self.height[1]:
+            raise UserInputError(f"camera height must be an increasing range, got {self.height}")
+        if not 0.0 <= self.occluder <= 1.0 or self.clutter < 0:
+            raise UserInputError(f"occluder probability must lie in [0, 1] and clutter >= 0, got {self.occluder}, "
+                                 f"{self.clutter}")
+        if self.source_px is not None and not 8 <= self.source_px[0] <= self.source_px[1]:
+            raise UserInputError(f"source_px must be an increasing range >= 8 pixels, got {self.source_px}")
+        return self
+
+
+def _camera_views(rng: np.random.Generator, n: int, cfg: SceneConfig):
+    """(view rotations (N,), range to the pelvis (N,)): a camera at azimuth yaw, horizontal distance d and
+    height h above the pelvis, looking at it, is the body turned by yaw then tilted by the elevation."""
+    from scipy.spatial.transform import Rotation
+
+    yaw = rng.uniform(-cfg.yaw_range, cfg.yaw_range, n)
+    d = rng.uniform(*cfg.distance, n)
+    h = rng.uniform(*cfg.height, n)
+    elevation = np.degrees(np.arctan2(h, d))   # camera above: the body's top turns toward it (+Rx)
+    return Rotation.from_euler("yx", np.stack([yaw, elevation], 1), degrees=True), np.hypot(d, h)
+
+
+def render_poses(body_model, poses: np.ndarray, trans: np.ndarray, betas: np.ndarray, submotion: np.ndarray,
+                 submotions: tuple[str, ...], cfg: SceneConfig = SceneConfig(), split: np.ndarray | None = None,
+                 meta: dict | None = None, progress: Callable[[int, int], None] | None = None) -> PairedData:
+    """Film GIVEN poses (e.g. a fit's or the simulator's truth) with `cfg`'s camera and venue -> PairedData.
+
+    poses: (N, 72) or (N, S, 72) SMPL rotvecs, root in the world (Y up); trans: (N, 3) or (N, S, 3) metres;
+    betas: (N, B). With S sub-frames per image (poses across the exposure, in time order) the image is the
+    mean of the S renders: motion blur at the motion's own speed; labels, depth and the crop come from the
+    middle sub-frame. submotion: (N,) int into `submotions` (-1 unknown). Labels as in `make_synthetic`:
+    root in the camera frame, joints3d pelvis-relative (plus the lateral offset), 2D exact projections,
+    self-occlusion from the depth buffer, and keypoints under an occluder "labeled but not visible".
+    """
+    import cv2
+    from scipy.spatial.transform import Rotation
+
+    from trainer.clutter import background, limb_occluder, occluded_keypoints
+
+    cfg.check()
+    poses = np.asarray(poses, np.float64)
+    trans = np.asarray(trans, np.float64)
+    if poses.ndim == 2:
+        poses, trans = poses[:, None], trans[:, None]
+    n, S = poses.shape[:2]
+    mid = S // 2
+    if poses.shape[2:] != (72,) or trans.shape != (n, S, 3) or len(betas) != n or len(submotion) != n:
+        raise UserInputError(f"render_poses needs poses (N, [S,] 72), trans (N, [S,] 3), betas (N, B) and "
+                             f"submotion (N,); got {poses.shape}, {trans.shape}, {np.shape(betas)}, "
+                             f"{np.shape(submotion)}")
+    # sub-frames equal to the middle one (a still phase; the caller may repeat the middle pose there) cost no render
+    same = (poses == poses[:, mid:mid + 1]).all(-1) & (trans == trans[:, mid:mid + 1]).all(-1)
+    rng = np.random.default_rng(cfg.seed)
+    size = cfg.size
+    res = 2 * max(size, cfg.source_px[1] if cfg.source_px else size)
+    view, distance = _camera_views(rng, n, cfg)
+    cam = poses.copy()
+    for s in range(S):
+        cam[:, s, :3] = (view * Rotation.from_rotvec(poses[:, s, :3])).as_rotvec()
+    # the pelvis moves with trans (SMPL rotates about the pelvis joint): sub-frames shift by the view-turned delta
+    delta = np.stack([view.apply(trans[:, s] - trans[:, mid]) for s in range(S)], 1)        # (N, S, 3)
+    B = min(int(body_model.num_betas), np.shape(betas)[1])
+    b = np.asarray(betas, np.float32)[:, :B]
+    verts, normals, joints = _posed_bodies(body_model, cam.reshape(n * S, 72), np.repeat(b, S, 0))
+    V = verts.shape[1]
+    verts = verts.reshape(n, S, V, 3) + delta[:, :, None].astype(np.float32)
+    normals = normals.reshape(n, S, V, 3)
+    joints = joints.reshape(n, S, 24, 3)[:, mid]
+    offset = np.concatenate([rng.uniform(-0.3, 0.3, (n, 2)), np.zeros((n, 1))], 1).astype(np.float32)
+    verts += offset[:, None, None]
+    joints = joints + offset[:, None]
+    layout = body25_layout(body_model)
+    j25 = layout.keypoints(joints, verts[:, mid])
+    uv25, jdepth = _project(j25, distance, res)
+    tol = np.where(layout.vertex_ids >= 0, cfg.surface_tol, cfg.occlusion_tol)
+
+    images = np.empty((n, size, size, 3), np.uint8)
+    joints2d = np.empty((n, 25, 2), np.float32)
+    vis = np.zeros((n, 25), np.uint8)
+    bbox = np.empty((n, 4), np.float32)
+    scene = _Scene(body_model.faces.cpu().numpy() if hasattr(body_model.faces, "cpu") else body_model.faces,
+                   verts[0, 0], res)
+    try:
+        for i in range(n):
+            colour = rng.uniform(0.25, 0.95, 3)
+            light = rng.normal(0.0, 1.0, 3) * np.array([4.0, 4.0, 1.0]) + np.array([0.0, 2.0, 8.0])
+            intensity, ambient = rng.uniform(0.6, 1.2), rng.uniform(0.1, 0.4)
+            bg = background(rng, res, cfg.clutter).astype(np.float32)
+            acc = np.zeros((res, res, 3), np.float32)
+            for s in [mid] + [s for s in range(S) if s != mid]:
+                if s != mid and same[i, s]:   # a sub-frame equal to the middle one: its render, not another
+                    acc += still
+                    continue
+                rgb, depth_s = scene.render(verts[i, s], normals[i, s], distance[i], colour, light, intensity, ambient)
+                layer = np.where(np.isfinite(depth_s)[..., None], rgb, bg)
+                acc += layer
+                if s == mid:
+                    depth, still = depth_s, layer
+            frame = np.clip(acc / S, 0, 255).astype(np.uint8)
+            fg = np.isfinite(depth)
+            px = np.clip(np.floor(uv25[i]).astype(int), 0, res - 1)
+            surface = depth[px[:, 1], px[:, 0]]
+            hidden = np.isfinite(surface) & (jdepth[i] - surface > tol)
+            vis[i] = np.where(hidden, 1, 2)
+            if cfg.occluder and rng.random() < cfg.occluder:
+                torso = float(np.linalg.norm(uv25[i, 1] - uv25[i, 8]))
+                mask, c = limb_occluder(rng, uv25[i], res, max(torso, 4.0))
+                frame[mask] = c
+                vis[i][occluded_keypoints(mask, uv25[i])] = 1
+            ys, xs = np.nonzero(fg)
+            if len(xs) == 0:
+                xs, ys = np.array([res // 2]), np.array([res // 2])
+            cx, cy = 0.5 * (xs.min() + xs.max() + 1), 0.5 * (ys.min() + ys.max() + 1)
+            side = 1.15 * max(xs.max() + 1 - xs.min(), ys.max() + 1 - ys.min(), 8)
+            x0, y0 = cx - side / 2, cy - side / 2
+            src = size if cfg.source_px is None else int(rng.integers(cfg.source_px[0], cfg.source_px[1] + 1))
+            k = src / side
+            A = np.array([[k, 0, -k * x0], [0, k, -k * y0]])
+            crop = cv2.warpAffine(frame, A, (src, src), flags=cv2.INTER_AREA, borderMode=cv2.BORDER_REPLICATE)
+            images[i] = crop if src == size else cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR
+                                                            if src < size else cv2.INTER_AREA)
+            joints2d[i] = (uv25[i] - [x0, y0]) * (size / side)
+            bbox[i] = (x0, y0, side, side)
+            if progress is not None:
+                progress(i + 1, n)
+    finally:
+        scene.close()
+    out_poses = cam[:, mid].astype(np.float32)
+    info = {"generator": "trainer.synthetic.render_poses", "seed": cfg.seed, "n": n, "size": size,
+            "fov_deg": _FOV_DEG, "render_resolution": res, "subframes": S, "clutter": cfg.clutter,
+            "occluder": cfg.occluder, "source_px": list(cfg.source_px) if cfg.source_px else None,
+            "body_model_id": str(body_model.model_id), "body_model_digest": str(body_model.digest),
+            "occlusion_tol_m": cfg.occlusion_tol, "surface_tol_m": cfg.surface_tol,
+            "body25_vertex_ids": [int(v) for v in layout.vertex_ids], **(meta or {})}
+    return PairedData(images=images, joints2d=joints2d, visibility=vis, bbox=bbox,
+                      submotion=np.asarray(submotion, np.int16), submotions=tuple(submotions), poses=out_poses,
+                      betas=b, joints3d=joints.astype(np.float32),
+                      split=None if split is None else np.asarray(split, np.uint8), source="synthetic", meta=info)
