@@ -207,6 +207,8 @@ def lab_path(sport: str, work: Path, args, log) -> dict:
         test_trials.append((np.asarray(tr.poses), np.asarray(tr.trans), np.asarray(tr.betas), np.ones(T, bool),
                             _relabel(lab, names, _classes(space)), float(tr.rate_hz), t.move))
     return {"space": space, "built": built, "train_trials": train_trials, "test_trials": test_trials,
+            "store_sessions": sessions, "store_athletes": sorted({t.athlete for t in sim_train.trials}),
+            "test_sessions": [f"sim-{sport}-{args.seed_data + 1000}-{a.athlete_id}" for a in sim_test.athletes],
             "timings": {"simulate": t_sim, "ingest": t_ingest, "fit": t_fit, "build": t_build}}
 
 
@@ -397,7 +399,8 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
 
     results = {"sport": sport, "timings": dict(lab["timings"], render=t_render), "rows": [], "curve": [],
                "k": {m: s.num_components for m, s in lab["built"].artifact.spaces.items()},
-               "n_test": len(test_f.labels), "test_counts": counts, "train_counts": tcounts}
+               "n_test": len(test_f.labels), "test_counts": counts, "train_counts": tcounts,
+               "store_sessions": lab["store_sessions"], "test_sessions": lab["test_sessions"]}
     ds = dataset(args.n_train)
     log(f"\n[{sport}] held-out athletes, {len(test_f.labels)} frames; n_train {args.n_train}, {args.steps} steps; "
         f"PCK/MPJPE decode in the PREDICTED sub-motion's space, orcPCK.5 in the true one; cls1f: single-frame "

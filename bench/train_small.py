@@ -1,12 +1,14 @@
 """Bench: a short CPU training run of the motion embedding network on a small synthetic set.
 
-Renders N synthetic pairs (default body model, camera yaw +-90 deg, poses from four sub-motion spaces
-derived from SportsCap's released diving SMES space, see trainer.testing.make_smes_space) and trains the network with the same seed and budget with the prior
+Renders N synthetic pairs (default body model, camera yaw +-90 deg, poses from four coefficient-quartile bins
+of SportsCap's released diving SMES space, see trainer.testing.make_smes_space: quartiles of the first PCA
+coefficient of one Gaussian, NOT sub-motions) and trains the network with the same seed and budget with the prior
 (alpha heads, L_prior) and without it (the paper's "w/o L_prior" ablation: pose parameters regressed
 directly), once with the paper's loss weights (L_smpl 2) and once with 2D supervision only (L_smpl 0, what
 SMART-style annotations give). Prints held-out PCK@0.3/0.5 (torso-normalized), MPJPE and PA-MPJPE (mm),
-sub-motion accuracy and seconds per step of each, and the mean-pose baseline (every joint at its
-training-set mean position).
+the bin classifier's accuracy and seconds per step of each, and the mean-pose baseline (every joint at its
+training-set mean position). Real sub-motions (simulated athletes' dives, a lab-built prior, held-out
+athletes): bench/prior_value.py.
 
     python bench/train_small.py                     # ~5 min on 2 shared CPU cores (measured 5m11s)
     python bench/train_small.py --n 600 --epochs 2  # a quick look
@@ -60,10 +62,11 @@ def main() -> None:
     smes = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "smes" / "diving_smpl_pose_pca.json"
     if args.prior == "smes" and smes.exists():
         space = make_smes_space(smes, name="bench-diving")
-        print(f"prior: per-sub-motion spaces derived from {smes.name} (SportsCap's released diving space)")
+        print(f"prior: one space per coefficient-quartile bin of {smes.name} (SportsCap's released diving space; "
+              "the bins are quartiles of its first coefficient, not sub-motions)")
     else:
         space = make_test_space(name="bench-diving")
-        print("prior: simulated diving sub-motions (priors.synthetic)")
+        print("prior: simulated diving sub-motion clusters (priors.synthetic; a toy, not a lab-built prior)")
     body = load_body_model("default")
     if args.data is None:
         t0 = time.perf_counter()
@@ -89,10 +92,10 @@ def main() -> None:
             rows.append((f"{label}, w_smpl {w_smpl:g}", res, time.perf_counter() - t0))
 
     base = rows[0][1].baseline
-    print(f"held-out frames: {base['n']}; metrics decode in the labelled sub-motion's space "
-          "(auto: in the classifier's choice)")
+    print(f"held-out frames: {base['n']}; metrics decode in the labelled class's space "
+          "(auto: in the classifier's choice); classes: the prior's bins")
     print(f"{'':28s} {'PCK@0.3':>8s} {'PCK@0.5':>8s} {'MPJPE mm':>9s} {'PA-MPJPE':>9s} {'auto PCK@0.5':>13s} "
-          f"{'sub-motion acc':>15s} {'s/step':>7s} {'steps':>6s} {'train s':>8s}")
+          f"{'class acc':>15s} {'s/step':>7s} {'steps':>6s} {'train s':>8s}")
     print(f"{'mean 2D joints baseline':28s} {base['pck@0.3']:8.3f} {base['pck@0.5']:8.3f} {base['mpjpe_mm']:9.1f} "
           f"{base['pa_mpjpe_mm']:9.1f}")
     u = base["untrained"]
@@ -105,7 +108,7 @@ def main() -> None:
               f"{auto['pck@0.5']:13.3f} {m['submotion_accuracy']:15.3f} {res.seconds_per_step:7.3f} {res.steps:6d} "
               f"{secs:8.1f}")
     per = {label: {k: round(v["pck@0.5"], 3) for k, v in res.metrics["per_submotion"].items()} for label, res, _ in rows}
-    print("PCK@0.5 per sub-motion:", json.dumps(per))
+    print("PCK@0.5 per class (bin):", json.dumps(per))
     print(f"work folder: {work}")
 
 

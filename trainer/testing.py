@@ -2,8 +2,8 @@
 
 `make_test_space()` runs the real prior builder on simulated sub-motion clusters (diving taxonomy:
 take-off, somersault, twist, entry, plus the general space) and returns an `EmbeddingSpace` with a content
-digest, in well under a second. Not a real sport prior. `make_smes_space()` derives per-sub-motion spaces
-from a released SMES space (real diving poses) for benchmarks.
+digest, in well under a second. Not a real sport prior. `make_smes_space()` derives one space per
+coefficient-quartile bin of a released SMES space (real diving poses) for benchmarks: bins, not sub-motions.
 """
 from __future__ import annotations
 
@@ -28,12 +28,14 @@ def make_test_space(name: str = "toy-diving", version: str = "1.0.0", n_componen
 
 def make_smes_space(smes_path, name: str = "smes-diving", version: str = "1.0.0", n_frames: float = 40000.0,
                     n_samples: int = 4000, n_components: int = 6, general_components: int = 12, seed: int = 0):
-    """A per-sub-motion prior derived from a released SMES v1.0 SMPL space (real sport poses).
+    """A prior of four coefficient-quartile bins derived from a released SMES v1.0 SMPL space (real sport poses).
 
     SMES stores unnormalized scatter eigenvalues; variances are taken as scatter / `n_frames` (an assumed
-    frame count). Poses sampled from that Gaussian are split into four stand-in sub-motions by quartiles of
-    their first coefficient (named after the diving sub-motions, but clusters, not annotations); each gets
-    its own PCA (`n_components`), and all poses a general space (`general_components`).
+    frame count). Poses sampled from that ONE Gaussian are split into four bins "alpha0-q1".."alpha0-q4" by
+    the quartiles of their first coefficient: they are not sub-motions (no phase of a move, no annotation;
+    a classifier can only tell them apart by one pose direction). Each bin gets its own PCA
+    (`n_components`), and all poses a general space (`general_components`). Real sub-motions from a
+    lab-built prior: bench/prior_value.py.
     """
     import numpy as np
 
@@ -48,7 +50,7 @@ def make_smes_space(smes_path, name: str = "smes-diving", version: str = "1.0.0"
     poses = alpha @ src.components + src.mean
     edges = np.quantile(alpha[:, 0], [0.25, 0.5, 0.75])
     label = np.searchsorted(edges, alpha[:, 0])
-    names = ("take-off", "somersault", "twist", "entry")
+    names = ("alpha0-q1", "alpha0-q2", "alpha0-q3", "alpha0-q4")
 
     def subspace(key, X, k):
         pca = StreamingPCA(n_components=k, variance=None).fit(X)
