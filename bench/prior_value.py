@@ -92,7 +92,8 @@ def _subframes(poses: np.ndarray, trans: np.ndarray, valid: np.ndarray, frames: 
     T = len(poses)
     h = max(1, int(round(0.5 * exposure * rate_hz)))
     lo, hi = np.clip(frames - h, 0, T - 1), np.clip(frames + h, 0, T - 1)
-    turn = np.degrees((Rotation.from_rotvec(poses[lo, :3]).inv() * Rotation.from_rotvec(poses[hi, :3])).magnitude())
+    root = np.nan_to_num(poses[:, :3])   # invalid fit frames are NaN; they get no blur (valid below)
+    turn = np.degrees((Rotation.from_rotvec(root[lo]).inv() * Rotation.from_rotvec(root[hi])).magnitude())
     blur = (turn >= blur_min_deg) & valid[lo] & valid[hi]
     lo, hi = np.where(blur, lo, frames), np.where(blur, hi, frames)
     P = np.stack([poses[lo], poses[frames], poses[hi]], 1).reshape(len(frames), 3, 72)
@@ -360,11 +361,13 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
 
     import shutil
 
-    if (work / ".prior_value").exists():   # our own scratch folder from an earlier run: start clean
+    if (work / ".prior_value").exists() and args.resume:
+        pass   # the same seed re-simulates the same bytes: ingest, fit and build find them done
+    elif (work / ".prior_value").exists():   # our own scratch folder from an earlier run: start clean
         shutil.rmtree(work)
     elif work.exists() and any(work.iterdir()):
         raise SystemExit(f"{work} exists and is not this bench's scratch folder; give another --work")
-    work.mkdir(parents=True)
+    work.mkdir(parents=True, exist_ok=True)
     (work / ".prior_value").write_text("scratch folder of bench/prior_value.py\n")
     lab = lab_path(sport, work, args, log)
     space = lab["space"]
@@ -516,6 +519,8 @@ def main(argv=None) -> int:
     ap.add_argument("--w-smpl", type=float, default=0.0, help="L_smpl weight (0: 2D supervision, the paper's Tab. 2)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--work", type=Path, default=None)
+    ap.add_argument("--resume", action="store_true",
+                    help="reuse --work's store, fits and prior from an earlier run with the same data options")
     ap.add_argument("--json", type=Path, default=None, help="write every figure here")
     tiny = dict(train_athletes=1, test_athletes=1, trials=1, rate=60.0, fit_quick=True, n_train=40, n_test=24,
                 curve=[], steps=2, seeds=[0], curve_seeds=[0], rows=["w/o L_prior", "semantic"],

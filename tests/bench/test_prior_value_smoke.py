@@ -38,3 +38,19 @@ def test_prior_value_runs_the_lab_path_at_a_tiny_size(tmp_path, capsys):
         assert set(r["eval"]["cls"]["single"]) >= {"all", "take-off"}
     assert 0.0 <= res["baseline"]["pck@0.5"] <= 1.0
     assert {(c["n"], c["row"]) for c in res["curve"]} == {(8, "w/o L_prior"), (8, "semantic")}
+
+
+def test_motion_blur_sub_frames_skip_slow_and_invalid_neighbours():
+    import numpy as np
+
+    T = 10
+    poses = np.zeros((T, 72))
+    poses[:, 0] = np.radians(np.arange(T) * 6.0)      # the root turns 6 deg per frame
+    poses[:5, 0] = 0.0                                 # still for the first frames
+    poses[8] = np.nan                                  # an invalid fit frame (the fitter writes NaN)
+    valid = np.isfinite(poses).all(1)
+    P, Tr, blur = _bench()._subframes(poses, np.zeros((T, 3)), valid, np.array([2, 6, 7]), 120.0, 1 / 60, 2.0)
+    np.testing.assert_array_equal(blur, [False, True, False])   # still; turning; next to the NaN frame
+    assert np.isfinite(P).all() and P.shape == (3, 3, 72)
+    np.testing.assert_array_equal(P[0, 0], P[0, 1])            # no blur: the middle pose repeated
+    assert P[1, 0, 0] < P[1, 1, 0] < P[1, 2, 0]                 # blur: the neighbours in time order
