@@ -226,6 +226,21 @@ def _film(frames: Frames, body, cfg, split: int):
                         split=np.full(len(frames.labels), split, np.uint8))
 
 
+def _film_cached(folder: Path, resume: bool, frames: Frames, body, cfg, split: int):
+    """Film `frames` into folder/pairs.h5, or with `resume` read what an earlier run with the same options filmed
+    (rendering is deterministic for a seed; the frame count is checked)."""
+    from pairs.format import read_pairs, write_pairs
+
+    path = folder / "pairs.h5"
+    if resume and path.exists():
+        d = read_pairs(path)
+        if len(d) == len(frames.labels) and np.array_equal(d.submotion, frames.labels):
+            return d
+    d = _film(frames, body, cfg, split)
+    write_pairs(folder, d, overwrite=True)
+    return d
+
+
 def _concat(a, b):
     from pairs.format import PairedData
 
@@ -381,8 +396,8 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
     t0 = time.perf_counter()
     perm = np.random.default_rng(args.seed_data + 7).permutation(len(train_f.labels))
     train_f = train_f.take(perm)   # nested subsets for the learning curve: the first n of one order
-    train_d = _film(train_f, body, scene, 0)
-    test_d = _film(test_f, body, replace(scene, seed=args.seed_data + 1), 1)
+    train_d = _film_cached(work / "train-all", args.resume, train_f, body, scene, 0)
+    test_d = _film_cached(work / "test", args.resume, test_f, body, replace(scene, seed=args.seed_data + 1), 1)
     t_render = time.perf_counter() - t0
     counts = {c: int((test_f.labels == i).sum()) for i, c in enumerate(names)}
     tcounts = {c: int((train_f.labels == i).sum()) for i, c in enumerate(names)}
@@ -391,7 +406,7 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
         f"({1000 * t_render / (len(train_f.labels) + len(test_f.labels)):.0f} ms/image); training per sub-motion "
         f"{tcounts}, held-out {counts}; held-out dive groups "
         f"{ {g: int((test_f.group == g).sum()) for g in sorted(set(test_f.group))} }")
-    test_path = write_pairs(work / "test", test_d, overwrite=True)
+    test_path = work / "test" / "pairs.h5"
 
     def dataset(n: int) -> Path:
         sub = train_d.__class__(**{k: getattr(train_d, k)[:n] for k in
@@ -415,7 +430,7 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
         over, paper = ROWS[row]
         for seed in args.seeds:
             label = f"{row}{'' if backbone == args.backbone else ' ' + backbone} (s{seed})"
-            out = work / "runs" / f"{row.replace('/', '').replace(' ', '_')}-{backbone}-n{args.n_train}-s{seed}"
+            out = work / "runs" / f"{row.replace('/', '').replace(' ', '_')}-{backbone}-n{args.n_train}-{args.steps}steps-s{seed}"
             r, secs = _train(row, over, ds, out, space, body, args, seed, args.steps, args.n_train, backbone)
             if not base_done:
                 b = r.baseline
@@ -439,7 +454,7 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
                 if prev:
                     ev = prev[0]["eval"]
                 else:
-                    out = work / "runs" / f"curve-{row.replace('/', '').replace(' ', '_')}-n{n}-s{seed}"
+                    out = work / "runs" / f"curve-{row.replace('/', '').replace(' ', '_')}-n{n}-{args.steps}steps-s{seed}"
                     r, secs = _train(row, ROWS[row][0], dsn, out, space, body, args, seed, args.steps, n, args.backbone)
                     ev = evaluate_run(out, test_path, body, test_f, sport)
                 results["curve"].append({"n": n, "row": row, "seed": seed, "pck@0.5": ev["auto"]["pck@0.5"],
