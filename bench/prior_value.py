@@ -498,6 +498,65 @@ def _summaries(results: dict, log) -> None:
         log(f"  confusion (rows true, cols predicted, single frame, seed {rows[0]['seed']}): {mt[0]['confusion']}")
 
 
+def markdown(results: list[dict]) -> str:
+    """The figures as Markdown tables (docs/results.md): mean ± std over seeds per row."""
+    def ms(xs, f="{:.3f}"):
+        v = np.asarray(xs, float)
+        return f.format(v.mean()) + (" ± " + f.format(v.std()) if len(v) > 1 else "")
+
+    lines = []
+    for res in results:
+        rows = res["rows"]
+        if not rows:
+            continue
+        sport = res["sport"]
+        classes = rows[0]["eval"]["cls"]["classes"]
+        lines += [f"**{sport}** ({res['n_test']} held-out frames; steps {rows[0]['steps']})", "",
+                  "| row (Tab. 2) | backbone | seeds | PCK@0.3 | PCK@0.5 | MPJPE mm | PA-MPJPE mm | PCK@0.5, true sub-motion's space "
+                  "| sub-motion acc. 1 frame | sequence | s/step |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+        b = res["baseline"]
+        lines.append(f"| mean-pose baseline | | | {b['pck@0.3']:.3f} | {b['pck@0.5']:.3f} | {b['mpjpe_mm']:.0f} | "
+                     f"{b['pa_mpjpe_mm']:.0f} | | | | |")
+        keys = []
+        for x in rows:
+            if (x["row"], x["backbone"]) not in keys:
+                keys.append((x["row"], x["backbone"]))
+        for row, bb in keys:
+            xs = [x for x in rows if x["row"] == row and x["backbone"] == bb]
+            e = [x["eval"] for x in xs]
+            lines.append(f"| {row} ({xs[0]['paper']}) | {bb} | {len(xs)} | {ms([a['auto']['pck@0.3'] for a in e])} | "
+                         f"{ms([a['auto']['pck@0.5'] for a in e])} | {ms([a['auto']['mpjpe_mm'] for a in e], '{:.0f}')} | "
+                         f"{ms([a['auto']['pa_mpjpe_mm'] for a in e], '{:.0f}')} | {ms([a['oracle']['pck@0.5'] for a in e])} | "
+                         f"{ms([a['cls']['single']['all'] for a in e])} | {ms([a['cls']['sequence']['all'] for a in e])} | "
+                         f"{np.mean([x['seconds_per_step'] for x in xs]):.2f} |")
+        lines += ["", f"Per sub-motion ({sport}): PCK@0.5 (predicted sub-motion's space) and the classifier's accuracy, "
+                  "single frame -> sequence; per dive group PCK@0.5", "",
+                  "| row | " + " | ".join(f"{c} (n={res['test_counts'][c]})" for c in classes) + " | groups |",
+                  "|---|" + "---|" * (len(classes) + 1)]
+        for row, bb in keys:
+            e = [x["eval"] for x in rows if x["row"] == row and x["backbone"] == bb]
+            cells = []
+            for c in classes:
+                pk = [a["auto"]["per_submotion"][c]["pck@0.5"] for a in e if c in a["auto"]["per_submotion"]]
+                cells.append(f"{ms(pk)}; acc {ms([a['cls']['single'][c] for a in e])} -> "
+                             f"{ms([a['cls']['sequence'][c] for a in e])}")
+            grp = ", ".join(f"{g}: {ms([a['groups'][g]['pck@0.5'] for a in e])}" for g in e[0]["groups"])
+            lines.append(f"| {row} {bb} | " + " | ".join(cells) + f" | {grp} |")
+        if res["curve"]:
+            lines += ["", f"Learning curve ({sport}, {rows[0]['steps']} steps each): PCK@0.5 / PA-MPJPE mm / unseen "
+                      "group PCK@0.5", "", "| labelled training images | w/o L_prior | semantic |", "|---|---|---|"]
+            for n in sorted({c["n"] for c in res["curve"]}):
+                cells = []
+                for row in ("w/o L_prior", "semantic"):
+                    c = [x for x in res["curve"] if x["n"] == n and x["row"] == row]
+                    u = [x["unseen_pck@0.5"] for x in c if x["unseen_pck@0.5"] is not None]
+                    cells.append(f"{ms([x['pck@0.5'] for x in c])} / {np.mean([x['pa_mpjpe_mm'] for x in c]):.0f}"
+                                 + (f" / {ms(u)}" if u else ""))
+                lines.append(f"| {n} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tiny", action="store_true", help="smoke size: 2+1 athletes, 1 dive, 48 images, 2 steps, 1 seed")
@@ -536,6 +595,7 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--resume", action="store_true",
                     help="reuse --work's store, fits and prior from an earlier run with the same data options")
+    ap.add_argument("--report", type=Path, default=None, help="print an earlier --json's figures as Markdown tables")
     ap.add_argument("--json", type=Path, default=None, help="write every figure here")
     tiny = dict(train_athletes=1, test_athletes=1, trials=1, rate=60.0, fit_quick=True, n_train=40, n_test=24,
                 curve=[], steps=2, seeds=[0], curve_seeds=[0], rows=["w/o L_prior", "semantic"],
@@ -543,6 +603,9 @@ def main(argv=None) -> int:
     if "--tiny" in (sys.argv[1:] if argv is None else argv):  # smoke sizes; flags given still win
         ap.set_defaults(**tiny)
     args = ap.parse_args(argv)
+    if args.report is not None:   # only format what an earlier run wrote with --json
+        print(markdown(json.loads(args.report.read_text())))
+        return 0
 
     import logging
     import tempfile
@@ -568,6 +631,7 @@ def main(argv=None) -> int:
                         args.curve if i == 0 else [])
         out.append(res)
     log(f"\ntotal {time.perf_counter() - t_all:.0f} s; load average {open('/proc/loadavg').read().split()[:3]}")
+    log("\n" + markdown(out))
     if args.json:
         from core.atomic import atomic_write_text
 

@@ -38,6 +38,10 @@ def test_prior_value_runs_the_lab_path_at_a_tiny_size(tmp_path, capsys):
         assert set(r["eval"]["cls"]["single"]) >= {"all", "take-off"}
     assert 0.0 <= res["baseline"]["pck@0.5"] <= 1.0
     assert {(c["n"], c["row"]) for c in res["curve"]} == {(8, "w/o L_prior"), (8, "semantic")}
+    # the Markdown tables (docs/results.md) come back from the JSON alone
+    assert _bench().main(["--report", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "| mean-pose baseline |" in table and "| w/o L_prior (L_data, Multi, -) | resnet18 | 1 |" in table
 
 
 def test_motion_blur_sub_frames_skip_slow_and_invalid_neighbours():
