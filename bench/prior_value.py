@@ -283,8 +283,6 @@ def _predict(model, t: dict, labels=None, batch: int = 128) -> dict:
 
 def evaluate_run(run: Path, test_path: Path, body, test: Frames, sport: str) -> dict:
     """Held-out metrics of a trained run: overall, per sub-motion, per dive group (seen / unseen), classifier."""
-    import torch
-
     from pairs.format import read_pairs
     from trainer.metrics import evaluate
     from trainer.sequence import decode_sequences, log_softmax

@@ -369,16 +369,15 @@ def render_poses(body_model, poses: np.ndarray, trans: np.ndarray, betas: np.nda
             light = rng.normal(0.0, 1.0, 3) * np.array([4.0, 4.0, 1.0]) + np.array([0.0, 2.0, 8.0])
             intensity, ambient = rng.uniform(0.6, 1.2), rng.uniform(0.1, 0.4)
             bg = background(rng, res, cfg.clutter).astype(np.float32)
-            acc = np.zeros((res, res, 3), np.float32)
-            for s in [mid] + [s for s in range(S) if s != mid]:
-                if s != mid and same[i, s]:   # a sub-frame equal to the middle one: its render, not another
-                    acc += still
-                    continue
+            def layer(s):
                 rgb, depth_s = scene.render(verts[i, s], normals[i, s], distance[i], colour, light, intensity, ambient)
-                layer = np.where(np.isfinite(depth_s)[..., None], rgb, bg)
-                acc += layer
-                if s == mid:
-                    depth, still = depth_s, layer
+                return np.where(np.isfinite(depth_s)[..., None], rgb, bg), depth_s
+
+            still, depth = layer(mid)      # the middle sub-frame gives the labels, depth and crop
+            acc = still.copy()
+            for s in range(S):
+                if s != mid:               # a sub-frame equal to the middle one reuses its render
+                    acc += still if same[i, s] else layer(s)[0]
             frame = np.clip(acc / S, 0, 255).astype(np.uint8)
             fg = np.isfinite(depth)
             px = np.clip(np.floor(uv25[i]).astype(int), 0, res - 1)
