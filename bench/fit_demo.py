@@ -4,8 +4,8 @@
 
 Runs `pipeline.run_demo` into a new temp folder (simulate, ingest, fit, priors, reports) and prints each
 stage's wall seconds (the fit stage is stage 1 for every athlete plus stage 2 for every frame), the process CPU
-seconds and the load average. The demo fits with the library's default solver; its kernels are loaded (or compiled) before the clock starts,
-so the figure is the per-run cost; the warm-up is printed beside it.
+seconds and the load average. The demo fits with the library's default solver; its kernels are loaded (or
+compiled) before the clock starts, so the figure is the per-run cost; the warm-up is printed beside it.
 """
 from __future__ import annotations
 

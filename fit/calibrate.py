@@ -219,8 +219,9 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
             for c in range(3):
                 e = np.zeros((M, 3))
                 e[:, c] = eps_t
-                xp = markers(dataclasses.replace(rig, points=geometry(betas, anchors, tang + e, normals)[0]), R, tr, cfg)
-                xm = markers(dataclasses.replace(rig, points=geometry(betas, anchors, tang - e, normals)[0]), R, tr, cfg)
+                rp = dataclasses.replace(rig, points=geometry(betas, anchors, tang + e, normals)[0])
+                rm = dataclasses.replace(rig, points=geometry(betas, anchors, tang - e, normals)[0])
+                xp, xm = markers(rp, R, tr, cfg), markers(rm, R, tr, cfg)
                 dx = (xp - xm) / (2 * eps_t)                       # (F, M, 3): marker m w.r.t. its own t_c
                 Jg[:, np.arange(M), :, S + 3 * np.arange(M) + c] = np.swapaxes(dx, 0, 1)
             Ju = Ju.reshape(F, 3 * M, n)

@@ -542,7 +542,6 @@ def _solve_one(Rl0, t0, obs, vis, stiff, iters, robust, has_pred, pR, pt, ir, it
     y2 = np.empty((M, K, 3))
     x2 = np.empty((M, 3))
     res = np.empty(M)
-    res2 = np.empty(M)
     w = np.empty(M)
     wd = np.empty(M)
     H = np.empty((n, n))
@@ -820,8 +819,7 @@ def _pred_arrays(pred, B, J):
     ir = 1.0 / np.asarray(pred.sig_rot, dtype=np.float64) ** 2
     ir = np.broadcast_to(ir[:, None], (B, J)) if ir.ndim == 1 else ir
     it = 1.0 / np.asarray(pred.sig_trans, dtype=np.float64) ** 2
-    return (True, _c(pred.R), _c(pred.trans),
-            _c(ir), _c(it))
+    return True, _c(pred.R), _c(pred.trans), _c(ir), _c(it)
 
 
 def solve_frames(rig, R, trans, obs, vis, prior, cfg, iters, *, pred=None, stiff=None, robust=True):
@@ -836,9 +834,10 @@ def solve_frames(rig, R, trans, obs, vis, prior, cfg, iters, *, pred=None, stiff
     has_pred, pR, pT, ir, it = _pred_arrays(pred, B, J)
     outR = np.empty((B, J, 3, 3))
     outT = np.empty((B, 3))
-    _pick(_solve_all, _solve_all_serial, B)(_c(R), _c(trans), obs0, visc,
-               stiff, int(iters), bool(robust), has_pred, pR, pT, ir, it, *pk.kin(), *pk.jac(), *_prior_arrays(prior), 1.0 / cfg.data_sigma_m ** 2, cfg.robust_sigma_m,
-               cfg.pose_prior_weight, cfg.limit_weight, outR, outT)
+    _pick(_solve_all, _solve_all_serial, B)(
+        _c(R), _c(trans), obs0, visc, stiff, int(iters), bool(robust), has_pred, pR, pT, ir, it, *pk.kin(), *pk.jac(),
+        *_prior_arrays(prior), 1.0 / cfg.data_sigma_m ** 2, cfg.robust_sigma_m, cfg.pose_prior_weight,
+        cfg.limit_weight, outR, outT)
     return outR, outT
 
 
@@ -847,8 +846,7 @@ def marker_forward(rig, R, trans) -> np.ndarray:
     pk = _packed(rig)
     x = np.empty((R.shape[0], rig.num_markers, 3))
     if len(R):
-        _pick(_forward_all, _forward_all_serial, len(R))(_c(R), _c(trans),
-                     *pk.kin(), x)
+        _pick(_forward_all, _forward_all_serial, len(R))(_c(R), _c(trans), *pk.kin(), x)
     return x
 
 
@@ -857,7 +855,8 @@ def robust_cost(rig, R, trans, obs, vis) -> np.ndarray:
     pk = _packed(rig)
     out = np.empty(R.shape[0])
     if len(R):
-        _pick(_robust_cost_all, _robust_cost_all_serial, len(R))(_c(R), _c(trans), _c(np.where(vis[..., None], obs, 0.0)), _c(vis, np.bool_), *pk.kin(), out)
+        _pick(_robust_cost_all, _robust_cost_all_serial, len(R))(
+            _c(R), _c(trans), _c(np.where(vis[..., None], obs, 0.0)), _c(vis, np.bool_), *pk.kin(), out)
     return out
 
 
@@ -868,10 +867,9 @@ def frame_costs(rig, R, trans, obs, vis, w, prior, cfg, *, pred=None, stiff=None
     stiff = np.ones(B) if stiff is None else _c(stiff)
     has_pred, pR, pT, ir, it = _pred_arrays(pred, B, J)
     out = np.empty(B)
-    _costs_all(_c(R), _c(trans),
-               _c(np.where(vis[..., None], obs, 0.0)), _c(vis, np.bool_),
-               _c(w), stiff, has_pred, pR, pT, ir, it, *pk.kin(),
-               *_prior_arrays(prior), 1.0 / cfg.data_sigma_m ** 2, cfg.pose_prior_weight, cfg.limit_weight, out)
+    _costs_all(_c(R), _c(trans), _c(np.where(vis[..., None], obs, 0.0)), _c(vis, np.bool_), _c(w), stiff, has_pred,
+               pR, pT, ir, it, *pk.kin(), *_prior_arrays(prior), 1.0 / cfg.data_sigma_m ** 2, cfg.pose_prior_weight,
+               cfg.limit_weight, out)
     return out
 
 

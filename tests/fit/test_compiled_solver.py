@@ -80,12 +80,12 @@ def test_compiled_cost_and_forward_match_the_reference():
     rig, R0, t0, obs, vis, prior, pred, _, stiff = _problem("toy", B=16)
     cfg = FitConfig()
     assert np.allclose(compiled.marker_forward(rig, R0, t0), rig.forward(R0, t0), rtol=0, atol=1e-12)
-    w = solver.robust_weights(np.nan_to_num(solver.marker_residuals(rig, R0, t0, obs, vis)), vis, cfg.robust_sigma_m)
+    res = np.nan_to_num(solver.marker_residuals(rig, R0, t0, obs, vis))
+    w = solver.robust_weights(res, vis, cfg.robust_sigma_m)
     x = rig.forward(R0, t0)
     ref = solver._cost_at(x, R0, t0, np.where(vis[..., None], obs, 0.0), vis, w, solver._sub(prior), cfg, stiff, pred)[0]
     got = compiled.frame_costs(rig, R0, t0, obs, vis, w, prior, cfg, pred=pred, stiff=stiff)
     assert np.allclose(got, ref, rtol=1e-12, atol=0)
-    res = np.nan_to_num(solver.marker_residuals(rig, R0, t0, obs, vis), nan=0.0)
     ref_rc = (np.minimum(res, 0.05) ** 2 * vis).sum(axis=1) / np.maximum(vis.sum(axis=1), 1)
     assert np.allclose(compiled.robust_cost(rig, R0, t0, obs, vis), ref_rc, rtol=1e-12, atol=0)
 
