@@ -159,7 +159,7 @@ def trc_text(names, markers: np.ndarray, rate_hz: float, file_name: str = "marke
     vals = np.char.mod("%.6f", markers.reshape(T, 3 * N))
     vals = np.where(np.isfinite(markers.reshape(T, 3 * N)), vals, "")
     times = np.arange(T) / rate_hz
-    rows = [f"{i + 1}\t{times[i]:.6f}\t" + "\t".join(vals[i]) for i in range(T)]
+    rows = [f"{i + 1}\t{times[i]:.9f}\t" + "\t".join(vals[i]) for i in range(T)]
     return "\n".join(head + rows) + "\n"
 
 
@@ -399,8 +399,9 @@ def run_opensim(trial, pairs, model_dir: Path, work: Path) -> OpenSimRun:
             from core.atomic import atomic_write_text
             # ScaleTool reads every path in its setup relative to the setup's folder, absolute ones too
             rel = lambda p: os.path.relpath(p, work)  # noqa: E731
+            # time ranges end half a frame past the last frame, so rounding never drops it
             atomic_write_text(setup, scale_setup_xml(rel(model_dir.resolve() / MODEL_FILE), rel(static_trc), 0.0,
-                                                     (w1 - w0 - 1) / rate, names, rel(scaled)))
+                                                     (w1 - w0 - 0.5) / rate, names, rel(scaled)))
             with _quiet_stdout():  # ScaleTool prints the model's component counts on C++ stdout
                 ok = osim.ScaleTool(str(setup)).run()
             if not ok or not scaled.is_file():
@@ -412,7 +413,7 @@ def run_opensim(trial, pairs, model_dir: Path, work: Path) -> OpenSimRun:
         ik.setModel(model)
         ik.setMarkerDataFileName(str(trial_trc))
         ik.setStartTime(0.0)
-        ik.setEndTime((T - 1) / rate)
+        ik.setEndTime((T - 0.5) / rate)
         ik.setResultsDir(str(work))
         ik.setOutputMotionFileName(str(work / "trial_ik.mot"))
         ik.set_report_errors(True)
@@ -423,7 +424,7 @@ def run_opensim(trial, pairs, model_dir: Path, work: Path) -> OpenSimRun:
             t.setApply(True)
             t.setWeight(1.0)
             tasks.cloneAndAppend(t)
-        with _Clock() as ik_run:
+        with _Clock() as ik_run, _quiet_stdout():   # IK prints the model's component counts too
             ok = ik.run()
     if not ok:
         raise BenchError(f"{trial.source}: OpenSim InverseKinematicsTool failed")
