@@ -341,6 +341,7 @@ class SportscapRun:
     layout: str
     frames_without_fit: int
     mapped_in_layout: list[str]
+    marker_median_mm: dict[str, float]    # per mapped C3D label, median over frames
 
 
 def run_sportscap(trial, cfg, mapped_labels) -> SportscapRun:
@@ -363,7 +364,8 @@ def run_sportscap(trial, cfg, mapped_labels) -> SportscapRun:
     cols = [i for i, l in enumerate(fit.marker_labels) if l in set(mapped_labels)]
     return SportscapRun(s1.timing, s2.timing, total.timing, per_frame_rms(res[:, cols]), per_frame_rms(res),
                         len(fit.marker_labels), spec.name, int((~fit.frame_valid).sum()),
-                        [fit.marker_labels[i] for i in cols])
+                        [fit.marker_labels[i] for i in cols],
+                        {fit.marker_labels[i]: float(np.nanmedian(res[:, i])) for i in cols})
 
 
 @dataclass
@@ -374,9 +376,10 @@ class OpenSimRun:
     rms: np.ndarray            # (T,) mm
     static_window: tuple[int, int]
     markers_used: int
+    marker_median_mm: dict[str, float]    # per model marker, median over frames
 
 
-def run_opensim(trial, pairs, model_dir: Path, work: Path) -> OpenSimRun:
+def run_opensim(trial, pairs, model_dir: Path, work: Path, ranges: str = "joints") -> OpenSimRun:
     import opensim as osim
 
     c3d_names = [a for a, _ in pairs]
@@ -407,6 +410,14 @@ def run_opensim(trial, pairs, model_dir: Path, work: Path) -> OpenSimRun:
             if not ok or not scaled.is_file():
                 raise BenchError(f"{trial.source}: OpenSim ScaleTool failed (setup {setup})")
         model = osim.Model(str(scaled))
+        # As shipped every coordinate is clamped, pelvis_rotation to +-180 deg too: a subject who turns further
+        # than that from where IK started pins it there. "joints" frees the six pelvis (global) coordinates;
+        # "none" frees every range (arm_flex stops at 90 deg as shipped, below an overhead serve).
+        cs = model.getCoordinateSet()
+        for i in range(cs.getSize()):
+            c = cs.get(i)
+            if ranges == "none" or (ranges == "joints" and c.getName().startswith("pelvis_")):
+                c.set_clamped(False)
         model.initSystem()
         ik = osim.InverseKinematicsTool()
         ik.setName("trial")
@@ -417,6 +428,7 @@ def run_opensim(trial, pairs, model_dir: Path, work: Path) -> OpenSimRun:
         ik.setResultsDir(str(work))
         ik.setOutputMotionFileName(str(work / "trial_ik.mot"))
         ik.set_report_errors(True)
+        ik.set_report_marker_locations(True)   # for the per-marker medians (written after the solve)
         tasks = ik.getIKTaskSet()
         for n in names:
             t = osim.IKMarkerTask()
@@ -432,7 +444,11 @@ def run_opensim(trial, pairs, model_dir: Path, work: Path) -> OpenSimRun:
     rms = err["marker_error_RMS"] * 1000.0
     if len(rms) != T:
         raise BenchError(f"{trial.source}: IK reported {len(rms)} frames of {T}")
-    return OpenSimRun(scale.timing, ik_run.timing, total.timing, rms, (w0, w1), len(names))
+    loc = read_sto(work / "trial_ik_model_marker_locations.sto")
+    fitted = np.stack([np.stack([loc[f"{n}_t{a}"] for a in "xyz"], axis=-1) for n in names], axis=1)
+    per_marker = np.linalg.norm(fitted - (X @ R.T + d), axis=2) * 1000.0
+    return OpenSimRun(scale.timing, ik_run.timing, total.timing, rms, (w0, w1), len(names),
+                      dict(zip(names, np.nanmedian(per_marker, axis=0))))
 
 
 # ---------------------------------------------------------------- report
@@ -454,6 +470,8 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, help="keep OpenSim's files (trc, setup, scaled model, sto) in this folder")
     ap.add_argument("--fit", action="append", default=[], metavar="KEY=VALUE",
                     help="a FitConfig field for the sportscap side, e.g. --fit solver=numpy (repeatable)")
+    ap.add_argument("--ranges", choices=("joints", "none", "shipped"), default="joints",
+                    help="OpenSim coordinate ranges IK keeps: the joints' (default; pelvis free), none, or all as shipped")
     ap.add_argument("--warmup", action=argparse.BooleanOptionalAction, default=None,
                     help="fit 100 frames first, untimed (default: when FitConfig names a solver other than numpy)")
     args = ap.parse_args(argv)
@@ -499,7 +517,7 @@ def _main(args) -> int:
     files = args.files or FILES
     solver, compiled = solver_of(cfg)
     print(f"opensim {osim.GetVersion()}, model {model_dir / MODEL_FILE}; sportscap solver: {solver}; "
-          f"{os.cpu_count()} cpus, load {_load()}")
+          f"OpenSim ranges: {args.ranges}; {os.cpu_count()} cpus, load {_load()}")
     if args.warmup or (args.warmup is None and compiled):
         # a compiled solver compiles (or loads its on-disk cache) on first use: keep that out of the figures
         first = next((p for p in files if p.is_file()), None)
@@ -529,7 +547,7 @@ def _main(args) -> int:
         work = args.keep / path.stem if args.keep else Path(tempfile.mkdtemp(prefix="peer-opensim-"))
         work.mkdir(parents=True, exist_ok=True)
         try:
-            os_run = run_opensim(trial, pairs, model_dir, work)
+            os_run = run_opensim(trial, pairs, model_dir, work, args.ranges)
         finally:
             if not args.keep:
                 shutil.rmtree(work, ignore_errors=True)
@@ -541,10 +559,15 @@ def _main(args) -> int:
         for who, t in (("sportscap stage 1", sc.stage1), ("sportscap stage 2", sc.stage2),
                        ("OpenSim scale", os_run.scale), ("OpenSim IK", os_run.ik)):
             print(f"  {who}: {t.wall_s:.2f} s wall, {t.cpu_s:.2f} s cpu, load {t.load_before} -> {t.load_after}")
+        to_c3d = {b: a for a, b in pairs}
+        for who, med in (("sportscap", sc.marker_median_mm),
+                         ("OpenSim", {to_c3d[k]: v for k, v in os_run.marker_median_mm.items()})):
+            worst = sorted(med.items(), key=lambda kv: -kv[1])[:5]
+            print(f"  {who} worst markers (median over frames, mm): " + ", ".join(f"{k} {v:.1f}" for k, v in worst))
         a_med, b_med = float(np.nanmedian(sc.rms_mapped)), float(np.nanmedian(os_run.rms))
         rows.append([
             f"{path.name} ({T} fr, {rate:g} Hz)",
-            f"{T / sc.stage2.wall_s:,.0f}", f"{T / os_run.ik.wall_s:,.1f}", f"x{os_run.ik.wall_s / sc.stage2.wall_s:.1f}",
+            f"{T / sc.stage2.wall_s:,.0f}", f"{T / os_run.ik.wall_s:,.1f}", f"x{os_run.ik.wall_s / sc.stage2.wall_s:.1f}", f"x{os_run.ik.cpu_s / sc.stage2.cpu_s:.1f}",
             f"{sc.stage1.wall_s:.1f} / {os_run.scale.wall_s:.1f}",
             f"{T / sc.total.wall_s:,.0f}", f"{T / os_run.total.wall_s:,.1f}",
             f"x{os_run.total.wall_s / sc.total.wall_s:.1f}",
@@ -559,7 +582,8 @@ def _main(args) -> int:
                      f"labels (sportscap); sportscap all = its {sc.markers_used} layout markers")
     if not rows:
         return 0
-    head = ["file", "stage 2 fr/s sportscap", "IK fr/s OpenSim", "stage 2 ratio", "stage 1 / scale s",
+    head = ["file", "stage 2 fr/s sportscap", "IK fr/s OpenSim", "stage 2 ratio (wall)", "stage 2 ratio (cpu)",
+            "stage 1 / scale s",
             "end-to-end fr/s sportscap", "end-to-end fr/s OpenSim", "end-to-end ratio (wall)", "end-to-end ratio (cpu)",
             "per-frame RMS median mm sportscap", "per-frame RMS median mm OpenSim", "RMS ratio",
             "sportscap RMS all markers mm", "load avg (start / end)"]
