@@ -23,7 +23,9 @@ What runs, per file (both tools in this one process, one after the other, on the
   as .trc (OpenSim's frame: Y up, metres; the project's trials already are, so only a rotation about Y that
   turns the subject to face +X and a horizontal shift to the origin, which change no marker error, since IK
   starts from the model's default pose), ScaleTool (measurement-based scaling + marker placement) on the
-  quietest STATIC_S window, InverseKinematicsTool over the whole trial with unit weights.
+  quietest STATIC_S window, InverseKinematicsTool over the whole trial with unit weights and the model's joint
+  ranges (`--ranges`: as shipped the pelvis' global coordinates are clamped too, pelvis_rotation to +-180 deg,
+  which pins a subject who turns further; they are freed by default).
 - Per-frame marker RMS: OpenSim's `_ik_marker_errors.sto` (marker_error_RMS: the mapped markers present in
   that frame); sportscap's fitted-to-observed distances on the SAME mapped markers, RMS per frame (outliers
   included, frames without a fit left out and counted); sportscap's RMS over all its layout markers is shown
