@@ -18,8 +18,9 @@ StoreOption = Annotated[
     typer.Option("--store", help="Lab store folder (default: $SPORTSCAP_STORE or the per-user data dir)."),
 ]
 RegistryOption = Annotated[
-    Optional[Path],
-    typer.Option("--registry", help="Prior registry folder (default: $SPORTSCAP_REGISTRY or the per-user data dir)."),
+    Optional[str],  # str, not Path: Path('s3://b/p') would become 's3:/b/p'
+    typer.Option("--registry", help="Prior registry: a folder, file:///PATH, s3://BUCKET/PREFIX or an https:// mirror "
+                                    "(default: $SPORTSCAP_REGISTRY or the per-user data dir)."),
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON instead of a table.")]
 BodyModelOption = Annotated[

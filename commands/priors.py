@@ -92,9 +92,9 @@ def _frames_line(binning: dict, stride: int | None) -> str:
 @app.command("list")
 def list_(registry: RegistryOption = None, as_json: JsonOption = False) -> None:
     """List published priors."""
-    from priors.registry import Registry
+    from priors.remote import open_registry
 
-    recs = Registry(registry).records()
+    recs = open_registry(registry).records()
     if as_json:
         return _echo_json([r.to_dict() for r in recs])
     if not recs:
@@ -133,9 +133,9 @@ def pull(spec: Annotated[str, typer.Argument(help="NAME@VERSION or NAME@latest."
 
     The bytes and the content digest are checked first.
     """
-    from priors.registry import Registry
+    from priors.remote import open_registry
 
-    path = Registry(registry).pull(spec, to)
+    path = open_registry(registry).pull(spec, to)
     _echo_json({"spec": spec, "path": str(path)}) if as_json else typer.echo(str(path))
 
 
@@ -177,10 +177,28 @@ def deprecate(spec: Annotated[str, typer.Argument(help="NAME@VERSION.")],
 
     Nothing is deleted; NAME@latest skips deprecated versions.
     """
-    from priors.registry import Registry
+    from priors.remote import open_registry
 
-    rec = Registry(registry).deprecate(spec, reason)
+    rec = open_registry(registry).deprecate(spec, reason)
     _echo_json(rec.to_dict()) if as_json else typer.echo(f"{rec.spec} deprecated: {rec.deprecated}")
+
+
+@app.command("mirror")
+def mirror(to: Annotated[Path, typer.Option("--to", help="Folder to write the static mirror into.")],
+           registry: RegistryOption = None, as_json: JsonOption = False) -> None:
+    """Write a static copy of the registry that any web server can serve.
+
+    Every artifact is verified first; the folder gets the registry layout plus index.json, so
+    `--registry https://HOST/PATH` reads it (read-only). Run it again to refresh; nothing is deleted.
+    """
+    from priors.remote import open_registry
+    from priors.remote import mirror as do_mirror
+
+    d = do_mirror(open_registry(registry), to)
+    if as_json:
+        return _echo_json(d)
+    typer.echo(f"{d['records']} records in {d['to']} ({d['copied']} artifacts copied); serve it, then use "
+               "--registry https://HOST/PATH")
 
 
 @app.command("import-smes")

@@ -30,3 +30,13 @@ def default_registry_dir() -> Path:
     """`$SPORTSCAP_REGISTRY`, else `<user data dir>/sportscap/registry`."""
     env = os.environ.get("SPORTSCAP_REGISTRY")
     return Path(env) if env else _user_data_dir() / "sportscap" / "registry"
+
+
+def default_cache_dir() -> Path:
+    """`$SPORTSCAP_CACHE`, else `$XDG_CACHE_HOME/sportscap` (or `~/.cache/sportscap`): priors pulled from a
+    registry URL, kept by content digest so a trainer works offline afterwards."""
+    env = os.environ.get("SPORTSCAP_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME")
+    return (Path(base) if base else Path.home() / ".cache") / "sportscap"

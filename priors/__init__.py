@@ -13,6 +13,7 @@ from priors.errors import (ArtifactFormatError, ArtifactIntegrityError, Artifact
                            IncompatibleBodyModelError, PriorError, PriorNotFoundError, PublishConflictError,
                            TaxonomyError)
 from priors.registry import Registry
+from priors.remote import open_registry
 from priors.space import EmbeddingSpace
 from priors.taxonomy import GENERAL
 
@@ -31,7 +32,7 @@ def load(spec: str | Path, registry: str | Path | None = None) -> EmbeddingSpace
         art = read_smes(path)
         return EmbeddingSpace(replace(art, content_digest=artifact_digest(art)), str(path))
     if "@" in text and not path.suffix.lower() in (".h5", ".hdf5"):
-        path = Registry(registry).path(text, check=True)
+        path = open_registry(registry).path(text, check=True)
     return EmbeddingSpace(read_artifact(path, verify=True), str(path))
 
 

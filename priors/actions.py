@@ -13,7 +13,8 @@ from priors.artifact import PriorArtifact, check_name, parse_semver, read_artifa
 from priors.errors import ArtifactIntegrityError
 from priors.bins import BinningConfig, GateConfig
 from priors.build import BuildConfig, build_prior
-from priors.registry import Record, Registry
+from priors.registry import Record
+from priors.remote import open_registry
 from priors.representations import get_representation
 from priors.space import EmbeddingSpace
 from priors.taxonomy import load_taxonomy
@@ -59,7 +60,7 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
           max_outlier_frac: float | None = None,
           held_out: tuple[str, ...] | None = None, split_by: str | None = None, default_label: str | None = None,
           taxonomy: str | None = None,
-          parent_version: str = "", body_model: str | None = "default", registry: Path | None = None,
+          parent_version: str = "", body_model: str | None = "default", registry: str | Path | None = None,
           out: Path | None = None) -> BuildOutcome:
     """Build from a fits folder (AMASS-style .npz) or the lab store, then publish (or write to `out`).
 
@@ -75,7 +76,7 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
         representation = BuildConfig.representation  # the dataclass's default: its one home
     rep = get_representation(representation)
     tax = load_taxonomy(taxonomy or sport)
-    reg = Registry(registry) if out is None else None  # a registry that is a file: refused before the work
+    reg = open_registry(registry) if out is None else None  # a registry that is a file: refused before the work
     arrays, warnings = _body_model(body_model, needed=not rep.is_rotation)
     if (fits is None) == (store is None):
         raise UserInputError("give exactly one of --fits DIR (AMASS-style .npz fits) or --store DIR")
@@ -116,12 +117,12 @@ def build(*, sport: str, name: str, version: str, fits: Path | None = None, stor
     return BuildOutcome(art, pub.path, pub.status, result.binning.to_dict(), warnings)
 
 
-def import_smes(path: Path, *, name: str, version: str, registry: Path | None = None) -> tuple[Record, Path, str, str]:
+def import_smes(path: Path, *, name: str, version: str, registry: str | Path | None = None) -> tuple[Record, Path, str, str]:
     """Import an SMES v1.0 JSON into the registry -> (record, path, status, assumptions)."""
     from priors.smes import ASSUMPTIONS, read_smes
 
     art = read_smes(path, name=name, version=version)
-    reg = Registry(registry)
+    reg = open_registry(registry)
     tmp = reg.incoming_path(name, version)
     write_artifact(art, tmp)
     try:
@@ -131,7 +132,7 @@ def import_smes(path: Path, *, name: str, version: str, registry: Path | None = 
     return pub.record, pub.path, pub.status, ASSUMPTIONS
 
 
-def export_smes(spec: str, out: Path, *, space: str = "general", registry: Path | None = None) -> Path:
+def export_smes(spec: str, out: Path, *, space: str = "general", registry: str | Path | None = None) -> Path:
     from priors.smes import write_smes
 
     return write_smes(open_prior(spec, registry).artifact, out, space)
@@ -144,7 +145,7 @@ def _is_artifact_path(spec: str | Path) -> bool:
     return suffix != ".json" and ("@" not in text or suffix in (".h5", ".hdf5"))
 
 
-def open_prior(spec: str | Path, registry: Path | None = None) -> EmbeddingSpace:
+def open_prior(spec: str | Path, registry: str | Path | None = None) -> EmbeddingSpace:
     """`priors.load(spec)`; an artifact file the user names is first read in a capped worker process
     (`priors.safe_read`), since damaged HDF5 metadata can crash the HDF5 library."""
     import priors
@@ -155,12 +156,12 @@ def open_prior(spec: str | Path, registry: Path | None = None) -> EmbeddingSpace
     return priors.load(spec, registry)
 
 
-def show(spec: str, registry: Path | None = None) -> dict:
+def show(spec: str, registry: str | Path | None = None) -> dict:
     sp = open_prior(spec, registry)
     a = sp.artifact
     rec = None
     if "@" in str(spec) and not str(spec).endswith((".h5", ".json")):
-        rec = Registry(registry).resolve(str(spec)).to_dict()
+        rec = open_registry(registry).resolve(str(spec)).to_dict()
     return {"name": a.name, "version": a.version, "digest": a.content_digest, "schema_version": a.schema_version,
             "representation": a.representation, "units": a.units, "dim": a.dim, "origin": a.origin,
             "body_model_id": a.body_model_id, "body_model_digest": a.body_model_digest,
@@ -173,13 +174,13 @@ def show(spec: str, registry: Path | None = None) -> dict:
             "evaluation": a.evaluation}
 
 
-def verify(path: Path, registry: Path | None = None) -> dict:
+def verify(path: Path, registry: str | Path | None = None) -> dict:
     """Recompute the content digest of `path` (raises ArtifactIntegrityError on mismatch); compare its bytes
     with the registry record of the same name@version when there is one (raises ArtifactIntegrityError when
     they differ: a file is the published one only when its sha256 is the published sha256)."""
     from priors.safe_read import check_artifact_file
 
-    reg = Registry(registry)
+    reg = open_registry(registry)
     check_artifact_file(path)
     art = read_artifact(path, verify=True)
     out = {"path": str(path), "name": art.name, "version": art.version, "digest": art.content_digest,
@@ -199,7 +200,7 @@ def verify(path: Path, registry: Path | None = None) -> dict:
     return out
 
 
-def diff(a: str, b: str, registry: Path | None = None) -> dict:
+def diff(a: str, b: str, registry: str | Path | None = None) -> dict:
     from priors.diff import diff_spaces
 
     return diff_spaces(open_prior(a, registry), open_prior(b, registry))

@@ -33,6 +33,10 @@ class PublishConflictError(PriorError):
     """`name@version` is already published with other content; published versions are immutable."""
 
 
+class RegistryUnreachableError(PriorError):
+    """A registry URL (s3://, https://) cannot be reached and the local cache cannot answer instead."""
+
+
 class PriorNotFoundError(NotFoundError):
     """No prior `name@version` in the registry."""
 
@@ -49,6 +53,7 @@ __all__ = [
     "ArtifactIntegrityError",
     "PublishConflictError",
     "RegistryRecordError",
+    "RegistryUnreachableError",
     "PriorNotFoundError",
     "IncompatibleBodyModelError",
 ]

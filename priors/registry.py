@@ -71,7 +71,7 @@ class Record:
 class DamagedRecord:
     """A record file that could not be read: where, why, and the version its file name claims ("" if none)."""
 
-    path: Path
+    path: Path | str  # a str is a URL (a remote registry's record)
     reason: str
     version: str
 
@@ -82,7 +82,7 @@ class DamagedRecord:
 @dataclass(frozen=True)
 class PublishResult:
     record: Record
-    path: Path
+    path: Path | str  # a str is a URL (a remote registry)
     status: str  # "published" | "unchanged"
 
 
@@ -158,33 +158,16 @@ class Registry:
             return RegistryRecordError(f"damaged registry record: {reason}", path=rec_path,
                                        hint="restore it from a backup, or remove it and publish the artifact again")
 
-        data = _read_json(rec_path, bad)
-        if not isinstance(data, dict):
-            raise bad("not a JSON object")
-        data.pop("deprecated", None)
-        missing = sorted(set(_RECORD_TYPES) - set(data))
-        extra = sorted(set(data) - {f.name for f in fields(Record)})
-        if missing or extra:
-            raise bad(f"missing {', '.join(missing)}" if missing else f"unexpected keys {', '.join(extra)}")
-        for key, kind in _RECORD_TYPES.items():
-            if type(data[key]) is not kind:
-                raise bad(f"{key} is {json.dumps(data[key])[:40]}, not a {kind.__name__}")
-        if f"{data['name']}@{data['version']}.json" != rec_path.name or data["name"] != rec_path.parent.name:
-            raise bad(f"it says {data['name']}@{data['version']}, its file name says otherwise")
-        try:
-            parse_semver(data["version"])
-        except UserInputError:
-            raise bad(f"version {data['version']!r} is not semantic") from None
-        if not _SHA256.match(data["sha256"]) or data["size"] < 0:
-            raise bad("sha256 is not 64 hex digits or size is negative")
         dep = Path(str(rec_path)[:-5] + ".deprecated.json")
-        reason = None
-        if dep.exists():
-            note = _read_json(dep, bad)
-            if not isinstance(note, dict) or not isinstance(note.get("reason"), str):
-                raise bad(f"{dep.name} has no reason")
-            reason = note["reason"]
-        return Record(**data, deprecated=reason)
+        return parse_record(_read_capped(rec_path, bad), rec_path.name, rec_path.parent.name,
+                            _read_capped(dep, bad) if dep.exists() else None, bad)
+
+    def raw(self, rel: str) -> bytes | None:
+        """The bytes of `<root>/<rel>` (a record, a deprecation note, an artifact), None when absent."""
+        try:
+            return (self.root / rel).read_bytes()
+        except FileNotFoundError:
+            return None
 
     def scan(self, name: str | None = None) -> tuple[list[Record], list[DamagedRecord]]:
         """(readable records sorted by name then semantic version, damaged record files), optionally of one
@@ -227,8 +210,9 @@ class Registry:
             blocking = [d for d in damaged if not d.version or best is None or parse_semver(d.version) > best]
             if blocking:  # name the one most likely to be the latest: no readable version, else the highest
                 d = max(blocking, key=lambda b: (not b.version, parse_semver(b.version) if b.version else ()))
-                raise RegistryRecordError(f"damaged registry record ({d.reason}), so {name}@latest is unknown",
-                                          path=d.path, hint="restore the record, or ask for an exact version")
+                raise RegistryRecordError(**located(f"damaged registry record ({d.reason}), so {name}@latest is "
+                                                   "unknown", d.path),
+                                          hint="restore the record, or ask for an exact version")
             for d in damaged:
                 log.warning(d.warning())
             if not live:
@@ -282,12 +266,31 @@ class Registry:
         return self.resolve(rec.spec)
 
 
-def _read_json(path: Path, bad):
+def located(message: str, where: Path | str) -> dict:
+    """`message=..., path=...` of an error about `where`: a Path goes in the error's path, a URL (which a
+    Path would mangle: 's3://b' -> 's3:/b') leads the message."""
+    if isinstance(where, Path):
+        return {"message": message, "path": where}
+    return {"message": f"{where}: {message}", "path": None}
+
+
+def located(message: str, where: Path | str) -> dict:
+    """`message=..., path=...` of an error about `where`: a Path goes in the error's path, a URL (which a
+    Path would mangle: 's3://b' -> 's3:/b') leads the message."""
+    if isinstance(where, Path):
+        return {"message": message, "path": where}
+    return {"message": f"{where}: {message}", "path": None}
+
+
+def _read_capped(path: Path, bad) -> bytes:
     try:
         with open(path, "rb") as fh:
-            raw = fh.read(MAX_RECORD_BYTES + 1)
+            return fh.read(MAX_RECORD_BYTES + 1)
     except OSError as exc:
         raise bad(f"cannot read it ({exc.strerror or exc})") from None
+
+
+def _decode_json(raw: bytes, bad):
     if len(raw) > MAX_RECORD_BYTES:
         raise bad(f"larger than {MAX_RECORD_BYTES} bytes")
     try:
@@ -298,6 +301,37 @@ def _read_json(path: Path, bad):
         raise bad("JSON nested too deeply") from None
     except ValueError as exc:
         raise bad(f"not valid JSON ({exc})") from None
+
+
+def parse_record(raw: bytes, file_name: str, folder_name: str, deprecated_raw: bytes | None, bad) -> Record:
+    """A record from the bytes of `<folder_name>/<file_name>` (and of its `.deprecated.json`, None when there
+    is none), checked field by field; `bad(reason)` makes the error. Local and remote registries share it."""
+    data = _decode_json(raw, bad)
+    if not isinstance(data, dict):
+        raise bad("not a JSON object")
+    data.pop("deprecated", None)
+    missing = sorted(set(_RECORD_TYPES) - set(data))
+    extra = sorted(set(data) - {f.name for f in fields(Record)})
+    if missing or extra:
+        raise bad(f"missing {', '.join(missing)}" if missing else f"unexpected keys {', '.join(extra)}")
+    for key, kind in _RECORD_TYPES.items():
+        if type(data[key]) is not kind:
+            raise bad(f"{key} is {json.dumps(data[key])[:40]}, not a {kind.__name__}")
+    if f"{data['name']}@{data['version']}.json" != file_name or data["name"] != folder_name:
+        raise bad(f"it says {data['name']}@{data['version']}, its file name says otherwise")
+    try:
+        parse_semver(data["version"])
+    except UserInputError:
+        raise bad(f"version {data['version']!r} is not semantic") from None
+    if not _SHA256.match(data["sha256"]) or data["size"] < 0:
+        raise bad("sha256 is not 64 hex digits or size is negative")
+    reason = None
+    if deprecated_raw is not None:
+        note = _decode_json(deprecated_raw, bad)
+        if not isinstance(note, dict) or not isinstance(note.get("reason"), str):
+            raise bad(f"{file_name[:-5]}.deprecated.json has no reason")
+        reason = note["reason"]
+    return Record(**data, deprecated=reason)
 
 
 def _remove_stale(paths) -> None:
@@ -312,4 +346,4 @@ def _remove_stale(paths) -> None:
             pass
 
 
-__all__ = ["Record", "DamagedRecord", "PublishResult", "Registry", "split_spec", "STALE_AFTER_S"]
+__all__ = ["Record", "DamagedRecord", "PublishResult", "Registry", "parse_record", "split_spec", "STALE_AFTER_S"]
