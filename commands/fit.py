@@ -31,18 +31,35 @@ app = typer.Typer(cls=_DefaultRunGroup, help=HELP + " Forms: sportscap fit TRIAL
 
 @app.command("run")
 def run(
-    target: Annotated[str, typer.Argument(help="A trial id or a session id (every trial of it).")],
+    targets: Annotated[Optional[list[str]], typer.Argument(metavar="TRIAL_OR_SESSION...", help="Trial ids and/or session ids (every trial of it).")] = None,
     store: StoreOption = None,
     body_model: BodyModelOption = "default",
     layout: Annotated[Optional[str], typer.Option("--layout", help="Marker layout: a standard name or a layout file made for the body model (default: the session's marker_set; the best match only for files ingested without a session.toml).")] = None,
     device: Annotated[Optional[str], typer.Option("--device", help="cpu (numpy) or cuda (default: the library's cpu, FitConfig.device).")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", help="Fit on a local Dask cluster of N worker processes (needs the dask extra).")] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Fit on an existing Dask cluster: its scheduler address, tcp://HOST:8786.")] = None,
+    all_trials: Annotated[bool, typer.Option("--all", help="Every trial in the store that has no fit of this config yet.")] = False,
     as_json: JsonOption = False,
 ) -> None:
     """Fit the trial(s); resumes an interrupted fit; an identical earlier fit is reused (says 'unchanged')."""
+    from core.errors import UserInputError
     from core.options import given
     from fit import FitConfig, fit_store
 
     cfg = FitConfig(**given(device=device))
+    if all_trials == bool(targets):
+        raise UserInputError("name trials or sessions to fit, or give --all (not both)")
+    if workers is not None or scheduler is not None:
+        return _run_cluster(targets or (), all_trials, store, body_model, layout, cfg, workers, scheduler, as_json)
+    if all_trials or len(targets) > 1:  # one process, one target after the other
+        from mocap_ingest.store import Store
+
+        if all_trials:
+            with Store.open(store, create=False) as st:
+                targets = [s.session_id for s in st.sessions()]
+        outcomes = [o for t in targets for o in fit_store(store, t, body_model=body_model, layout=layout, cfg=cfg)]
+        return _print_outcomes(outcomes, as_json)
+    target = targets[0]
     with Steps(enabled=not as_json) as steps:
         rates: dict[str, Rate] = {}
         calib = {"n": 0}
@@ -66,6 +83,46 @@ def run(
 
         outcomes = fit_store(store, target, body_model=body_model, layout=layout, cfg=cfg, progress=progress,
                              calibration=calibration)
+    _print_outcomes(outcomes, as_json)
+
+
+def _run_cluster(targets, all_trials, store, body_model, layout, cfg, workers, scheduler, as_json) -> None:
+    """`fit --workers N` / `--scheduler ADDR` (fit.distributed): one bar over the tasks, then the outcomes."""
+    from core.errors import SportscapError
+    from fit.distributed import fit_cluster
+
+    where = scheduler or f"{workers} local worker processes"
+    with Steps(enabled=not as_json) as steps:
+        def progress(done: int, total: int) -> None:
+            if not steps.started("cluster"):
+                steps.start("cluster", f"fitting on {where}: {total} tasks", total)
+            steps.update("cluster", done, info=f"{done}/{total} tasks")
+
+        rep = fit_cluster(store, targets, all_trials=all_trials, body_model=body_model, layout=layout, cfg=cfg,
+                          workers=workers, scheduler=scheduler, progress=progress)
+    if as_json:
+        typer.echo(json.dumps({"outcomes": [o.__dict__ for o in rep.outcomes], "failed": rep.failed,
+                               "retried": rep.retried, "tasks": rep.tasks, "workers": rep.workers}, indent=2,
+                              default=str))
+    else:
+        unchanged = [o for o in rep.outcomes if o.status == "unchanged"]
+        fitted = [o for o in rep.outcomes if o.status != "unchanged"]
+        _print_outcomes(fitted if all_trials else rep.outcomes, False)
+        if all_trials and unchanged:
+            typer.echo(f"{len(unchanged)} trials already fitted with this config (unchanged)")
+        t = rep.tasks
+        typer.echo(f"cluster: {rep.workers} workers; {t['stage1']} calibrations, {t['chunks']} chunks computed, "
+                   f"{t['chunks_resumed']} chunks and {t['calibrations_reused']} calibrations resumed from the store")
+        for line in rep.retried:
+            typer.echo(f"retried: {line}")
+        for tid, why in rep.failed.items():
+            typer.echo(f"failed: {tid}: {why}", err=True)
+    if rep.failed:
+        raise SportscapError(f"{len(rep.failed)} of {len(rep.failed) + len(rep.outcomes)} trials failed "
+                             "(listed above); the others are stored")
+
+
+def _print_outcomes(outcomes, as_json: bool) -> None:
     if as_json:
         typer.echo(json.dumps([o.__dict__ for o in outcomes], indent=2, default=str))
         return

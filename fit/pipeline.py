@@ -34,8 +34,8 @@ from body.rotations import rotmat_to_rotvec
 from fit.track import Carry, TrackResult, track_frames
 from mocap_ingest.trial import Trial
 
-__all__ = ["FITTER_VERSION", "FitOutcome", "session_layout", "fit_trials", "fit_store",
-           "split_bodies", "subject_key", "trial_inputs"]
+__all__ = ["FITTER_VERSION", "FitOutcome", "BodyPlan", "session_layout", "fit_trials", "fit_store", "plan_store_fits",
+           "target_records", "split_bodies", "subject_key", "trial_inputs"]
 
 log = logging.getLogger(__name__)
 FITTER_VERSION = 1          # bump when the same inputs and config would give different numbers
@@ -303,6 +303,83 @@ def read_calibration(path: Path) -> SubjectCalibration | None:
         return None
 
 
+def target_records(store, target: str) -> list:
+    """The stored trial `target`, or every trial of session `target` (NotFoundError otherwise)."""
+    ids = {r.trial_id for r in store.trials()}
+    if target in ids:
+        return [store.trial(target)]
+    records = store.trials(target)
+    if not records:
+        raise NotFoundError(f"no trial or session {target!r} in the store", path=store.root,
+                            hint="'sportscap session list' shows what is stored")
+    return records
+
+
+@dataclass(frozen=True)
+class BodyPlan:
+    """One body's share of a `fit_store` run: the trials calibrated together, those asked for, and the
+    identity (calibration key, config record) their fits get. `fit.distributed` runs the same plans."""
+
+    session_id: str
+    body: tuple           # every stored trial of this body (store order): stage 1 calibrates from them all
+    asked: tuple          # the ones to fit
+    trials: dict          # trial_id -> Trial (of `body`)
+    notes: tuple[str, ...]
+    who: str
+    spec: MarkerLayout
+    layout_source: str
+    calib_key: str
+    record: dict
+
+    @property
+    def group(self) -> tuple[str, ...]:
+        return tuple(r.trial_id for r in self.body)
+
+
+def plan_store_fits(store, records: Sequence[Any], *, model: SMPLArrays, body_model: str,
+                    layout: MarkerLayout | str | Path | None, cfg: FitConfig, prior: PosePrior) -> list[BodyPlan]:
+    """Group `records` by session and subject, split each subject into bodies, and give each body its
+    layout, calibration key and config record (what `fit_store` and `fit.distributed` both fit)."""
+    digest = model.digest
+    groups: dict[tuple[str, str | None], list] = {}
+    for r in records:
+        groups.setdefault((r.session_id, subject_key(r)), []).append(r)
+    work_items = []
+    for (session_id, subject), asked in groups.items():
+        # The calibration uses every trial of the subject in the session, even when one trial is asked for,
+        # but only those that measure as one body (`bodies`): one calibration per body.
+        subject_recs = [r for r in store.trials(session_id) if subject_key(r) == subject]
+        loaded = {r.trial_id: store.load_trial(r.trial_id) for r in subject_recs}
+        split = split_bodies(subject_recs, loaded, subject)
+        for k, members in enumerate(split.groups):
+            body = [subject_recs[i] for i in members]   # store order, as before the split
+            ids = {r.trial_id for r in body}
+            recs = [r for r in asked if r.trial_id in ids]
+            if recs:
+                who = subject or f"the trials of session {session_id} without a subject id"
+                if len(split.groups) > 1:
+                    who += f" (body {k + 1} of {len(split.groups)})"
+                work_items.append((session_id, body, recs, {r.trial_id: loaded[r.trial_id] for r in body},
+                                   split.notes, who))
+    plans = []
+    for session_id, allrecs, recs, trials, notes, who in work_items:
+        marker_set = recs[0].marker_set
+        folder = (_session_folder(store.session(session_id).manifest, allrecs)
+                  if marker_set and layout is None else None)
+        spec, layout_source = session_layout(layout, marker_set, folder, next(iter(trials.values())).labels,
+                                             model, body_model)
+        calib_key = hashlib.sha256(json.dumps({
+            "trials": sorted(r.sha256 + f"@{r.revision}" for r in allrecs), "model": digest,
+            "layout": spec.digest, "cfg": cfg.identity(), "fitter": FITTER_VERSION, "prior": prior.name,
+        }, sort_keys=True).encode()).hexdigest()[:20]
+        record = {"fit": cfg.identity(), "fitter_version": FITTER_VERSION, "body_model": model.model_id,
+                  "body_model_digest": digest, "layout": spec.name, "layout_digest": spec.digest,
+                  "calibration": calib_key, "prior": prior.name}
+        plans.append(BodyPlan(session_id, tuple(allrecs), tuple(recs), trials, tuple(notes), who, spec,
+                              layout_source, calib_key, record))
+    return plans
+
+
 def fit_store(
     store_dir: str | Path | None,
     target: str,
@@ -338,48 +415,13 @@ def fit_store(
     digest = model.digest
     outcomes: list[FitOutcome] = []
     with Store.open(store_dir, create=False) as store:
-        ids = {r.trial_id for r in store.trials()}
-        if target in ids:
-            records = [store.trial(target)]
-        else:
-            records = store.trials(target)
-            if not records:
-                raise NotFoundError(f"no trial or session {target!r} in the store", path=store.root,
-                                    hint="'sportscap session list' shows what is stored")
-        groups: dict[tuple[str, str | None], list] = {}
-        for r in records:
-            groups.setdefault((r.session_id, subject_key(r)), []).append(r)
-        work_items = []
-        for (session_id, subject), asked in groups.items():
-            # The calibration uses every trial of the subject in the session, even when one trial is asked for,
-            # but only those that measure as one body (`bodies`): one calibration per body.
-            subject_recs = [r for r in store.trials(session_id) if subject_key(r) == subject]
-            loaded = {r.trial_id: store.load_trial(r.trial_id) for r in subject_recs}
-            split = split_bodies(subject_recs, loaded, subject)
-            for k, members in enumerate(split.groups):
-                body = [subject_recs[i] for i in members]   # store order, as before the split
-                ids = {r.trial_id for r in body}
-                recs = [r for r in asked if r.trial_id in ids]
-                if recs:
-                    who = subject or f"the trials of session {session_id} without a subject id"
-                    if len(split.groups) > 1:
-                        who += f" (body {k + 1} of {len(split.groups)})"
-                    work_items.append((session_id, body, recs, {r.trial_id: loaded[r.trial_id] for r in body},
-                                       split.notes, who))
-        for session_id, allrecs, recs, trials, notes, who in work_items:
-            group = tuple(r.trial_id for r in allrecs)
-            marker_set = recs[0].marker_set
-            folder = (_session_folder(store.session(session_id).manifest, allrecs)
-                      if marker_set and layout is None else None)
-            spec, layout_source = session_layout(layout, marker_set, folder, next(iter(trials.values())).labels,
-                                                 model, body_model)
-            calib_key = hashlib.sha256(json.dumps({
-                "trials": sorted(r.sha256 + f"@{r.revision}" for r in allrecs), "model": digest,
-                "layout": spec.digest, "cfg": cfg.identity(), "fitter": FITTER_VERSION, "prior": prior.name,
-            }, sort_keys=True).encode()).hexdigest()[:20]
-            record = {"fit": cfg.identity(), "fitter_version": FITTER_VERSION, "body_model": model.model_id,
-                      "body_model_digest": digest, "layout": spec.name, "layout_digest": spec.digest,
-                      "calibration": calib_key, "prior": prior.name}
+        records = target_records(store, target)
+        for plan in plan_store_fits(store, records, model=model, body_model=body_model, layout=layout, cfg=cfg,
+                                    prior=prior):
+            session_id, allrecs, recs, trials, notes, who = (plan.session_id, plan.body, plan.asked, plan.trials,
+                                                             plan.notes, plan.who)
+            group, spec, layout_source, calib_key, record = (plan.group, plan.spec, plan.layout_source,
+                                                              plan.calib_key, plan.record)
             chash = store.config_hash(record)
             todo = []
             for r in recs:
