@@ -4,9 +4,9 @@ task, the client's (single writer's) cost per fit, the bytes each trial moves, a
 
 Every pass fits a fresh copy of the same ingested store, with one BLAS thread in every process (what Dask
 workers use), and the fits are checked to be bitwise equal across passes.
-Run: python bench/fit_archive.py [--sessions 4 --athletes 5 --trials 2 --frames 240] [--workers 1 2] [--model-workers 50]
+Run: python bench/fit_archive.py [--sessions 2 --athletes 3 --trials 2 --frames 120] [--workers 1 2] [--model-workers 50]
 (the issue's 200 trials: --sessions 10 --athletes 5 --trials 4). The body model is the toy one
-(body.testing.make_toy_smpl_arrays), the fit config the library's defaults.
+(body.testing.make_toy_smpl_arrays); the fit config a lighter stage 1 (--full-config: the library's).
 """
 from __future__ import annotations
 
@@ -25,13 +25,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--sessions", type=int, default=4)
-    ap.add_argument("--athletes", type=int, default=5, help="per session")
+    ap.add_argument("--sessions", type=int, default=2)
+    ap.add_argument("--athletes", type=int, default=3, help="per session")
     ap.add_argument("--trials", type=int, default=2, help="per athlete")
-    ap.add_argument("--frames", type=int, default=240, help="per trial")
+    ap.add_argument("--frames", type=int, default=120, help="per trial")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--no-local", action="store_true", help="skip the single-process pass")
     ap.add_argument("--model-workers", type=int, default=50)
+    ap.add_argument("--full-config", action="store_true",
+                    help="the library's FitConfig (default: the tests' lighter stage 1, so it runs in minutes here)")
     ap.add_argument("--bandwidth-mb-s", type=float, default=100.0,
                     help="assumed client link for the model (MB/s; 100 = ~1 Gb/s), not measured here")
     args = ap.parse_args()
@@ -58,7 +60,8 @@ def main() -> None:
           f"trials, {args.frames} frames each = {ar.frames} frames), {bodies} bodies; simulated + ingested in "
           f"{time.perf_counter() - t0:.1f} s")
     model = load_body_arrays(str(tmp / "archive" / "model.npz"))
-    cfg = FitConfig()
+    cfg = FitConfig() if args.full_config else FitConfig(calib_frames=10, calib_iters=3, anneal=(1.0, 0.25))
+    print(f"fit config: {'the library defaults' if args.full_config else 'calib_frames=10 calib_iters=3 anneal=(1, 0.25)'}")
 
     def fresh(name: str) -> Path:
         d = tmp / name
@@ -111,7 +114,7 @@ def main() -> None:
     print(f"fits bitwise equal across all passes: {same} ({len(ref)} fits)")
 
     # the client's cost per fit (write_fit + Store.add_fit): the single writer
-    with Store.open(fresh("writer"), create=False) as st, Store.open(tmp / "w%d" % args.workers[-1], create=False) as src:
+    with Store.open(fresh("writer"), create=False) as st, Store.open(tmp / f"w{args.workers[-1]}", create=False) as src:
         recs = src.fits()[:20]
         fits = [read_fit(src.fit_path(r.fit_id)) for r in recs]
         t0 = time.perf_counter()
