@@ -415,8 +415,7 @@ def fit_store(
         records = target_records(store, target)
         for plan in plan_store_fits(store, records, model=model, body_model=body_model, layout=layout, cfg=cfg,
                                     prior=prior):
-            session_id, allrecs, recs, trials, notes, who = (plan.session_id, plan.body, plan.asked, plan.trials,
-                                                             plan.notes, plan.who)
+            allrecs, recs, trials, notes, who = plan.body, plan.asked, plan.trials, plan.notes, plan.who
             group, spec, layout_source, calib_key, record = (plan.group, plan.spec, plan.layout_source,
                                                               plan.calib_key, plan.record)
             chash = store.config_hash(record)

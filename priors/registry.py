@@ -274,14 +274,6 @@ def located(message: str, where: Path | str) -> dict:
     return {"message": f"{where}: {message}", "path": None}
 
 
-def located(message: str, where: Path | str) -> dict:
-    """`message=..., path=...` of an error about `where`: a Path goes in the error's path, a URL (which a
-    Path would mangle: 's3://b' -> 's3:/b') leads the message."""
-    if isinstance(where, Path):
-        return {"message": message, "path": where}
-    return {"message": f"{where}: {message}", "path": None}
-
-
 def _read_capped(path: Path, bad) -> bytes:
     try:
         with open(path, "rb") as fh:
