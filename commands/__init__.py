@@ -6,6 +6,7 @@ single command to the root. Modules import their library lazily inside each comm
 from __future__ import annotations
 
 from commands import body, demo, ingest, session, simulate, fit, priors, report, capture, train, infer
+from commands import parse
 
 REGISTRY = [
     ("demo", demo.register),
@@ -19,6 +20,7 @@ REGISTRY = [
     ("train", train.register),
     ("infer", infer.register),
     ("body", body.register),
+    ("parse", parse.register),
 ]
 
 __all__ = ["REGISTRY"]

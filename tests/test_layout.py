@@ -10,10 +10,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 # Allowed imports per package: everything earlier in the list. The stages in data-path order (docs/architecture.md,
 # which with the README states this same list: test_docs_state_the_same_order);
+# `parsing` (action parsing: motions -> attributes and labels) reads what the trainer and the fitter make;
 # `reports` (renders what the stages made) sits after the stages it reads; `simulate` (simulated sessions)
-# just before `pipeline` (the demo end to end), so no product stage can import the simulator.
-ORDER = ["core", "body", "capture", "mocap_ingest", "fit", "priors", "pairs", "trainer", "reports", "simulate",
-         "pipeline"]
+# just before `pipeline` (the demo end to end), so no product stage can import the simulator (the simulator
+# may read parsing's attribute schemas to generate dives from them).
+ORDER = ["core", "body", "capture", "mocap_ingest", "fit", "priors", "pairs", "trainer", "parsing", "reports",
+         "simulate", "pipeline"]
 PROJECT = set(ORDER) | {"cli", "commands"}
 
 
