@@ -37,12 +37,14 @@ MODEL_FILE = "parser.pt"
 class TrainConfig:
     epochs: int = 30
     batch_size: int = 32
-    lr: float = 1e-3
+    lr: float = 3e-3
     lr_drop_at: float = 0.7          # the learning rate drops 10x after this share of the epochs (as the paper's steps)
     weight_decay: float = 1e-4
     scale_jitter: float = 0.1        # augmentation: joints and alpha scaled by U(1 -+ this) (near/far views)
     seed: int = 0
-    threads: int | None = None       # torch threads (None: leave torch's setting)
+    # torch threads while training (restored after). 1: on the shared 2-core lab machine two threads made a step
+    # 5x slower (4.8 s vs ~1 s for a batch, measured under load 10); None leaves torch's setting.
+    threads: int | None = 1
 
     def validate(self) -> "TrainConfig":
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0:
@@ -94,8 +96,41 @@ def train_parser(data: ParseData, space, model_cfg, cfg: TrainConfig = TrainConf
     from parsing.model import ActionParser, parsing_loss
 
     cfg.validate()
+    threads = torch.get_num_threads()
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
+    try:
+        return _train(data, space, model_cfg, cfg, val, prior_spec, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _recalibrate_bn(model, J, A, needs_p: bool, batch: int = 256) -> None:
+    """BatchNorm statistics re-estimated over the whole training set with the final weights (the running
+    averages lag weights that moved fast; a handful of dives then scores lower in eval mode than in training)."""
+    import torch
+
+    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    momenta = [m.momentum for m in bns]
+    for m in bns:
+        m.reset_running_stats()
+        m.momentum = None              # cumulative average over the pass
+    model.eval()
+    for m in bns:
+        m.train()
+    with torch.no_grad():
+        for s in range(0, len(J), batch):
+            model(J[s:s + batch], A[s:s + batch] if needs_p else None)
+    for m, mom in zip(bns, momenta):
+        m.momentum = mom
+    model.eval()
+
+
+def _train(data, space, model_cfg, cfg, val, prior_spec, progress):
+    import torch
+
+    from parsing.model import ActionParser, parsing_loss
+
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     labels = tuple(sorted(set(data.label.tolist())))
@@ -135,6 +170,8 @@ def train_parser(data: ParseData, space, model_cfg, cfg: TrainConfig = TrainConf
             total += float(loss.detach()) * len(idx)
             correct += int((out["label"].argmax(1) == Y[idx]).sum())
         sched.step()
+        if val is not None and len(val):
+            _recalibrate_bn(model, J, A, needs_p)
         row = {"epoch": epoch + 1, "loss": total / N, "train_top1": correct / N,
                "seconds": time.perf_counter() - t0}
         if val is not None and len(val):
@@ -142,7 +179,7 @@ def train_parser(data: ParseData, space, model_cfg, cfg: TrainConfig = TrainConf
         history.append(row)
         if progress:
             progress(row)
-    model.eval()
+    _recalibrate_bn(model, J, A, needs_p)
     bundle = replace(bundle, history=history)
     return TrainResult(bundle, history, float(np.mean(step_times)) if step_times else 0.0)
 
