@@ -125,5 +125,5 @@ def read_data(path: str | Path) -> ParseData:
         except Exception as exc:
             raise ParseInputError(f"row {i}: {exc}", path=path) from None
         if not ok:
-            raise ParseInputError(f"row {i}: label {data.label[i]!r} does not match its attributes", path=path)
+            raise ParseInputError(f"row {i}: label {str(data.label[i])!r} does not match its attributes", path=path)
     return data

@@ -10,7 +10,8 @@ import typer
 import cli
 from core.errors import SportscapError, UserInputError
 
-GROUPS = ["demo", "ingest", "session", "simulate", "fit", "priors", "report", "capture", "train", "infer", "body"]
+GROUPS = ["demo", "ingest", "session", "simulate", "fit", "priors", "report", "capture", "train", "infer", "body",
+          "parse"]
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:

@@ -55,7 +55,7 @@ def test_the_simulator_makes_every_group_and_the_rotation_it_says():
 
 
 def test_tiny_model_overfits_a_handful_of_dives(few, smes):
-    res = train_parser(few, smes, ModelConfig(streams="J+B+P", **TINY), TrainConfig(epochs=60, batch_size=8, lr=3e-3))
+    res = train_parser(few, smes, ModelConfig(streams="J+B+P", **TINY), TrainConfig(epochs=40, batch_size=8, lr=1e-2))
     scores = evaluate(res.bundle, few, smes)
     assert scores["label"] == 1.0 and scores["label_from_attrs"] == 1.0, scores
     assert res.history[-1]["loss"] < 0.3 * res.history[0]["loss"]
@@ -63,7 +63,7 @@ def test_tiny_model_overfits_a_handful_of_dives(few, smes):
 
 def test_black_box_overfits_too_and_its_attributes_come_from_the_label(few):
     res = train_parser(few, None, ModelConfig(streams="J+B", head="blackbox", **TINY),
-                       TrainConfig(epochs=60, batch_size=8, lr=3e-3))
+                       TrainConfig(epochs=40, batch_size=8, lr=1e-2))
     scores = evaluate(res.bundle, few, None)
     assert scores["label"] == 1.0 and scores["somersaults"] == 1.0 and "label_from_attrs" not in scores
 
@@ -169,3 +169,13 @@ def test_saved_model_predicts_the_same(few, tmp_path):
     save_parser(tmp_path, res)
     back = load_parser(tmp_path)
     assert evaluate(back, few, None) == evaluate(res.bundle, few, None)
+
+
+def test_parse_simulate_writes_every_feasible_dive_and_keeps_an_existing_file(tmp_path, capsys):
+    out = tmp_path / "dives.npz"
+    assert cli.main(["parse", "simulate", str(out), "--athletes", "1", "--seed", "4", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["samples"] == info["labels"] == len(feasible_dives()) and read_data(out).athlete[0] == "Athlete01"
+    before = out.read_bytes()
+    assert cli.main(["parse", "simulate", str(out), "--athletes", "1"]) == 2
+    assert "file exists" in capsys.readouterr().err and out.read_bytes() == before
