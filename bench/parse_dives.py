@@ -79,10 +79,11 @@ def worker(args_json: str) -> dict:
     out = {"seed": seed, "labels": len(set(train.label.tolist())), "train": len(train), "test": len(test), "data_seconds": data_s, "runs": {}}
     faulted = {name: _features(test_trials, schema, np.random.default_rng(1000 + seed), g, s)
                for name, g, s in FAULTS if g or s}
-    for streams, head in CONFIGS:
+    for streams, head in a["configs"]:
         t1 = time.perf_counter()
         res = train_parser(train, space if "P" in streams else None, ModelConfig(streams=streams, head=head),
-                           TrainConfig(epochs=a["epochs"], seed=seed, lr=a["lr"]), val=test)
+                           TrainConfig(epochs=a["epochs"], seed=seed, lr=a["lr"]), val=test,
+                           prior_spec=a["prior"])
         sp = space if "P" in streams else None
         row = {"test": evaluate(res.bundle, test, sp), "step_ms": res.step_seconds * 1000,
                "epochs_to_converge": _converged(res.history), "history": res.history,
@@ -155,6 +156,8 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--prior", default="/work/shared/data/smes/diving_smpl_pose_pca.json")
     ap.add_argument("--fit-dives", type=int, default=8)
+    ap.add_argument("--configs", nargs="+", default=[f"{s}:{h}" for s, h in CONFIGS],
+                    help="streams:head pairs to train (default: all four)")
     ap.add_argument("--json", type=Path, default=None, help="also write every figure here")
     args = ap.parse_args()
     t_start = time.perf_counter()
@@ -162,15 +165,21 @@ def main() -> None:
     from concurrent.futures import ProcessPoolExecutor
 
     models = Path(tempfile.mkdtemp(prefix="parse-bench-"))
+    configs = [tuple(c.split(":")) for c in args.configs]
+    # one job per (seed, config): on a shared machine more, smaller processes finish sooner
     jobs = [json.dumps({"seed": s, "train_athletes": args.train_athletes, "test_athletes": args.test_athletes,
-                        "epochs": args.epochs, "lr": args.lr, "prior": args.prior, "models": str(models)})
-            for s in args.seeds]
+                        "epochs": args.epochs, "lr": args.lr, "prior": args.prior, "models": str(models),
+                        "configs": [c]}) for s in args.seeds for c in configs]
     with ProcessPoolExecutor(max_workers=args.jobs) as ex:
         futs = [ex.submit(worker, j) for j in jobs]
         fit_rows, fit_fps = [], 0.0
         if args.fit_dives:
             fit_rows, fit_fps = fit_subset(args.fit_dives, 7, models / "sim")
-        results = [f.result() for f in futs]
+        parts = [f.result() for f in futs]
+    results = []
+    for s in args.seeds:       # merge each seed's runs
+        mine = [p for p in parts if p["seed"] == s]
+        results.append(mine[0] | {"runs": {k: v for p in mine for k, v in p["runs"].items()}})
 
     r0 = results[0]
     print(f"\ndata: {r0['train']} training dives ({args.train_athletes} athletes), {r0['test']} test dives "
@@ -179,7 +188,7 @@ def main() -> None:
     cols = ATTRS + ("label", "label_from_attrs")
     print("\nTop-1 on held-out athletes, mean of seeds " + ", ".join(map(str, args.seeds)) + " (each seed in brackets)")
     print(f"{'model':20s} " + " ".join(f"{c[:12]:>17s}" for c in cols) + f" {'conv. epoch':>12s} {'ms/step':>8s}")
-    for streams, head in CONFIGS:
+    for streams, head in configs:
         key = f"{streams} {head}"
         cells = []
         for c in cols:
@@ -190,7 +199,7 @@ def main() -> None:
         print(f"{key:20s} " + " ".join(f"{c:>17s}" for c in cells) + f" {conv:>12s} {ms:8.0f}")
     print("\nDive-number Top-1 (task head) under capture faults on the test athletes, mean of seeds")
     print(f"{'model':20s} " + " ".join(f"{n:>20s}" for n, _, _ in FAULTS))
-    for streams, head in CONFIGS:
+    for streams, head in configs:
         key = f"{streams} {head}"
         vals = [np.mean([r["runs"][key]["test"]["label"] if n == "clean" else r["runs"][key]["faults"][n]
                          for r in results]) for n, _, _ in FAULTS]
@@ -206,7 +215,7 @@ def main() -> None:
         print(f"\nThrough the real pipeline ({len(fit_rows)} dives, 1 athlete, simulate -> C3D with default faults "
               f"-> read_trial -> calibrate + fit at {fit_fps:.0f} frames/s), seed {args.seeds[0]} models")
         print(f"{'model':20s} {'truth poses':>12s} {'fitted poses':>13s}")
-        for streams, head in CONFIGS:
+        for streams, head in configs:
             b = load_parser(models / f"seed{args.seeds[0]}-{streams}-{head}")
             sp = space if "P" in streams else None
             ok_t = np.mean([parse(b, motion_features(t), sp).label == schema.encode(d) for d, t, _ in fit_rows])

@@ -82,6 +82,10 @@ def run(path: str | Path, model: str | Path | None = None, *, prior: str | None 
     motion = read_motion(path)          # a bad input fails before the prior is loaded
     space = None
     if bundle.prior:
-        space = _space(prior or bundle.prior["spec"], registry)
+        spec = prior or bundle.prior.get("spec")
+        if not spec:
+            raise UserInputError(f"the model records no prior to load (trained with {bundle.prior['name']}@"
+                                 f"{bundle.prior['version']}): pass it with --prior", path=model)
+        space = _space(spec, registry)
         check_prior(bundle, space, model)
     return RunResult(parse(bundle, motion_features(motion), space), motion, model)

@@ -179,3 +179,12 @@ def test_parse_simulate_writes_every_feasible_dive_and_keeps_an_existing_file(tm
     before = out.read_bytes()
     assert cli.main(["parse", "simulate", str(out), "--athletes", "1"]) == 2
     assert "file exists" in capsys.readouterr().err and out.read_bytes() == before
+
+
+def test_run_asks_for_the_prior_when_the_model_records_no_path(few, smes, tmp_path, capsys):
+    res = train_parser(few, smes, ModelConfig(streams="J+B+P", **TINY), TrainConfig(epochs=1, batch_size=8))
+    save_parser(tmp_path / "m", res)               # trained in memory: no prior spec recorded
+    motion, _ = _amass_file(tmp_path)
+    assert cli.main(["parse", "run", str(motion), "--model", str(tmp_path / "m")]) == 2
+    assert "records no prior to load" in capsys.readouterr().err
+    assert cli.main(["parse", "run", str(motion), "--model", str(tmp_path / "m"), "--prior", smes.path]) == 0
