@@ -47,6 +47,7 @@ def run(
     cfg = FitConfig()
     if all_trials == bool(targets):
         raise UserInputError("name trials or sessions to fit, or give --all (not both)")
+    _say_if_compiling(cfg)
     if workers is not None or scheduler is not None:
         return _run_cluster(targets or (), all_trials, store, body_model, layout, cfg, workers, scheduler, as_json)
     if all_trials or len(targets) > 1:  # one process, one target after the other
@@ -82,6 +83,16 @@ def run(
         outcomes = fit_store(store, target, body_model=body_model, layout=layout, cfg=cfg, progress=progress,
                              calibration=calibration)
     _print_outcomes(outcomes, as_json)
+
+
+def _say_if_compiling(cfg) -> None:
+    """One line before a silent minute: the first fit on a machine compiles the solver (numba's disk cache)."""
+    if cfg.solver == "compiled":
+        from fit import compiled
+
+        if compiled.needs_compile():
+            typer.echo("sportscap: note: first fit on this machine: compiling the fitter's solver (1-2 min, once; "
+                       "later runs load it from the cache)", err=True)
 
 
 def _run_cluster(targets, all_trials, store, body_model, layout, cfg, workers, scheduler, as_json) -> None:

@@ -49,7 +49,7 @@ _fallback = fallback_cache_dir(numba.config.CACHE_DIR, Path(__file__).parent,
 if _fallback:
     numba.config.CACHE_DIR = _fallback
 
-__all__ = ["solve_frames", "frame_costs", "marker_forward", "warm_up", "set_threads"]
+__all__ = ["solve_frames", "frame_costs", "marker_forward", "warm_up", "set_threads", "needs_compile"]
 
 _NB = dict(cache=True, fastmath=False, nogil=True)
 
@@ -871,6 +871,14 @@ def frame_costs(rig, R, trans, obs, vis, w, prior, cfg, *, pred=None, stiff=None
                pR, pT, ir, it, *pk.kin(), *_prior_arrays(prior), 1.0 / cfg.data_sigma_m ** 2, cfg.pose_prior_weight,
                cfg.limit_weight, out)
     return out
+
+
+def needs_compile() -> bool:
+    """True when numba has no disk cache of the solver kernels yet (first run on this machine, or after the
+    code changed location): the next fit then compiles for a minute or two before it shows progress, which
+    the commands say up front so that the silence is not mistaken for a hang."""
+    kernels = (_solve_all, _solve_all_serial, _robust_cost_all, _costs_all, _forward_all)
+    return not all(Path(k._cache._cache_file._index_path).exists() for k in kernels)
 
 
 def warm_up() -> float:

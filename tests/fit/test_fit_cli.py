@@ -157,3 +157,24 @@ def test_fit_run_gives_the_library_config_and_has_no_device_option(stop_at, tmp_
     assert cli.main(["fit", "t", "--store", str(tmp_path), "--device", "cpu"]) == 2
     assert "No such option: --device" in capsys.readouterr().err
     assert not hasattr(FitConfig(), "device")
+
+
+@pytest.mark.parametrize("cold", [True, False])
+def test_fit_says_when_the_first_run_compiles_the_solver(stop_at, tmp_path, capsys, monkeypatch, cold):
+    # the first fit on a machine compiles for a minute or two before any progress: one line says so up front
+    import fit
+    from fit import compiled
+
+    monkeypatch.setattr(compiled, "needs_compile", lambda: cold)
+    stop_at(fit, "fit_store")
+    with pytest.raises(stop_at.Stopped):
+        cli.main(["fit", "t", "--store", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert ("compiling the fitter's solver" in err) is cold
+
+
+def test_needs_compile_reads_numba_cache_index():
+    from fit import compiled
+
+    compiled.warm_up()
+    assert compiled.needs_compile() is False   # warm_up compiled (or loaded) every kernel: their index is on disk
