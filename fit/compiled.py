@@ -625,72 +625,61 @@ def _solve_all_serial(R, trans, obs, vis, stiff, iters, robust, has_pred, pR, pT
                    has_nb, perm, mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR[b], outT[b])
 
 
+@njit(**_NB)
+def _forward_one(R, trans, order, parents, rest, points, bones, bone_w, posedirs, x):
+    """Markers x (M, 3) of one frame (the per-frame body of the serial and parallel loops below)."""
+    J = R.shape[0]
+    M, K = bones.shape
+    Rw = np.empty((J, 3, 3))
+    pw = np.empty((J, 3))
+    y = np.empty((M, K, 3))
+    _forward(R, trans, order, parents, rest, points, bones, bone_w, posedirs, Rw, pw, y, x)
+
+
+@njit(**_NB)
+def _robust_cost_one(R, trans, obs, vis, order, parents, rest, points, bones, bone_w, posedirs):
+    """fit.track._robust_cost of one frame: mean of min(residual, 5 cm)^2 over visible markers."""
+    M = bones.shape[0]
+    x = np.empty((M, 3))
+    res = np.empty(M)
+    _forward_one(R, trans, order, parents, rest, points, bones, bone_w, posedirs, x)
+    _residuals(x, obs, vis, res)
+    s = 0.0
+    cnt = 0
+    for m in range(M):
+        if vis[m]:
+            r = min(res[m], 0.05)
+            s += r * r
+            cnt += 1
+    return s / max(cnt, 1)
+
+
+# Each batch kernel twice, parallel (prange) and serial: waking numba's threads costs more than small
+# batches gain (see _pick); the per-frame work is one shared function.
 @njit(parallel=True, **_NB)
 def _forward_all(R, trans, order, parents, rest, points, bones, bone_w, posedirs, x):
-    B, J = R.shape[:2]
-    M, K = bones.shape
-    for b in prange(B):
-        Rw = np.empty((J, 3, 3))
-        pw = np.empty((J, 3))
-        y = np.empty((M, K, 3))
-        _forward(R[b], trans[b], order, parents, rest, points, bones, bone_w, posedirs, Rw, pw, y, x[b])
+    for b in prange(R.shape[0]):
+        _forward_one(R[b], trans[b], order, parents, rest, points, bones, bone_w, posedirs, x[b])
 
 
 @njit(**_NB)
 def _forward_all_serial(R, trans, order, parents, rest, points, bones, bone_w, posedirs, x):
-    B, J = R.shape[:2]
-    M, K = bones.shape
-    for b in range(B):
-        Rw = np.empty((J, 3, 3))
-        pw = np.empty((J, 3))
-        y = np.empty((M, K, 3))
-        _forward(R[b], trans[b], order, parents, rest, points, bones, bone_w, posedirs, Rw, pw, y, x[b])
+    for b in range(R.shape[0]):
+        _forward_one(R[b], trans[b], order, parents, rest, points, bones, bone_w, posedirs, x[b])
 
 
 @njit(parallel=True, **_NB)
 def _robust_cost_all(R, trans, obs, vis, order, parents, rest, points, bones, bone_w, posedirs, out):
-    """fit.track._robust_cost: mean of min(residual, 5 cm)^2 over visible markers."""
-    B, J = R.shape[:2]
-    M, K = bones.shape
-    for b in prange(B):
-        Rw = np.empty((J, 3, 3))
-        pw = np.empty((J, 3))
-        y = np.empty((M, K, 3))
-        x = np.empty((M, 3))
-        res = np.empty(M)
-        _forward(R[b], trans[b], order, parents, rest, points, bones, bone_w, posedirs, Rw, pw, y, x)
-        _residuals(x, obs[b], vis[b], res)
-        s = 0.0
-        cnt = 0
-        for m in range(M):
-            if vis[b, m]:
-                r = min(res[m], 0.05)
-                s += r * r
-                cnt += 1
-        out[b] = s / max(cnt, 1)
+    for b in prange(R.shape[0]):
+        out[b] = _robust_cost_one(R[b], trans[b], obs[b], vis[b], order, parents, rest, points, bones, bone_w,
+                                  posedirs)
 
 
 @njit(**_NB)
 def _robust_cost_all_serial(R, trans, obs, vis, order, parents, rest, points, bones, bone_w, posedirs, out):
-    """fit.track._robust_cost: mean of min(residual, 5 cm)^2 over visible markers."""
-    B, J = R.shape[:2]
-    M, K = bones.shape
-    for b in range(B):
-        Rw = np.empty((J, 3, 3))
-        pw = np.empty((J, 3))
-        y = np.empty((M, K, 3))
-        x = np.empty((M, 3))
-        res = np.empty(M)
-        _forward(R[b], trans[b], order, parents, rest, points, bones, bone_w, posedirs, Rw, pw, y, x)
-        _residuals(x, obs[b], vis[b], res)
-        s = 0.0
-        cnt = 0
-        for m in range(M):
-            if vis[b, m]:
-                r = min(res[m], 0.05)
-                s += r * r
-                cnt += 1
-        out[b] = s / max(cnt, 1)
+    for b in range(R.shape[0]):
+        out[b] = _robust_cost_one(R[b], trans[b], obs[b], vis[b], order, parents, rest, points, bones, bone_w,
+                                  posedirs)
 
 
 @njit(parallel=True, **_NB)
