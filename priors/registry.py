@@ -246,15 +246,7 @@ class Registry:
         to = Path(to)
         h5 = self.path(spec, check=True)
         read_artifact(h5, verify=True)  # the content digest too, not just the bytes
-        dest = to / h5.name
-        data = h5.read_bytes()
-        with output_file(dest, "pulled artifact"):
-            if to.is_file():
-                raise UserInputError(f"--to {to} is a file; it names the folder to copy the artifact into")
-            if dest.is_file() and dest.read_bytes() == data:
-                return dest
-            atomic_write_bytes(dest, data)
-        return dest
+        return copy_pulled(h5.read_bytes(), to / h5.name)
 
     def deprecate(self, spec: str, reason: str) -> Record:
         """Mark `spec` deprecated (it stays pullable by exact version; `@latest` skips it)."""
@@ -264,6 +256,18 @@ class Registry:
         _, _, dep = self._paths(rec.name, rec.version)
         atomic_write_text(dep, json.dumps({"reason": reason.strip(), "deprecated_utc": utc_now()}, indent=2) + "\n")
         return self.resolve(rec.spec)
+
+
+def copy_pulled(data: bytes, dest: Path) -> Path:
+    """Write a verified artifact's bytes to `dest` (folder/<name>@<version>.h5) for `priors pull --to`: an
+    identical file already there is kept, a folder that is a file is refused."""
+    with output_file(dest, "pulled artifact"):
+        if dest.parent.is_file():
+            raise UserInputError(f"--to {dest.parent} is a file; it names the folder to copy the artifact into")
+        if dest.is_file() and dest.read_bytes() == data:
+            return dest
+        atomic_write_bytes(dest, data)
+    return dest
 
 
 def located(message: str, where: Path | str) -> dict:

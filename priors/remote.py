@@ -33,10 +33,10 @@ from core.errors import UserInputError
 from core.identity import sha256_file
 from core.paths import default_cache_dir, slug
 from core.timestamps import utc_now
-from priors.artifact import output_file, parse_semver, read_artifact
+from priors.artifact import parse_semver, read_artifact
 from priors.errors import (ArtifactIntegrityError, PriorError, PriorNotFoundError, PublishConflictError,
                            RegistryRecordError, RegistryUnreachableError)
-from priors.registry import DamagedRecord, PublishResult, Record, Registry, parse_record, split_spec
+from priors.registry import DamagedRecord, PublishResult, Record, Registry, copy_pulled, parse_record, split_spec
 
 log = logging.getLogger(__name__)
 
@@ -271,15 +271,7 @@ class RemoteRegistry(Registry):
         """Copy the verified artifact of `spec` to folder `to` as <name>@<version>.h5 (via the cache)."""
         to = Path(to)
         rec = self.resolve(spec)
-        data = self.cache.artifact(rec, lambda: self._download(rec)).read_bytes()
-        dest = to / f"{rec.spec}.h5"
-        with output_file(dest, "pulled artifact"):
-            if to.is_file():
-                raise UserInputError(f"--to {to} is a file; it names the folder to copy the artifact into")
-            if dest.is_file() and dest.read_bytes() == data:
-                return dest
-            atomic_write_bytes(dest, data)
-        return dest
+        return copy_pulled(self.cache.artifact(rec, lambda: self._download(rec)).read_bytes(), to / f"{rec.spec}.h5")
 
     # ------------------------------------------------------------------ publishing
     def _writable(self) -> None:
