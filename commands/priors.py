@@ -94,11 +94,16 @@ def list_(registry: RegistryOption = None, as_json: JsonOption = False) -> None:
     """List published priors."""
     from priors.remote import open_registry
 
-    recs = open_registry(registry).records()
+    reg = open_registry(registry)
+    recs = reg.records()
+    offline = getattr(reg, "offline_reason", None)  # a URL registry that did not answer: its cached records
+    if offline is not None:
+        warn(f"registry {registry} cannot be reached ({offline}); listing what this machine has cached from it")
     if as_json:
         return _echo_json([r.to_dict() for r in recs])
     if not recs:
-        typer.echo("no priors published in this registry ('sportscap priors build' publishes one)")
+        typer.echo("nothing cached from this registry" if offline is not None else
+                   "no priors published in this registry ('sportscap priors build' publishes one)")
         return
     width = max(len(r.spec) for r in recs)
     typer.echo(f"{'prior':<{width}}  {'representation':<14}  {'digest':<19}  published")

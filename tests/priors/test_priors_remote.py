@@ -269,3 +269,20 @@ def test_the_trainer_takes_the_same_urls(s3, art_files, tmp_path, capsys):
     assert cli.main(["train-synth", "--prior", "diving@1.0.0", "--registry", url, "--body-model", str(model),
                      "--out", str(out), "--n", "4", "--size", "16"]) == 0, capsys.readouterr().err
     assert (out / "pairs.h5").is_file()
+
+
+def test_list_of_a_registry_that_does_not_answer_says_so(tmp_path, monkeypatch, capsys):
+    # a mistyped or down URL must not read as "no priors published": a warning names it, the cache is listed
+    import socket
+
+    import cli
+
+    monkeypatch.setenv("SPORTSCAP_CACHE", str(tmp_path / "cache"))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]   # closed again: nothing listens there
+    url = f"http://127.0.0.1:{port}/registry"
+    assert cli.main(["priors", "list", "--registry", url]) == 0
+    out, err = capsys.readouterr()
+    assert f"registry {url} cannot be reached" in err
+    assert out.strip() == "nothing cached from this registry"
