@@ -175,6 +175,25 @@ def _project(points: np.ndarray, distance: np.ndarray, res: int) -> tuple[np.nda
     return uv, depth
 
 
+def _depth_visibility(depth: np.ndarray, uv: np.ndarray, jdepth: np.ndarray, tol: np.ndarray) -> np.ndarray:
+    """(25,) 2 = visible, 1 = labelled but hidden: a keypoint behind the depth buffer at its pixel by more than
+    `tol` (m) is occluded; depth (res, res) m (inf off the body), uv (25, 2) px, jdepth (25,) m."""
+    res = depth.shape[0]
+    px = np.clip(np.floor(uv).astype(int), 0, res - 1)
+    surface = depth[px[:, 1], px[:, 0]]
+    return np.where(np.isfinite(surface) & (jdepth - surface > tol), 1, 2)
+
+
+def _square_crop(fg: np.ndarray) -> tuple[float, float, float]:
+    """(x0, y0, side) px of the square crop around the silhouette `fg` (res, res) bool, 15 % margin."""
+    ys, xs = np.nonzero(fg)
+    if len(xs) == 0:
+        xs, ys = np.array([fg.shape[1] // 2]), np.array([fg.shape[0] // 2])
+    cx, cy = 0.5 * (xs.min() + xs.max() + 1), 0.5 * (ys.min() + ys.max() + 1)
+    side = 1.15 * max(xs.max() + 1 - xs.min(), ys.max() + 1 - ys.min(), 8)
+    return cx - side / 2, cy - side / 2, side
+
+
 def make_synthetic(space, body_model, cfg: SynthConfig = SynthConfig(),
                    progress: Callable[[int, int], None] | None = None) -> PairedData:
     """Render `cfg.n` synthetic pairs from `space` (a priors.EmbeddingSpace) and `body_model` (body.BodyModel)."""
@@ -217,18 +236,8 @@ def make_synthetic(space, body_model, cfg: SynthConfig = SynthConfig(),
             fg = np.isfinite(depth)
             bg = rng.uniform(0, 255, 3) + rng.normal(0, rng.uniform(0, 30), (res, res, 3))
             frame = np.where(fg[..., None], rgb, np.clip(bg, 0, 255)).astype(np.uint8)
-            # visibility from the depth buffer at each joint's pixel
-            px = np.clip(np.floor(uv25[i]).astype(int), 0, res - 1)
-            surface = depth[px[:, 1], px[:, 0]]
-            hidden = np.isfinite(surface) & (jdepth[i] - surface > tol)
-            vis[i] = np.where(hidden, 1, 2)
-            # square crop around the silhouette
-            ys, xs = np.nonzero(fg)
-            if len(xs) == 0:
-                xs, ys = np.array([res // 2]), np.array([res // 2])
-            cx, cy = 0.5 * (xs.min() + xs.max() + 1), 0.5 * (ys.min() + ys.max() + 1)
-            side = 1.15 * max(xs.max() + 1 - xs.min(), ys.max() + 1 - ys.min(), 8)
-            x0, y0 = cx - side / 2, cy - side / 2
+            vis[i] = _depth_visibility(depth, uv25[i], jdepth[i], tol)
+            x0, y0, side = _square_crop(fg)
             k = size / side
             A = np.array([[k, 0, -k * x0], [0, k, -k * y0]])
             images[i] = cv2.warpAffine(frame, A, (size, size), flags=cv2.INTER_AREA, borderMode=cv2.BORDER_REPLICATE)
@@ -380,21 +389,13 @@ def render_poses(body_model, poses: np.ndarray, trans: np.ndarray, betas: np.nda
                     acc += still if same[i, s] else layer(s)[0]
             frame = np.clip(acc / S, 0, 255).astype(np.uint8)
             fg = np.isfinite(depth)
-            px = np.clip(np.floor(uv25[i]).astype(int), 0, res - 1)
-            surface = depth[px[:, 1], px[:, 0]]
-            hidden = np.isfinite(surface) & (jdepth[i] - surface > tol)
-            vis[i] = np.where(hidden, 1, 2)
+            vis[i] = _depth_visibility(depth, uv25[i], jdepth[i], tol)
             if cfg.occluder and rng.random() < cfg.occluder:
                 torso = float(np.linalg.norm(uv25[i, 1] - uv25[i, 8]))
                 mask, c = limb_occluder(rng, uv25[i], res, max(torso, 4.0))
                 frame[mask] = c
                 vis[i][occluded_keypoints(mask, uv25[i])] = 1
-            ys, xs = np.nonzero(fg)
-            if len(xs) == 0:
-                xs, ys = np.array([res // 2]), np.array([res // 2])
-            cx, cy = 0.5 * (xs.min() + xs.max() + 1), 0.5 * (ys.min() + ys.max() + 1)
-            side = 1.15 * max(xs.max() + 1 - xs.min(), ys.max() + 1 - ys.min(), 8)
-            x0, y0 = cx - side / 2, cy - side / 2
+            x0, y0, side = _square_crop(fg)
             src = size if cfg.source_px is None else int(rng.integers(cfg.source_px[0], cfg.source_px[1] + 1))
             k = src / side
             A = np.array([[k, 0, -k * x0], [0, k, -k * y0]])
