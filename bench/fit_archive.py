@@ -38,7 +38,6 @@ def main() -> None:
                     help="assumed client link for the model (MB/s; 100 = ~1 Gb/s), not measured here")
     args = ap.parse_args()
 
-    import numpy as np
     from threadpoolctl import threadpool_limits
 
     from body.loaders import load_body_arrays

@@ -17,7 +17,7 @@ Sizes are small (a CPU trains it in minutes); `ModelConfig.channels` sets the gr
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch

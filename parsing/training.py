@@ -93,8 +93,6 @@ def train_parser(data: ParseData, space, model_cfg, cfg: TrainConfig = TrainConf
     without P-stream). `val` (held-out athletes) is scored after every epoch for the history."""
     import torch
 
-    from parsing.model import ActionParser, parsing_loss
-
     cfg.validate()
     threads = torch.get_num_threads()
     if cfg.threads:

@@ -8,7 +8,6 @@ import shutil
 import signal
 import time
 
-import numpy as np
 import pytest
 
 from body.testing import make_toy_smpl_arrays
