@@ -43,7 +43,8 @@ def main() -> None:
     from body.loaders import load_body_arrays
     from body.testing import make_toy_smpl_arrays
     from fit import FitConfig
-    from fit.distributed import connect, fit_cluster
+    from core.cluster import connect
+    from fit.distributed import fit_cluster
     from fit.fit_io import read_fit, write_fit
     from fit.pipeline import fit_store
     from simulate.synthetic_archive import write_synthetic_archive

@@ -47,6 +47,10 @@ def run(
     cfg = FitConfig()
     if all_trials == bool(targets):
         raise UserInputError("name trials or sessions to fit, or give --all (not both)")
+    if workers is not None and scheduler is None:
+        from core.cluster import check_workers
+
+        check_workers(workers)  # a bad --workers is refused before anything else is said
     _say_if_compiling(cfg)
     if workers is not None or scheduler is not None:
         return _run_cluster(targets or (), all_trials, store, body_model, layout, cfg, workers, scheduler, as_json)

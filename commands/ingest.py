@@ -22,6 +22,8 @@ def ingest(
     label_map: Annotated[Optional[list[str]], typer.Option(
         "--label-map", help="Rename labels: OLD=NEW[,OLD=NEW] (LABEL#2 = its 2nd copy) or a TOML file of "
         "\"OLD\" = \"NEW\"; over session.toml's [labels]. Repeatable.")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", help="Parse on a local Dask cluster of N worker processes (needs the dask extra); this process still writes the store.")] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Parse on an existing Dask cluster: its scheduler address, tcp://HOST:8786.")] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Ingest files into the store; prints one row per trial; exits 1 if any file failed (the rest still go in)."""
@@ -30,11 +32,16 @@ def ingest(
 
     with progress_bar(enabled=not as_json) as progress:
         report = run_ingest(paths, store=store, up_axis=up_axis, allow_truncated=allow_truncated, timeout_s=timeout,
-                            memory_mb=memory_mb, label_map=label_map or (), progress=progress)
+                            memory_mb=memory_mb, label_map=label_map or (), progress=progress, workers=workers,
+                            scheduler=scheduler)
     if as_json:
         typer.echo(json.dumps(report.to_json(), indent=2, default=str))
     else:
         print_report(report)
+        if report.workers:
+            typer.echo(f"cluster: {report.workers} workers parsed the files; this process wrote the store")
+        for line in report.retried:
+            typer.echo(f"retried: {line}")
     if not report.ok:  # one line on stderr and exit 1 (cli.main turns SportscapError into both)
         from core.errors import SportscapError
 

@@ -16,8 +16,9 @@ Ctrl-C leaves nothing half-written. Fit ids are the single-process ones (the sam
 arrays are bitwise equal (the numpy fitter is deterministic across processes, tests/fit/test_determinism.py).
 
 A worker that dies mid-task: the scheduler runs its tasks again on another worker (Dask gives up on a task
-after `distributed.scheduler.allowed-failures` deaths, 3 by default); the client watches which tasks were
-asks the scheduler which tasks it ran again (`TaskState.suspicious`) and reports each. A task that fails (bad input) fails only its trial (or its body's
+after `distributed.scheduler.allowed-failures` deaths, 3 by default); the client asks the scheduler which
+tasks it ran again (`TaskState.suspicious`) and reports each. The cluster plumbing (connecting, collecting,
+Ctrl-C, the rerun report) is `core.cluster`'s, shared with `mocap_ingest.distributed`. A task that fails (bad input) fails only its trial (or its body's
 trials, for stage 1): the others go on, and the failure is reported with the trial id.
 """
 from __future__ import annotations
@@ -34,17 +35,17 @@ from typing import Any, Callable, Sequence
 
 from body.kinematics import BodyShape, build_marker_rig
 from body.markers import MarkerLayout
-from core.errors import SportscapError, UserInputError
+from core.cluster import TaskPool, check_workers, failure_reason, own_client
+from core.errors import UserInputError
 from fit.config import FitConfig
 from fit.pipeline import (FitOutcome, _load_chunk, _save_chunk, calibrate_trials, fit_trial, plan_store_fits,
                           read_calibration, target_records, trial_inputs, write_calibration)
 from fit.prior import PosePrior, default_pose_prior
 from fit.track import Carry, TrackResult, track_frames
 
-__all__ = ["ClusterReport", "fit_cluster", "connect"]
+__all__ = ["ClusterReport", "fit_cluster"]
 
 log = logging.getLogger(__name__)
-_POLL_S = 0.25  # the client's wait for the next finished task, between looks at Ctrl-C
 
 
 @dataclass
@@ -102,26 +103,6 @@ def _assemble(shape: BodyShape, calib, trial, spec: MarkerLayout, prior: PosePri
 
 
 # ---------------------------------------------------------------- the client
-def connect(workers: int | None = None, scheduler: str | None = None):
-    """(client, cluster or None): a LocalCluster of `workers` processes, or the scheduler at `scheduler`."""
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError:
-        raise UserInputError("--workers/--scheduler need Dask distributed (pip install 'sportscap[dask]')") from None
-    if scheduler is not None:
-        try:
-            return Client(scheduler, timeout="30s"), None
-        except (OSError, TimeoutError) as exc:
-            raise SportscapError(f"cannot reach the Dask scheduler {scheduler} ({' '.join(str(exc).split())})",
-                                 hint="start one with 'dask scheduler' (port 8786), or use --workers N") from None
-    if workers is None or workers < 1:
-        raise UserInputError(f"--workers must be >= 1, got {workers}")
-    # ":0": a free port for the dashboard (None would take 8787 and warn when another cluster has it)
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
-    return Client(cluster), cluster
-
-
 def _trial_key(chash: str, rec) -> str:
     return hashlib.sha256(f"{chash}\0{rec.trial_id}\0{rec.sha256}@{rec.revision}".encode()).hexdigest()[:20]
 
@@ -156,8 +137,8 @@ def fit_cluster(
     prior = prior or default_pose_prior(model.num_joints)
     if not targets and not all_trials:
         raise UserInputError("name trials or sessions to fit, or give --all")
-    if client is None and scheduler is None and (workers is None or workers < 1):
-        raise UserInputError(f"--workers must be >= 1, got {workers}")  # before any work
+    if client is None and scheduler is None:
+        check_workers(workers)  # before any work
     report = ClusterReport()
     with Store.open(store_dir, create=False) as store:
         if all_trials:
@@ -186,17 +167,8 @@ def fit_cluster(
             if todo:
                 todo_plans.append((plan, chash, todo))
         if todo_plans:
-            own = client is None
-            cluster = None
-            if own:
-                client, cluster = connect(workers, scheduler)
-            try:
-                _run(client, store, todo_plans, shape, prior, cfg, model.digest, report, progress, on_saved)
-            finally:
-                if own:
-                    client.close()
-                    if cluster is not None:
-                        cluster.close()
+            with own_client(client, workers, scheduler) as c:
+                _run(c, store, todo_plans, shape, prior, cfg, model.digest, report, progress, on_saved)
     report.outcomes.sort(key=lambda o: order.get(o.trial_id, len(order)))
     return report
 
@@ -212,32 +184,39 @@ class _TrialWork:
 
 
 def _run(client, store, todo_plans, shape, prior, cfg, digest, report: ClusterReport, progress, on_saved) -> None:
-    from distributed import wait
-
     work = store.root / "fitwork"
     work.mkdir(parents=True, exist_ok=True)
     report.workers = len(client.scheduler_info().get("workers", {}))
     report.scheduler = str(client.scheduler_info().get("address", ""))
+    with TaskPool(client) as pool:  # Ctrl-C: what was saved stays; the rest is cancelled and the next run resumes
+        _submit_all(pool, work, todo_plans, shape, prior, cfg, digest, report)
+        if progress is not None:
+            progress(0, pool.total)
+        for f, what in pool.finished():  # a trial's chunks are collected (saved) before its fit
+            _collect(f, what, store, digest, report, on_saved)
+            if progress is not None:
+                progress(pool.done, pool.total)
+        report.retried = pool.reruns(_describe)
+    for line in report.retried:
+        log.warning(line)
+
+
+def _submit_all(pool: TaskPool, work: Path, todo_plans, shape, prior, cfg, digest, report: ClusterReport) -> None:
     # inputs go in as tasks that return them, not `scatter`: the scheduler can recompute a task's result when
     # the worker holding it dies, but scattered data lost with its worker cancels everything that needs it
-    shape_f = client.submit(_given, shape, key=f"body-{digest[:20]}", pure=False)
-    prior_f = client.submit(_given, prior, key=f"prior-{hashlib.sha256(prior.name.encode()).hexdigest()[:20]}",
-                            pure=False)
-    meaning: dict[str, tuple[str, Any]] = {}   # task key -> (kind, what: calib path | (trial work, c) | trial work)
-    futures = []
+    shape_f = pool.submit(_given, shape, key=f"body-{digest[:20]}", collect=False)
+    prior_f = pool.submit(_given, prior, key=f"prior-{hashlib.sha256(prior.name.encode()).hexdigest()[:20]}",
+                          collect=False)
 
     def submit(fn, *args, key: str, kind: str, what):
-        f = client.submit(fn, *args, key=key, pure=False)
-        meaning[key] = (kind, what)
-        futures.append(f)
-        return f
+        return pool.submit(fn, *args, key=key, meaning=(kind, what))
 
     for plan, chash, todo in todo_plans:
         cpath = work / f"calib-{plan.calib_key}.h5"
         calib = read_calibration(cpath) if cpath.is_file() else None
         needed = plan.body if calib is None else todo  # workers get only the trials their tasks read
-        trial_f = {r.trial_id: client.submit(_given, plan.trials[r.trial_id], key=f"trial-{r.sha256[:20]}-{r.revision}",
-                                             pure=False) for r in needed}
+        trial_f = {r.trial_id: pool.submit(_given, plan.trials[r.trial_id], key=f"trial-{r.sha256[:20]}-{r.revision}",
+                                           collect=False) for r in needed}
         if calib is None:
             calib = submit(_stage1, shape_f, [trial_f[r.trial_id] for r in plan.body], plan.spec, prior_f, cfg,
                            [r.kind == "static" for r in plan.body], key=f"stage1-{plan.calib_key}", kind="stage1",
@@ -271,51 +250,11 @@ def _run(client, store, todo_plans, shape, prior, cfg, digest, report: ClusterRe
             submit(_assemble, shape_f, calib, trial_f[r.trial_id], plan.spec, prior_f, cfg, list(tw.chunks), meta,
                    key=f"fit-{tkey}", kind="fit", what=tw)
 
-    index = {f.key: i for i, f in enumerate(futures)}  # a trial's chunks are saved before its fit
-    total, done = len(futures), 0
-    if progress is not None:
-        progress(0, total)
-    pending = set(futures)
-    try:
-        while pending:
-            try:
-                finished, _ = wait(list(pending), timeout=_POLL_S, return_when="FIRST_COMPLETED")
-            except TimeoutError:
-                finished = set()
-            for f in sorted(finished, key=lambda f: index[f.key]):
-                if f.status not in ("finished", "error", "cancelled"):
-                    continue  # done a moment ago, its result lost with a dead worker since: being recomputed
-                pending.discard(f)
-                done += 1
-                _collect(f, meaning[f.key], store, digest, report, on_saved)
-            if finished and progress is not None:
-                progress(done, total)
-        report.retried = _reruns(client, meaning)
-        for line in report.retried:
-            log.warning(line)
-    except BaseException:  # Ctrl-C included: what was saved stays; the rest is cancelled and the next run resumes
-        client.cancel(list(pending))
-        raise
 
-
-def _reruns(client, meaning) -> list[str]:
-    """Our tasks that the scheduler had to run again because their worker died (TaskState.suspicious counts
-    the deaths of workers that were running it), as report lines."""
-    def suspicious(dask_scheduler, keys):  # runs on the scheduler; a closure, so it needs none of our modules
-        return {k: dask_scheduler.tasks[k].suspicious for k in keys if k in dask_scheduler.tasks}
-
-    try:
-        counts = client.run_on_scheduler(suspicious, keys=list(meaning))
-    except Exception as exc:  # a scheduler that refuses run_on_scheduler: say so rather than guess
-        return [f"could not ask the scheduler which tasks were rerun ({type(exc).__name__}: {exc})"]
-    lines = []
-    for k, n in counts.items():
-        if n:
-            kind, what = meaning[k]
-            trial = (what[0].rec.trial_id if kind == "chunk" else what.rec.trial_id if kind == "fit"
-                     else ", ".join(what[1]))
-            lines.append(f"{k} ({trial}): its worker died {n} time(s) while running it; run again on another")
-    return lines
+def _describe(key: str, meaning: tuple[str, Any]) -> str:
+    """The trial(s) a task is for, for the rerun report."""
+    kind, what = meaning
+    return what[0].rec.trial_id if kind == "chunk" else what.rec.trial_id if kind == "fit" else ", ".join(what[1])
 
 
 def _collect(f, meaning: tuple[str, Any], store, digest, report: ClusterReport, on_saved) -> None:
@@ -325,13 +264,9 @@ def _collect(f, meaning: tuple[str, Any], store, digest, report: ClusterReport, 
     kind, what = meaning
     if f.status != "finished":
         trials = what[1] if kind == "stage1" else [(what[0] if kind == "chunk" else what).rec.trial_id]
-        try:
-            exc = f.exception()
-        except Exception as err:  # cancelled
-            exc = err
-        reason = exc.message if isinstance(exc, SportscapError) else f"{type(exc).__name__}: {exc}"
+        reason = failure_reason(f)
         for tid in trials:
-            report.failed.setdefault(tid, f"{f.key}: {' '.join(str(reason).split())}")
+            report.failed.setdefault(tid, f"{f.key}: {reason}")
         return
     result = f.result()
     if kind == "stage1":

@@ -44,11 +44,13 @@ def parse_label_map(values: Iterable[str]) -> dict[str, str]:
 
 def ingest(paths: Sequence[str | Path], *, store: str | Path | None = None, up_axis: str | None = None,
            allow_truncated: bool = False, timeout_s: float | None = None, memory_mb: int | None = None,
-           label_map: Iterable[str] = (), progress: Callable[[int, int, str], None] | None = None) -> IngestReport:
+           label_map: Iterable[str] = (), progress: Callable[[int, int, str], None] | None = None,
+           workers: int | None = None, scheduler: str | None = None) -> IngestReport:
     """Ingest files and session folders into the store (created if absent); the report has one row per trial.
 
     label_map: --label-map values (`parse_label_map`). A bad axis or label map is refused before anything is
     opened or written. timeout_s / memory_mb None: the safe reader's defaults (`mocap_ingest.safe_read`).
+    workers / scheduler: parse on a Dask cluster (`mocap_ingest.distributed`; the same store, the same report).
     """
     from mocap_ingest.axes import parse_axis
     from mocap_ingest.ingest import ingest_paths
@@ -57,6 +59,16 @@ def ingest(paths: Sequence[str | Path], *, store: str | Path | None = None, up_a
     if up_axis is not None:
         parse_axis(up_axis)
     labels = parse_label_map(label_map)
+    if workers is not None or scheduler is not None:
+        from core.cluster import check_workers
+        from mocap_ingest.distributed import ingest_cluster
+
+        if scheduler is None:
+            check_workers(workers)  # before the store is opened
+        with Store.open(store) as st:
+            return ingest_cluster(paths, st, up_axis=up_axis, allow_truncated=allow_truncated, timeout_s=timeout_s,
+                                  memory_mb=memory_mb, label_map=labels or None, workers=workers,
+                                  scheduler=scheduler, progress=progress)
     with Store.open(store) as st:
         return ingest_paths(paths, st, up_axis=up_axis, allow_truncated=allow_truncated, timeout_s=timeout_s,
                             memory_mb=memory_mb, progress=progress, **({"label_map": labels} if labels else {}))

@@ -29,7 +29,8 @@ from mocap_ingest.trial import display_text
 log = logging.getLogger(__name__)
 INTERNAL_ERROR = "internal error"  # prefix of a failure that is a bug in sportscap, not a problem of the file
 
-__all__ = ["IngestJob", "IngestReport", "IngestRow", "collect_jobs", "ingest_paths", "session_axes"]
+__all__ = ["IngestJob", "IngestReport", "IngestRow", "collect_jobs", "failed_job", "finish_report", "ingest_job",
+           "ingest_paths", "job_label_map", "session_axes"]
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,9 @@ class IngestReport:
     bytes_read: int = 0
     seconds: float = 0.0
     failed: tuple[IngestResult, ...] = field(default=())
+    retried: tuple[str, ...] = ()   # on a cluster (`mocap_ingest.distributed`): the parse tasks run again
+    workers: int = 0                # on a cluster: how many workers it had
+    parsed_on_cluster: int = 0      # on a cluster: files sent to the workers (stored ones are not)
 
     @property
     def ok(self) -> bool:
@@ -81,8 +85,11 @@ class IngestReport:
         return out
 
     def to_json(self) -> dict[str, Any]:
-        return {"ok": self.ok, "counts": self.counts(), "seconds": self.seconds, "bytes": self.bytes_read,
-                "results": [r.to_json() for r in self.results]}
+        out = {"ok": self.ok, "counts": self.counts(), "seconds": self.seconds, "bytes": self.bytes_read,
+               "results": [r.to_json() for r in self.results]}
+        if self.workers:
+            out.update(workers=self.workers, retried=list(self.retried), parsed_on_cluster=self.parsed_on_cluster)
+        return out
 
 
 def _manifest_jobs(folder: Path) -> list[IngestJob]:
@@ -157,13 +164,18 @@ KEEP_PARSED_BYTES = 512 * 1024 * 1024
 
 def session_axes(jobs: Iterable[IngestJob], store, *, up_axis: str | None = None, reader: Any = None,
                  safe: bool = True, allow_truncated: bool = False, keep: dict[Path, Any] | None = None,
-                 label_map: dict[str, str] | None = None) -> tuple[dict[str, SessionAxis], dict[Path, str]]:
+                 label_map: dict[str, str] | None = None,
+                 evidence: Callable[[IngestJob], tuple[Any, Any]] | None = None,
+                 ) -> tuple[dict[str, SessionAxis], dict[Path, str]]:
     """The up axis of every session the jobs go to, decided once per session before any of its files is
     written: --up-axis, else session.toml's up_axis, else the evidence of the static trials (the batch's and
     the stored ones), else of all its trials jointly (`axes.session_up_axis`).
 
     Returns (session id -> SessionAxis, path -> error of the files that could not be read for it). Files
     parsed for their evidence go into `keep` (path -> ParsedFile, up to KEEP_PARSED_BYTES in all).
+    evidence(job) -> (AxisEvidence, ParsedFile or None), raising what reading the file raises: where a file's
+    evidence comes from (default `Store.file_axis_evidence`, parsed here; `mocap_ingest.distributed` gives
+    what its workers parsed). The decision is this function's either way.
     """
     from mocap_ingest.store.store import default_kind, session_id_for
 
@@ -188,9 +200,9 @@ def session_axes(jobs: Iterable[IngestJob], store, *, up_axis: str | None = None
         for batch in (statics, [j for j in js if j not in statics]):
             for j in batch:
                 try:
-                    ev, parsed = store.file_axis_evidence(j.path, reader=reader, safe=safe,
-                                                          allow_truncated=allow_truncated,
-                                                          label_map=job_label_map(j, label_map))
+                    ev, parsed = evidence(j) if evidence is not None else store.file_axis_evidence(
+                        j.path, reader=reader, safe=safe, allow_truncated=allow_truncated,
+                        label_map=job_label_map(j, label_map))
                 except SportscapError as exc:  # its ingest would say the same: said once, read once
                     errors[j.path] = str(exc)
                     continue
@@ -235,6 +247,47 @@ def _remove_leftovers(store, path: Path) -> None:
                     h5.unlink()
 
 
+def failed_job(job: IngestJob, error: str) -> IngestResult:
+    """The result of a job that fails before `ingest_file` (no job could be formed, or the axis pass could not
+    read the file)."""
+    return _displayable(IngestResult(path=str(job.path), status="failed", error=error))
+
+
+def ingest_job(store, job: IngestJob, session: SessionAxis, *, label_map: dict[str, str] | None = None,
+               allow_truncated: bool = False, reader: Any = None, safe: bool = True,
+               parsed: Any = None) -> IngestResult:
+    """Write one job into the store in its session's frame (`Store.ingest_file`); never raises for the file:
+    a SportscapError is its one-line failure, any other exception an 'internal error' failure, after
+    removing what it left in the store. parsed: a ParsedFile read from these bytes already."""
+    labels = job_label_map(job, label_map)
+    try:
+        res = store.ingest_file(job.path, manifest=job.manifest, trial_name=job.trial_name, kind=job.kind,
+                                annotation=job.annotation, up_axis=session,
+                                allow_truncated=allow_truncated, reader=reader, safe=safe,
+                                parsed=parsed, **({"label_map": labels} if labels else {}))
+    except SportscapError as exc:
+        res = IngestResult(path=str(job.path), status="failed", error=str(exc))
+    except Exception as exc:  # a bug: this file's failure, not the batch's
+        log.debug("ingest of %s failed", display_text(str(job.path)), exc_info=True)
+        _remove_leftovers(store, job.path)
+        what = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+        res = IngestResult(path=str(job.path), status="failed",
+                           error=f"{job.path}: {INTERNAL_ERROR} {what} "
+                                 "(a bug in sportscap: please report it with the file)")
+    res = _displayable(res)
+    for w in res.warnings:
+        if w.startswith("suspect data: "):
+            log.warning("%s: %s", res.path, w)
+    return res
+
+
+def finish_report(results: list[IngestResult], nbytes: int, seconds: float, **extra) -> IngestReport:
+    """The report of a batch: its results in job order, one row per trial."""
+    rows = tuple(r for res in results for r in _rows(res))
+    return IngestReport(results=tuple(results), rows=rows, bytes_read=nbytes, seconds=seconds,
+                        failed=tuple(r for r in results if not r.ok), **extra)
+
+
 def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = None, allow_truncated: bool = False,
                  timeout_s: float | None = None, memory_mb: int | None = None, safe: bool = True,
                  progress: Callable[[int, int, str], None] | None = None,
@@ -262,33 +315,13 @@ def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = No
             if progress:
                 progress(i, len(jobs), display_text(str(job.path)))
             if job.error or job.path in unreadable:  # a file the axis pass could not read fails the same way
-                results.append(_displayable(IngestResult(path=str(job.path), status="failed",
-                                                         error=job.error or unreadable[job.path])))
+                results.append(failed_job(job, job.error or unreadable[job.path]))
                 continue
-            session = axes[session_id_for(job.path, job.manifest)]
-            labels = job_label_map(job, label_map)
-            try:
-                res = store.ingest_file(job.path, manifest=job.manifest, trial_name=job.trial_name, kind=job.kind,
-                                        annotation=job.annotation, up_axis=session,
-                                        allow_truncated=allow_truncated, reader=reader, safe=safe,
-                                        parsed=parsed.pop(job.path, None), **({"label_map": labels} if labels else {}))
+            results.append(ingest_job(store, job, axes[session_id_for(job.path, job.manifest)],
+                                      label_map=label_map, allow_truncated=allow_truncated, reader=reader,
+                                      safe=safe, parsed=parsed.pop(job.path, None)))
+            if results[-1].ok:
                 nbytes += job.path.stat().st_size
-            except SportscapError as exc:
-                res = IngestResult(path=str(job.path), status="failed", error=str(exc))
-            except Exception as exc:  # a bug: this file's failure, not the batch's
-                log.debug("ingest of %s failed", display_text(str(job.path)), exc_info=True)
-                _remove_leftovers(store, job.path)
-                what = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
-                res = IngestResult(path=str(job.path), status="failed",
-                                   error=f"{job.path}: {INTERNAL_ERROR} {what} "
-                                         "(a bug in sportscap: please report it with the file)")
-            res = _displayable(res)
-            for w in res.warnings:
-                if w.startswith("suspect data: "):
-                    log.warning("%s: %s", res.path, w)
-            results.append(res)
     if progress:
         progress(len(jobs), len(jobs), "")
-    rows = tuple(r for res in results for r in _rows(res))
-    return IngestReport(results=tuple(results), rows=rows, bytes_read=nbytes, seconds=time.perf_counter() - t0,
-                        failed=tuple(r for r in results if not r.ok))
+    return finish_report(results, nbytes, time.perf_counter() - t0)

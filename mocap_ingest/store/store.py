@@ -114,6 +114,9 @@ class ParsedFile:
     trials: tuple[Trial, ...]
     allow_truncated: bool
     label_map: tuple[tuple[str, str], ...] = ()  # the label map they were read with
+    # a parse of these bytes that failed elsewhere (a Dask worker, `mocap_ingest.distributed`): (SportscapError
+    # subclass, message, hint), raised by `ingest_file` naming the user's file where it would have parsed them
+    error: tuple[type, str, str | None] | None = None
 
     @property
     def nbytes(self) -> int:
@@ -370,6 +373,16 @@ class Store:
         return ev, (ParsedFile(sha, tuple(trials), bool(allow_truncated), tuple(sorted((label_map or {}).items())))
                     if sha256_file(src) == sha else None)
 
+    def has_reading(self, sha: str, *, allow_truncated: bool = False, label_map: dict[str, str] | None = None) -> bool:
+        """Whether these bytes are stored as read by this reader version with these options (in any up axis):
+        ingesting them again then needs no parse, unless the session's up axis changed."""
+        want = json.loads(json.dumps(_options(None, allow_truncated, label_map)))
+        for (summary,) in self._con.execute("SELECT summary FROM revisions WHERE sha256 = ?", (sha,)):
+            opts = json.loads(summary).get("opts") or {}
+            if all(opts.get(k) == v for k, v in want.items() if k != "up_axis") and ("labels" in opts) == ("labels" in want):
+                return True
+        return False
+
     def session_evidence(self, session_id: str, *, exclude_files: Iterable[str] = ()) -> list[tuple[str, str, AxisEvidence]]:
         """(trial name, kind, up-axis evidence) of each trial stored in a session (latest revisions), leaving
         out those whose source file name is in `exclude_files` (they are being ingested again)."""
@@ -492,6 +505,9 @@ class Store:
             try:
                 if (parsed is not None and parsed.sha256 == staged_sha and parsed.allow_truncated == allow_truncated
                         and parsed.label_map == tuple(sorted((label_map or {}).items()))):
+                    if parsed.error is not None:  # these very bytes failed to parse: the same refusal
+                        cls, message, hint = parsed.error
+                        raise cls(message, path=src, hint=hint)
                     trials = list(parsed.trials)  # read from these very bytes already (`file_axis_evidence`)
                 else:
                     try:  # in the lab frame; turned into the session's frame below
