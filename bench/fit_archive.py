@@ -220,7 +220,9 @@ def bench_ingest(tmp: Path, ar, args) -> None:
             client, cluster = connect(workers=n)
             try:
                 client.wait_for_workers(n, timeout=300)
-                client.run(_warm_parser)  # each worker's parser process started, as after its first file
+                # each worker's parser process started (as after its first file): one parse on each
+                client.gather([client.submit(dist._parse, datas[0], False, (), None, None, workers=[w], pure=False)
+                               for w in client.scheduler_info()["workers"]])
                 writes.clear()
                 with Store.open(tmp / f"ingest-w{n}") as st, get_task_stream(client) as ts:
                     t0 = time.perf_counter()
@@ -265,14 +267,6 @@ def bench_ingest(tmp: Path, ar, args) -> None:
         for n in sorted(out):
             if n != 1:
                 print(f"  measured speed-up 1 -> {n} workers here: {wall1 / out[n][0]:.2f}x (2 cores, shared)")
-
-
-def _warm_parser() -> None:
-    from mocap_ingest.safe_read import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S, _DEFAULT, SafeReader
-
-    r = _DEFAULT.setdefault((float(DEFAULT_TIMEOUT_S), int(DEFAULT_MEMORY_MB)), SafeReader())
-    if r._proc is None:
-        r._start()
 
 
 def _read_one(fit_path: str, rec, trial):

@@ -27,6 +27,7 @@ import hashlib
 import json
 import logging
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -44,6 +45,19 @@ IN_FLIGHT_PER_WORKER = 4
 
 
 # ---------------------------------------------------------------- the tasks (run on workers)
+_THREAD = threading.local()  # a worker with several threads runs parses side by side: one parser process each
+
+
+def _reader(timeout_s: float | None, memory_mb: int | None):
+    from mocap_ingest.safe_read import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S, SafeReader
+
+    key = (float(timeout_s or DEFAULT_TIMEOUT_S), int(memory_mb or DEFAULT_MEMORY_MB))
+    readers = _THREAD.__dict__.setdefault("readers", {})
+    if key not in readers:  # its process ends with the worker (its stdin closes)
+        readers[key] = SafeReader(timeout_s=key[0], memory_mb=key[1])
+    return readers[key]
+
+
 def _parse(data: bytes, allow_truncated: bool, labels: tuple[tuple[str, str], ...], timeout_s: float | None,
            memory_mb: int | None) -> ParsedFile:
     """What `Store.ingest_file` reads from these bytes, parsed in this worker's capped parser process."""
@@ -54,7 +68,7 @@ def _parse(data: bytes, allow_truncated: bool, labels: tuple[tuple[str, str], ..
         path = Path(tmp) / "input.c3d"  # the reader uses a file's path only to name it in errors
         path.write_bytes(data)
         try:
-            trials = read_trials(path, up_axis="+Y", safe=True, timeout_s=timeout_s, memory_mb=memory_mb,
+            trials = read_trials(path, up_axis="+Y", safe=True, reader=_reader(timeout_s, memory_mb),
                                  allow_truncated=allow_truncated, label_map=dict(labels) or None)
         except SportscapError as exc:  # the client raises it again naming the user's file
             return ParsedFile(sha, (), bool(allow_truncated), labels, error=(type(exc), exc.message, exc.hint))
