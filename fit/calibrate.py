@@ -21,9 +21,10 @@ from typing import Callable
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from fit import compiled_calibrate as cc
 from fit.config import FitConfig
 from fit.prior import PosePrior
-from body.kinematics import BodyShape, build_marker_rig
+from body.kinematics import BodyShape, build_marker_rig, vertex_normals
 from body.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 from fit.solver import _sub, assemble, robust_weights
 from fit.track import markers, track_frames
@@ -146,8 +147,20 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
         surf = shape.rest_vertices(betas, anchors) + np.einsum("mct,mt->mc", basis, tang[:, :2])
         return surf + (skin + tang[:, 2])[:, None] * normals[anchors], surf, basis
 
+    use_compiled = cfg.solver == "compiled"
+    _normals_memo: list = []
+
+    def normals_of(b):
+        """Vertex normals of the mesh shaped by b; the last is kept (an anneal step starts where the last ended)."""
+        if not (_normals_memo and np.array_equal(_normals_memo[0], b)):
+            v = shape.rest_vertices(b)
+            nv = (cc.vertex_normals(v, shape.model.faces) if use_compiled
+                  else vertex_normals(v, shape.model.faces))
+            _normals_memo[:] = [b.copy(), nv]
+        return _normals_memo[1]
+
     # Quick track of every trial with the template body (subsampled to <= ~300 frames each).
-    normals = shape.vertex_normals(betas)
+    normals = normals_of(betas)
     pts, _, _ = geometry(betas, anchors, tang, normals)
     rig = build_marker_rig(shape, betas, anchors, pts)
     tracks, subs = [], []
@@ -177,61 +190,84 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
     diag = np.arange(n)
 
     def total(rig, R, tr, w, betas, tang, surf, lay_pts, a):
-        x = markers(rig, R, tr, cfg)
-        r = np.where(vis[..., None], x - obs0, 0.0)
-        c = np.einsum("fm,fmc,fmc->", w * inv_s2, r, r)
-        theta = rotmat_to_rotvec(R)[:, 1:]
-        d = theta - sub.mean
-        c += a * cfg.pose_prior_weight * np.einsum("fji,jik,fjk->", d, sub.precision, d)
+        if use_compiled:
+            c = float(np.sum(cc.costs(lay_a, rig, R, tr, obs0, vis, w, prior, cfg, a)))
+        else:
+            x = markers(rig, R, tr, cfg)
+            r = np.where(vis[..., None], x - obs0, 0.0)
+            c = np.einsum("fm,fmc,fmc->", w * inv_s2, r, r)
+            theta = rotmat_to_rotvec(R)[:, 1:]
+            d = theta - sub.mean
+            c += a * cfg.pose_prior_weight * np.einsum("fji,jik,fjk->", d, sub.precision, d)
         c += a * cfg.betas_weight * betas @ betas
         c += a * np.sum((surf - lay_pts) ** 2) / cfg.drift_sigma_m ** 2
         return c + np.sum(tang[:, 2] ** 2) / cfg.skin_sigma_m ** 2
 
+    def reference_system(betas, anchors, tang, normals, pts, R, tr, a):
+        """The numpy reference: frame blocks from fit.solver.assemble, the global Jacobian by central
+        differences."""
+        rig = build_marker_rig(shape, betas, anchors, pts)
+        x = markers(rig, R, tr, cfg)
+        res = np.linalg.norm(np.where(vis[..., None], x - obs0, 0.0), axis=-1)
+        w = robust_weights(res, vis, cfg.robust_sigma_m, rig.neighbors)
+        wd = w * inv_s2
+        H, g, _, r = assemble(rig, R, tr, obs0, vis, wd, sub, cfg, np.full(F, a), None)
+        # Dense frame Jacobian (F, 3M, n) for the cross terms with the globals.
+        Ju = np.zeros((F, M, 3, n))
+        _, bones = rig.forward(R, tr, with_bones=True)
+        for mids, ids, jac in rig.jacobian_blocks(bones):
+            Ju[:, mids[:, None, None], np.arange(3)[None, :, None], ids[None, None, :]] = jac
+        # Global Jacobian (F, M, 3, G) by central differences.
+        Jg = np.zeros((F, M, 3, G))
+        eps_b, eps_t = 1e-3, 1e-4
+        for s in range(S):
+            e = np.zeros(S)
+            e[s] = eps_b
+            xs = []
+            for sign in (1.0, -1.0):
+                p2, _, _ = geometry(betas + sign * e, anchors, tang, normals)
+                rg = dataclasses.replace(rig, rest_joints=shape.rest_joints(betas + sign * e), points=p2)
+                xs.append(markers(rg, R, tr, cfg))
+            Jg[..., s] = (xs[0] - xs[1]) / (2 * eps_b)
+        for c in range(3):
+            e = np.zeros((M, 3))
+            e[:, c] = eps_t
+            rp = dataclasses.replace(rig, points=geometry(betas, anchors, tang + e, normals)[0])
+            rm = dataclasses.replace(rig, points=geometry(betas, anchors, tang - e, normals)[0])
+            xp, xm = markers(rp, R, tr, cfg), markers(rm, R, tr, cfg)
+            dx = (xp - xm) / (2 * eps_t)                       # (F, M, 3): marker m w.r.t. its own t_c
+            Jg[:, np.arange(M), :, S + 3 * np.arange(M) + c] = np.swapaxes(dx, 0, 1)
+        Ju = Ju.reshape(F, 3 * M, n)
+        Jg = Jg.reshape(F, 3 * M, G)
+        wr = np.repeat(wd, 3, axis=1)
+        # matmul (BLAS), not three-operand einsum: the same sums, ~20x faster at these sizes
+        Jgw = Jg * wr[..., None]
+        Hug = np.matmul(np.swapaxes(Ju, 1, 2), Jgw)
+        Hgg = Jgw.reshape(-1, G).T @ Jg.reshape(-1, G)
+        gg = Jgw.reshape(-1, G).T @ r.reshape(-1)
+        return rig, H, g, r, w, Hug, Hgg, gg
+
     for a in cfg.anneal:
-        normals = shape.vertex_normals(betas)
+        normals = normals_of(betas)
         lam = 1e-3
+        if use_compiled:
+            # held for the anneal step: anchors, normals, tangent bases (so the rig's skinning and the
+            # placement directions), and the shape directions at the anchors
+            basis_a = _tangent_basis(normals[anchors])
+            cols = np.concatenate([basis_a, normals[anchors][:, :, None]], axis=2)
+            sd = np.asarray(shape.model.shapedirs)[anchors, :, :S]
+            pts, _, _ = geometry(betas, anchors, tang, normals)
+            rig_a = build_marker_rig(shape, betas, anchors, pts)
+            lay_a = cc.layout(rig_a)
         for _ in range(cfg.calib_iters):
             pts, surf, basis = geometry(betas, anchors, tang, normals)
             lay_pts = shape.rest_vertices(betas, lay)
-            rig = build_marker_rig(shape, betas, anchors, pts)
-            x = markers(rig, R, tr, cfg)
-            res = np.linalg.norm(np.where(vis[..., None], x - obs0, 0.0), axis=-1)
-            w = robust_weights(res, vis, cfg.robust_sigma_m, rig.neighbors)
-            wd = w * inv_s2
-            H, g, _, r = assemble(rig, R, tr, obs0, vis, wd, sub, cfg, np.full(F, a), None)
-            # Dense frame Jacobian (F, 3M, n) for the cross terms with the globals.
-            Ju = np.zeros((F, M, 3, n))
-            _, bones = rig.forward(R, tr, with_bones=True)
-            for mids, ids, jac in rig.jacobian_blocks(bones):
-                Ju[:, mids[:, None, None], np.arange(3)[None, :, None], ids[None, None, :]] = jac
-            # Global Jacobian (F, M, 3, G) by central differences.
-            Jg = np.zeros((F, M, 3, G))
-            eps_b, eps_t = 1e-3, 1e-4
-            for s in range(S):
-                e = np.zeros(S)
-                e[s] = eps_b
-                xs = []
-                for sign in (1.0, -1.0):
-                    p2, _, _ = geometry(betas + sign * e, anchors, tang, normals)
-                    rg = dataclasses.replace(rig, rest_joints=shape.rest_joints(betas + sign * e), points=p2)
-                    xs.append(markers(rg, R, tr, cfg))
-                Jg[..., s] = (xs[0] - xs[1]) / (2 * eps_b)
-            for c in range(3):
-                e = np.zeros((M, 3))
-                e[:, c] = eps_t
-                rp = dataclasses.replace(rig, points=geometry(betas, anchors, tang + e, normals)[0])
-                rm = dataclasses.replace(rig, points=geometry(betas, anchors, tang - e, normals)[0])
-                xp, xm = markers(rp, R, tr, cfg), markers(rm, R, tr, cfg)
-                dx = (xp - xm) / (2 * eps_t)                       # (F, M, 3): marker m w.r.t. its own t_c
-                Jg[:, np.arange(M), :, S + 3 * np.arange(M) + c] = np.swapaxes(dx, 0, 1)
-            Ju = Ju.reshape(F, 3 * M, n)
-            Jg = Jg.reshape(F, 3 * M, G)
-            wr = np.repeat(wd, 3, axis=1)
-            # matmul (BLAS), not three-operand einsum: the same sums, ~20x faster at these sizes
-            Jgw = Jg * wr[..., None]
-            Hug = np.matmul(np.swapaxes(Ju, 1, 2), Jgw)
-            Hgg = Jgw.reshape(-1, G).T @ Jg.reshape(-1, G)
-            gg = Jgw.reshape(-1, G).T @ r.reshape(-1)
+            if use_compiled:
+                rig = dataclasses.replace(rig_a, rest_joints=shape.rest_joints(betas), points=pts)
+                H, g, r, w, Hug, Hgg, gg = cc.system(lay_a, rig, R, tr, obs0, vis, sd, cols, shape.joints_dirs,
+                                                      prior, cfg, a)
+            else:
+                rig, H, g, r, w, Hug, Hgg, gg = reference_system(betas, anchors, tang, normals, pts, R, tr, a)
             # priors on the globals
             Hgg[np.arange(S), np.arange(S)] += a * cfg.betas_weight
             gg[:S] += a * cfg.betas_weight * betas
@@ -279,12 +315,12 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
         _, surf, _ = geometry(betas, anchors, tang, normals)
         verts = shape.rest_vertices(betas)
         new = np.argmin(((verts[None] - surf[:, None]) ** 2).sum(axis=2), axis=1)
-        normals = shape.vertex_normals(betas)
+        normals = normals_of(betas)
         basis = _tangent_basis(normals[new])
         tang = np.concatenate([np.einsum("mct,mc->mt", basis, surf - verts[new]), tang[:, 2:]], axis=1)
         anchors = new
 
-    normals = shape.vertex_normals(betas)
+    normals = normals_of(betas)
     pts, surf, _ = geometry(betas, anchors, tang, normals)
     rig = build_marker_rig(shape, betas, anchors, pts)
     res = np.linalg.norm(rig.forward(R, tr) - obs0, axis=-1)[vis]
