@@ -290,14 +290,18 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
                 Hf = H.copy()
                 Hf[:, diag, diag] *= 1.0 + lam
                 Hf[:, diag, diag] += 1e-9
-                Hinv_ug = np.linalg.solve(Hf, np.concatenate([Hug, g[..., None]], axis=2))
                 A = Hgg * 1.0
                 A[np.arange(G), np.arange(G)] *= 1.0 + lam
                 A[np.arange(G), np.arange(G)] += 1e-9
-                A -= Hug.reshape(-1, G).T @ Hinv_ug[..., :G].reshape(-1, G)
-                bg = gg - np.einsum("fik,fi->k", Hug, Hinv_ug[..., G])
-                dg = -np.linalg.solve(A, bg)
-                du = -(Hinv_ug[..., G] + np.einsum("fik,k->fi", Hinv_ug[..., :G], dg))
+                step = cc.schur_step(Hf, g, Hug, A, gg) if use_compiled else None
+                if step is not None:
+                    dg, du = step
+                else:
+                    Hinv_ug = np.linalg.solve(Hf, np.concatenate([Hug, g[..., None]], axis=2))
+                    A -= Hug.reshape(-1, G).T @ Hinv_ug[..., :G].reshape(-1, G)
+                    bg = gg - np.einsum("fik,fi->k", Hug, Hinv_ug[..., G])
+                    dg = -np.linalg.solve(A, bg)
+                    du = -(Hinv_ug[..., G] + np.einsum("fik,k->fi", Hinv_ug[..., :G], dg))
                 b2, t2 = betas + dg[:S], tang + dg[S:].reshape(M, 3)
                 t2[:, 2] = np.maximum(t2[:, 2], -skin)
                 R2 = R @ rotvec_to_rotmat(du[:, : 3 * J].reshape(F, J, 3))

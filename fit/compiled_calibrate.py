@@ -25,12 +25,13 @@ import weakref
 
 import numpy as np
 from numba import njit
+from scipy.linalg.lapack import dtrtrs
 
 # fit.compiled's per-frame kernels (forward pass, robust weights, prior); importing it also points numba's cache
 # at a writable folder when the install is read-only
 from fit.compiled import _forward, _prior, _robust
 
-__all__ = ["system", "costs", "vertex_normals", "warm_up"]
+__all__ = ["system", "schur_step", "costs", "vertex_normals", "warm_up"]
 
 _NB = dict(cache=True, fastmath=False, nogil=True)
 
@@ -317,6 +318,35 @@ def system(lay: _Layout, rig, R, trans, obs0, vis, sd, cols, joints_dirs, prior,
     gg[:S] = gb.sum(axis=0)
     gg[S:] = gt.sum(axis=0).reshape(-1)
     return H, g, r, w, Hug, Hgg, gg
+
+
+def schur_step(Hf, g, Hug, A, gg):
+    """The damped Gauss-Newton step (dg (G,), du (F, n)) of the frame-blocked system [Hf Hug; Hug^T A], or None
+    when a frame block is not positive definite (then the caller's LU path solves it).
+
+    Per frame Hf = L L^T (Cholesky); Z = L^-1 [Hug | g] (triangular solves); the Schur complement
+    A - sum Z_u^T Z_u is one symmetric product over all frames (half the work of the LU path's products), and
+    du = -L^-T (z_g + Z_u dg)."""
+    F, n = g.shape
+    G = gg.shape[0]
+    try:
+        L = np.linalg.cholesky(Hf)
+    except np.linalg.LinAlgError:
+        return None
+    rhs = np.concatenate([Hug, g[..., None]], axis=2)
+    Z = np.empty_like(rhs)
+    for f in range(F):  # LAPACK's triangular solve directly: scipy's checked wrapper costs more than the solve
+        Z[f] = dtrtrs(L[f], rhs[f], lower=1)[0]
+    Zu = np.ascontiguousarray(Z[..., :G]).reshape(-1, G)
+    zg = Z[..., G]
+    S = A - Zu.T @ Zu
+    bg = gg - Zu.T @ zg.reshape(-1)
+    dg = -np.linalg.solve(S, bg)
+    v = zg + (Zu @ dg).reshape(F, n)
+    du = np.empty((F, n))
+    for f in range(F):
+        du[f] = -dtrtrs(L[f], v[f], lower=1, trans=1)[0]
+    return dg, du
 
 
 def costs(lay: _Layout, rig, R, trans, obs0, vis, w, prior, cfg, a) -> np.ndarray:
