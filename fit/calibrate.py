@@ -19,8 +19,8 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from core.threads import one_blas_thread
 from fit import compiled_calibrate as cc
 from fit.config import FitConfig
 from fit.prior import PosePrior
@@ -120,7 +120,7 @@ def calibrate_subject(
     progress(done, total): after each trial's quick track and each Gauss-Newton iteration (`calibration_steps`)."""
     # One BLAS thread: the products and solves here are small (24 frames x 75 x 133); threaded OpenBLAS made
     # them 10-40x slower on the shared 2-core machine (its threads spin against the fitter's own).
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         return _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, progress)
 
 
@@ -259,8 +259,14 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
             pts, _, _ = geometry(betas, anchors, tang, normals)
             rig_a = build_marker_rig(shape, betas, anchors, pts)
             lay_a = cc.layout(rig_a)
+
+            def geometry_held(b, t):
+                """`geometry` with this step's anchors and normals (their tangent bases computed once)."""
+                surf = shape.rest_vertices(b, anchors) + np.einsum("mct,mt->mc", basis_a, t[:, :2])
+                return surf + (skin + t[:, 2])[:, None] * normals[anchors], surf, basis_a
         for _ in range(cfg.calib_iters):
-            pts, surf, basis = geometry(betas, anchors, tang, normals)
+            pts, surf, basis = (geometry_held(betas, tang) if use_compiled
+                                else geometry(betas, anchors, tang, normals))
             lay_pts = shape.rest_vertices(betas, lay)
             if use_compiled:
                 rig = dataclasses.replace(rig_a, rest_joints=shape.rest_joints(betas), points=pts)
@@ -306,7 +312,7 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
                 t2[:, 2] = np.maximum(t2[:, 2], -skin)
                 R2 = R @ rotvec_to_rotmat(du[:, : 3 * J].reshape(F, J, 3))
                 tr2 = tr + du[:, 3 * J:]
-                p2, s2, _ = geometry(b2, anchors, t2, normals)
+                p2, s2, _ = geometry_held(b2, t2) if use_compiled else geometry(b2, anchors, t2, normals)
                 rig2 = dataclasses.replace(rig, rest_joints=shape.rest_joints(b2), points=p2)
                 cost1 = total(rig2, R2, tr2, w, b2, t2, s2, shape.rest_vertices(b2, lay), a)
                 if cost1 <= cost0:
