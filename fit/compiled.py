@@ -49,7 +49,8 @@ _fallback = fallback_cache_dir(numba.config.CACHE_DIR, Path(__file__).parent,
 if _fallback:
     numba.config.CACHE_DIR = _fallback
 
-__all__ = ["solve_frames", "frame_costs", "marker_forward", "warm_up", "set_threads", "needs_compile"]
+__all__ = ["solve_frames", "frame_costs", "marker_forward", "track_keys", "fill_level", "warm_up", "set_threads",
+           "needs_compile"]
 
 _NB = dict(cache=True, fastmath=False, nogil=True)
 
@@ -703,6 +704,231 @@ def _costs_all(R, trans, obs, vis, w, stiff, has_pred, pR, pT, ir, it, order, pa
         out[b] = c
 
 
+# ------------------------------------------------------------------------------ stage 2's tracker, compiled
+# fit.track's key-frame loop and fill-in levels, decision for decision (the numpy path there is the reference):
+# a segment's keys run one after another on one thread, segments side by side; a level's midpoints side by side.
+@njit(**_NB)
+def _interp(Ra, Rb, t, out):
+    """body.rotations.interpolate_rotmats for one rotation: Ra exp(t log(Ra^T Rb))."""
+    rel = np.empty((3, 3))
+    v = np.empty(3)
+    E = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            rel[a, b] = Ra[0, a] * Rb[0, b] + Ra[1, a] * Rb[1, b] + Ra[2, a] * Rb[2, b]
+    _log(rel, v)
+    _exp(v[0] * t, v[1] * t, v[2] * t, E)
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = Ra[a, 0] * E[0, b] + Ra[a, 1] * E[1, b] + Ra[a, 2] * E[2, b]
+
+
+@njit(**_NB)
+def _limit_excess(R, lo, hi):
+    """fit.track._limit_excess of one frame over all joints: (largest |excess|, sum of excess^2) rad, rad^2."""
+    th = np.empty(3)
+    big = 0.0
+    sq = 0.0
+    for j in range(R.shape[0]):
+        _log(R[j], th)
+        for a in range(3):
+            ov = max(th[a] - hi[j, a], 0.0) + min(th[a] - lo[j, a], 0.0)
+            if np.isnan(ov):
+                ov = 0.0
+            big = max(big, abs(ov))
+            sq += ov * ov
+    return big, sq
+
+
+@njit(**_NB)
+def _solve_k(R0, t0, obs, vis, stiff, iters, has_pred, pR, pT, ir, it, kin, jac, pri, sc, outR, outT):
+    """_solve_one with the rig, Jacobian layout, prior and scalars as tuples (robust weights on)."""
+    _solve_one(R0, t0, obs, vis, stiff, iters, True, has_pred, pR, pT, ir, it, kin[0], kin[1], kin[2], kin[3],
+               kin[4], kin[5], kin[6], jac[0], jac[1], jac[2], jac[3], jac[4], jac[5], jac[6], jac[7], pri[0], pri[1],
+               pri[2], pri[3], sc[0], sc[1], sc[2], sc[3], outR, outT)
+
+
+@njit(**_NB)
+def _rcost(R, t, obs, vis, kin):
+    return _robust_cost_one(R, t, obs, vis, kin[0], kin[1], kin[2], kin[3], kin[4], kin[5], kin[6])
+
+
+@njit(**_NB)
+def _cold_one(hypR, hypT, obs, vis, stiff, iters, kin, jac, pri, sc, outR, outT):
+    """fit.track's cold start of one frame: the four heading hypotheses (root hypR (4,3,3), trans hypT (4,3)),
+    `iters` iterations each without a temporal term; the lowest robust cost is kept (the first on a tie, as
+    argmin) and returned."""
+    J = outR.shape[0]
+    R0 = np.zeros((J, 3, 3))
+    Rt = np.empty((J, 3, 3))
+    tt = np.empty(3)
+    dR = np.zeros((J, 3, 3))
+    dT = np.zeros(3)
+    dI = np.zeros(J)
+    best = np.inf
+    for h in range(4):
+        for j in range(J):
+            for a in range(3):
+                for b in range(3):
+                    R0[j, a, b] = hypR[h, a, b] if j == 0 else (1.0 if a == b else 0.0)
+        _solve_k(R0, hypT[h], obs, vis, stiff, iters, False, dR, dT, dI, 0.0, kin, jac, pri, sc, Rt, tt)
+        c = _rcost(Rt, tt, obs, vis, kin)
+        if h == 0 or c < best:
+            best = c
+            outR[:] = Rt
+            outT[:] = tt
+    return best
+
+
+@njit(**_NB)
+def _limited_cost_one(R, t, obs, vis, kin, lo, hi, inv_s2, lw):
+    """fit.track._limited_cost of one frame."""
+    nv = 0
+    for m in range(vis.shape[0]):
+        if vis[m]:
+            nv += 1
+    _, sq = _limit_excess(R, lo, hi)
+    return _rcost(R, t, obs, vis, kin) * max(nv, 1) * inv_s2 + lw * sq
+
+
+@njit(parallel=True, **_NB)
+def _track_keys(obs, vis, tim, stiff, hidden, hscale, keys, seg_lo, cold_first, hypR, hypT,
+                has_carry, cR, cT, ctime, knobs, flags, kin, jac, pri, sc, R_v, t_v):
+    """The key-frame phase of fit.track.track_frames: segment s holds keys[seg_lo[s]:seg_lo[s+1]] (frame
+    positions), cold-started at its first key where cold_first[s] (hypotheses hypR (nk,4,3,3), hypT (nk,4,3)
+    per key), else continued from the carry (cR (2,J,3,3), cT (2,3), ctime (2,)). knobs: chain_iters,
+    cold_iters; flags (lost threshold m^2, hidden_velocity_tau_s, temporal_rot_rad_s, temporal_trans_m_s,
+    OUT_OF_RANGE_RAD, restart_out_of_range). Writes R_v, t_v at the keys."""
+    J = R_v.shape[1]
+    chain_iters, cold_iters = knobs[0], knobs[1]
+    lost2, tau, rot_s, trans_s, oor, restart = flags[0], flags[1], flags[2], flags[3], flags[4], flags[5] != 0.0
+    inv_s2, lw = sc[0], sc[3]
+    lo, hi = pri[2], pri[3]
+    for s in prange(seg_lo.shape[0] - 1):
+        Rp = np.empty((J, 3, 3))
+        tp = np.empty(3)
+        Rr = np.empty((J, 3, 3))
+        tr = np.empty(3)
+        Rk = np.empty((J, 3, 3))
+        tk = np.empty(3)
+        ir = np.empty(J)
+        vel = np.empty(3)
+        rel = np.empty((3, 3))
+        E = np.empty((3, 3))
+        tmp = np.empty((3, 3))
+        dR = np.zeros((J, 3, 3))
+        dT = np.zeros(3)
+        dI = np.zeros(J)
+        h0 = -1  # the segment's last two keys (frame positions), older first
+        h1 = -1
+        nh = 0
+        k0 = seg_lo[s]
+        if cold_first[s]:
+            p = keys[k0]
+            _cold_one(hypR[k0], hypT[k0], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, R_v[p], t_v[p])
+            h1 = p
+            nh = 1
+            k0 += 1
+        for k in range(k0, seg_lo[s + 1]):
+            p = keys[k]
+            tm2 = tim[p]
+            # constant-velocity prediction: from the carry (no key yet), the last two keys, or the last key
+            if nh == 1:
+                tm1 = tim[h1]
+                Rp[:] = R_v[h1]
+                tp[:] = t_v[h1]
+            else:
+                if nh == 0:
+                    R0, t0, tm0, R1, t1, tm1 = cR[0], cT[0], ctime[0], cR[1], cT[1], ctime[1]
+                else:
+                    R0, t0, tm0, R1, t1, tm1 = R_v[h0], t_v[h0], tim[h0], R_v[h1], t_v[h1], tim[h1]
+                span = tm1 - tm0
+                ratio = (tm2 - tm1) / (1.0 if span == 0 else span) if abs(span) > 0 else 0.0
+                ratio = min(max(ratio, -1.0), 1.0)
+                for j in range(J):
+                    for a in range(3):
+                        for b in range(3):
+                            rel[a, b] = R0[j, 0, a] * R1[j, 0, b] + R0[j, 1, a] * R1[j, 1, b] + R0[j, 2, a] * R1[j, 2, b]
+                    _log(rel, vel)
+                    _exp(vel[0] * ratio, vel[1] * ratio, vel[2] * ratio, E)
+                    for a in range(3):
+                        for b in range(3):
+                            Rp[j, a, b] = R1[j, a, 0] * E[0, b] + R1[j, a, 1] * E[1, b] + R1[j, a, 2] * E[2, b]
+                for a in range(3):
+                    tp[a] = t1[a] + (t1[a] - t0[a]) * ratio
+            dt = tm2 - tm1
+            # a hidden joint keeps the seen share of its velocity (fading), as in fit.track
+            fade = np.exp(-abs(dt) / max(tau, 1e-6))
+            Rl = cR[1] if nh == 0 else R_v[h1]
+            for j in range(J):
+                hold = min(hidden[p, j], 1.0 - fade)
+                _interp(Rl[j], Rp[j], 1.0 - hold, tmp)
+                Rp[j] = tmp
+            sr = max(rot_s * abs(dt), 0.01)
+            st = max(trans_s * abs(dt), 0.003)
+            for j in range(J):
+                sg = sr * hscale[p, j]
+                ir[j] = 1.0 / (sg * sg)
+            _solve_k(Rp, tp, obs[p], vis[p], stiff[p], chain_iters, True, Rp, tp, ir, 1.0 / (st * st), kin, jac,
+                     pri, sc, R_v[p], t_v[p])
+            # lost track: a cold restart, the better kept
+            cost = _rcost(R_v[p], t_v[p], obs[p], vis[p], kin)
+            if cost > lost2:
+                cc = _cold_one(hypR[k], hypT[k], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, Rk, tk)
+                if cc < cost:
+                    R_v[p] = Rk
+                    t_v[p] = tk
+            # far out of range: re-solved from the last key without the temporal term, kept where better
+            if restart and nh >= 1 and _limit_excess(R_v[p], lo, hi)[0] > oor:
+                c_keep = _limited_cost_one(R_v[p], t_v[p], obs[p], vis[p], kin, lo, hi, inv_s2, lw)
+                _solve_k(R_v[h1], t_v[h1], obs[p], vis[p], stiff[p], cold_iters, False, dR, dT, dI, 0.0, kin, jac,
+                         pri, sc, Rr, tr)
+                worse = _limit_excess(Rr, lo, hi)[0] > oor or (
+                    _limited_cost_one(Rr, tr, obs[p], vis[p], kin, lo, hi, inv_s2, lw) > c_keep)
+                if not worse:
+                    R_v[p] = Rr
+                    t_v[p] = tr
+            h0 = h1
+            h1 = p
+            nh += 1
+
+
+@njit(parallel=True, **_NB)
+def _fill_level(a, b, mid, frac, sr, st, iters, skip, tol_m, need, obs, vis, stiff, hscale, kin, jac, pri, sc,
+                R_v, t_v, rms_v, solved):
+    """One bisection level of fit.track.track_frames: midpoint mid[i] of solved a[i], b[i] starts from (and is
+    pulled toward) the geodesic interpolation at frac[i]; where `skip`, a midpoint whose interpolation's robust
+    RMS is within tol_m of its neighbours' (rms_v, computed first for the frames in `need`) keeps it unsolved."""
+    J = R_v.shape[1]
+    for i in prange(need.shape[0]):
+        f = need[i]
+        rms_v[f] = np.sqrt(_rcost(R_v[f], t_v[f], obs[f], vis[f], kin))
+    for i in prange(mid.shape[0]):
+        m, fa, fb, u = mid[i], a[i], b[i], frac[i]
+        Ri = np.empty((J, 3, 3))
+        ti = np.empty(3)
+        ir = np.empty(J)
+        for j in range(J):
+            _interp(R_v[fa, j], R_v[fb, j], u, Ri[j])
+        for c in range(3):
+            ti[c] = t_v[fa, c] + (t_v[fb, c] - t_v[fa, c]) * u
+        if skip:
+            r = np.sqrt(_rcost(Ri, ti, obs[m], vis[m], kin))
+            if r <= max(rms_v[fa], rms_v[fb]) + tol_m:
+                R_v[m] = Ri
+                t_v[m] = ti
+                solved[m] = True
+                rms_v[m] = r
+                continue
+        for j in range(J):
+            sg = sr[i] * hscale[m, j]
+            ir[j] = 1.0 / (sg * sg)
+        _solve_k(Ri, ti, obs[m], vis[m], stiff[m], iters, True, Ri, ti, ir, 1.0 / (st[i] * st[i]), kin, jac, pri,
+                 sc, R_v[m], t_v[m])
+        solved[m] = True
+        rms_v[m] = np.nan
+
+
 # ------------------------------------------------------------------------------------------ python side
 _ORDERS: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}  # parents -> (chain order, elimination permutation)
 
@@ -866,7 +1092,7 @@ def needs_compile() -> bool:
     """True when numba has no disk cache of the solver kernels yet (first run on this machine, or after the
     code changed location): the next fit then compiles for a minute or two before it shows progress, which
     the commands say up front so that the silence is not mistaken for a hang."""
-    kernels = (_solve_all, _solve_all_serial, _robust_cost_all, _costs_all, _forward_all)
+    kernels = (_solve_all, _solve_all_serial, _robust_cost_all, _costs_all, _forward_all, _track_keys, _fill_level)
     return not all(Path(k._cache._cache_file._index_path).exists() for k in kernels)
 
 
@@ -895,4 +1121,43 @@ def warm_up() -> float:
         solve_frames(rig, R, tr, obs, vis, prior, cfg, 1, pred=Prediction(R, tr, np.ones(B), np.ones(B)))
         robust_cost(rig, R, tr, obs, vis)
     frame_costs(rig, R, tr, obs, vis, vis.astype(np.float64), prior, cfg)
+    from fit.track import track_frames  # the tracker's kernels (key frames, fill-in levels): a short walk
+
+    T = 24
+    R = np.broadcast_to(np.eye(3), (T, J, 3, 3)).copy()
+    tr = np.zeros((T, 3))
+    tr[:, 0] = np.linspace(0.0, 0.1, T)
+    obs = marker_forward(rig, R, tr)
+    track_frames(rig, obs, np.ones(obs.shape[:2], dtype=bool), np.arange(T) / 120.0, prior, cfg)
     return time.perf_counter() - t0
+
+
+def _kernel_args(rig, prior, cfg):
+    pk = _packed(rig)
+    sc = (1.0 / cfg.data_sigma_m ** 2, float(cfg.robust_sigma_m), float(cfg.pose_prior_weight), float(cfg.limit_weight))
+    return pk.kin(), pk.jac(), _prior_arrays(prior), sc
+
+
+def track_keys(rig, prior, cfg, obs_v, vis_v, tim_v, stiff_v, hidden_v, hscale_v, keys, seg_lo, cold_first,
+               hypR, hypT, carry, R_v, t_v, out_of_range_rad: float) -> None:
+    """fit.track's key-frame phase in one call (see `_track_keys`): writes R_v (n, J, 3, 3), t_v (n, 3) at the
+    keys. carry: (R (2, J, 3, 3), trans (2, 3), time (2,)) or None."""
+    J = R_v.shape[1]
+    if carry is None:
+        cR, cT, ctime = np.zeros((2, J, 3, 3)), np.zeros((2, 3)), np.zeros(2)
+    else:
+        cR, cT, ctime = (_c(x) for x in carry)
+    knobs = np.array([cfg.chain_iters, cfg.cold_iters], dtype=np.int64)
+    flags = np.array([(cfg.lost_mm / 1000.0) ** 2, cfg.hidden_velocity_tau_s, cfg.temporal_rot_rad_s,
+                      cfg.temporal_trans_m_s, out_of_range_rad, float(cfg.restart_out_of_range)])
+    _track_keys(_c(obs_v), _c(vis_v, np.bool_), _c(tim_v), _c(stiff_v), _c(hidden_v), _c(hscale_v),
+                _c(keys, np.int64), _c(seg_lo, np.int64), _c(cold_first, np.bool_), _c(hypR), _c(hypT),
+                carry is not None, cR, cT, ctime, knobs, flags, *_kernel_args(rig, prior, cfg), R_v, t_v)
+
+
+def fill_level(rig, prior, cfg, a, b, mid, frac, sr, st, iters: int, skip: bool, need, obs_v, vis_v, stiff_v,
+               hscale_v, R_v, t_v, rms_v, solved) -> None:
+    """One bisection level of fit.track in one call (see `_fill_level`); R_v, t_v, rms_v, solved in place."""
+    _fill_level(_c(a, np.int64), _c(b, np.int64), _c(mid, np.int64), _c(frac), _c(sr), _c(st), int(iters),
+                bool(skip), cfg.interp_tol_mm / 1000.0, _c(need, np.int64), _c(obs_v), _c(vis_v, np.bool_),
+                _c(stiff_v), _c(hscale_v), *_kernel_args(rig, prior, cfg), R_v, t_v, rms_v, solved)

@@ -80,22 +80,53 @@ def _kabsch(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray
     return R, cd - R @ cs
 
 
-def rigid_init(rig: MarkerRig, obs: np.ndarray, vis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Root rotation (4, 3, 3) and trans (4, 3) hypotheses for one frame: Kabsch of the rest markers, yawed 0/90/180/270."""
+def _rigid_rest(rig: MarkerRig) -> tuple[np.ndarray, np.ndarray]:
+    """The rest-pose markers (M, 3) and their alignment weights (M,) of `rigid_init`."""
     J = rig.num_joints
     rest = rig.forward(np.broadcast_to(np.eye(3), (1, J, 3, 3)).copy(), np.zeros((1, 3)))[0]
     # Markers skinned to the trunk move least between poses: they dominate the alignment.
     trunk = np.zeros(J)
     trunk[[j for j in (0, 3, 6, 9, 12, 13, 14) if j < J]] = 1.0
-    wt = 0.1 + (rig.bone_w * trunk[rig.bones]).sum(axis=1)
+    return rest, 0.1 + (rig.bone_w * trunk[rig.bones]).sum(axis=1)
+
+
+_YAWS = (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi)
+
+
+def rigid_init(rig: MarkerRig, obs: np.ndarray, vis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Root rotation (4, 3, 3) and trans (4, 3) hypotheses for one frame: Kabsch of the rest markers, yawed 0/90/180/270."""
+    rest, wt = _rigid_rest(rig)
     m = vis
     R, t = _kabsch(rest[m], obs[m], wt[m])
     # The rig rotates the root about its rest pelvis p0: x = R0 (p - p0) + p0 + trans, so trans = R p0 + t - p0
     # puts the pelvis where the alignment put it, whatever the heading.
     p0 = rig.rest_joints[0]
     trans = R @ p0 + t - p0
-    Rs = [R @ rotvec_to_rotmat(np.array([0.0, yaw, 0.0])) for yaw in (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi)]
+    Rs = [R @ rotvec_to_rotmat(np.array([0.0, yaw, 0.0])) for yaw in _YAWS]
     return np.stack(Rs), np.repeat(trans[None], 4, axis=0)
+
+
+def rigid_init_batch(rig: MarkerRig, obs: np.ndarray, vis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`rigid_init` of B frames at once: (B, 4, 3, 3), (B, 4, 3); obs (B, M, 3) finite, vis (B, M) bool."""
+    rest, wt = _rigid_rest(rig)
+    B = len(obs)
+    if B == 0:
+        return np.empty((0, 4, 3, 3)), np.empty((0, 4, 3))
+    w = wt[None] * vis
+    w = w / w.sum(axis=1, keepdims=True)                                       # (B, M)
+    cs = w @ rest
+    cd = np.einsum("bm,bmc->bc", w, obs)
+    Hm = np.einsum("bmi,bmj->bij", rest[None] - cs[:, None], (obs - cd[:, None]) * w[..., None])
+    U, _, Vt = np.linalg.svd(Hm)
+    V, Ut = np.swapaxes(Vt, -1, -2), np.swapaxes(U, -1, -2)
+    D = np.broadcast_to(np.eye(3), (B, 3, 3)).copy()
+    D[:, 2, 2] = np.sign(np.linalg.det(V @ Ut))
+    R = V @ D @ Ut
+    t = cd - (R @ cs[..., None])[..., 0]
+    p0 = rig.rest_joints[0]
+    trans = (R @ p0) + t - p0
+    yaw = rotvec_to_rotmat(np.array([[0.0, y, 0.0] for y in _YAWS]))            # (4, 3, 3)
+    return R[:, None] @ yaw[None], np.repeat(trans[:, None], 4, axis=1)
 
 
 def hidden_share(rig: MarkerRig, vis: np.ndarray) -> np.ndarray:
@@ -270,7 +301,7 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress) -> TrackRes
         # one, and at a trial's end, e.g. a diver's entry, often on few markers): it extends the last segment
         segs[-2:] = [np.concatenate(segs[-2:])]
     obs_v, vis_v = obs[vidx], vis[vidx]
-    tim_v = times[vidx]
+    tim_v, stiff_v = times[vidx], stiff_all[vidx]
 
     def cold(pos):
         """Rigid init + four heading hypotheses, many iterations; best robust cost per frame."""
@@ -287,80 +318,93 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress) -> TrackRes
         best = np.argmin(cost, axis=1) + 4 * np.arange(P)
         return Rc[best], Tc[best], cost.min(axis=1)
 
-    hist: list[list[int]] = [[] for _ in segs]
-    cold_segs = [i for i in range(len(segs)) if i != 0 or carry is None]
-    if cold_segs:
-        pos = np.array([segs[i][0] for i in cold_segs])
-        Rc, Tc, _ = cold(pos)
-        R_v[pos], t_v[pos] = Rc, Tc
-        solved[pos] = True
-        for i in cold_segs:
-            hist[i].append(int(segs[i][0]))
-    for step in range(max(len(sg) for sg in segs)):
-        todo = [(i, int(sg[step])) for i, sg in enumerate(segs) if step < len(sg) and not solved[sg[step]]]
-        if not todo:
-            continue
-        # constant-velocity predictions for all segments of this step in one call: from the carry (segment 0
-        # of a later chunk, no key yet), from the last two keys, or (one key so far) the last key itself
-        pos = np.array([p for _, p in todo])
-        tm2 = tim_v[pos]
-        two = [k for k, (i, _) in enumerate(todo) if len(hist[i]) != 1]
-        one = [k for k, (i, _) in enumerate(todo) if len(hist[i]) == 1]
-        b_idx = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
-        Rp, tp = np.empty((len(todo), J, 3, 3)), np.empty((len(todo), 3))
-        tm1 = np.where(b_idx >= 0, tim_v[np.maximum(b_idx, 0)], carry.time[1] if carry is not None else 0.0)
-        if one:
-            Rp[one], tp[one] = R_v[b_idx[one]], t_v[b_idx[one]]
-        if two:
-            R0, t0, tm0, R1, t1 = [], [], [], [], []
-            for k in two:
-                h = hist[todo[k][0]]
-                if not h:  # segment 0 after a carry
-                    R0.append(carry.R[0]), t0.append(carry.trans[0]), tm0.append(carry.time[0])
-                    R1.append(carry.R[1]), t1.append(carry.trans[1])
-                else:
-                    R0.append(R_v[h[-2]]), t0.append(t_v[h[-2]]), tm0.append(tim_v[h[-2]])
-                    R1.append(R_v[h[-1]]), t1.append(t_v[h[-1]])
-            Rp[two], tp[two] = _extrapolate(np.stack(R0), np.stack(t0), np.array(tm0), np.stack(R1), np.stack(t1),
-                                            tm1[two], tm2[two])
-        dt = tm2 - tm1
-        # A hidden joint's velocity was measured by frames that saw it: it keeps the seen share of it, and
-        # at least a part that fades with hidden_velocity_tau_s (limbs decelerate; a constant velocity
-        # would carry a joint through its range, stopping it at once leaves it where it was last seen).
-        last = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
-        Rlast = np.where((last >= 0)[:, None, None, None], R_v[np.maximum(last, 0)],
-                         carry.R[1][None] if carry is not None else Rp)
-        fade = np.exp(-np.abs(dt) / max(cfg.hidden_velocity_tau_s, 1e-6))
-        hold = np.minimum(hidden_v[pos], 1.0 - fade[:, None])
-        Rp = interpolate_rotmats(Rlast, Rp, 1.0 - hold)
-        sr, st = _sigmas(dt, cfg)
-        solve_at(pos, Rp, tp, Prediction(Rp, tp, sr[:, None] * hscale_v[pos], st), cfg.chain_iters)
-        # Lost track (fast turn, long gap, bad start)? Re-initialize those keys cold and keep the better.
-        cost = _robust_cost(rig, R_v[pos], t_v[pos], obs_v[pos], vis_v[pos], cfg)
-        lost = cost > (cfg.lost_mm / 1000.0) ** 2
-        if np.any(lost):
-            Rc, Tc, cc = cold(pos[lost])
-            better = cc < cost[lost]
-            lp = pos[lost][better]
-            R_v[lp], t_v[lp] = Rc[better], Tc[better]
-        # A joint far past its limits is a basin the temporal term would hold on to (a fast forearm twist
-        # at a tennis contact wound the elbow through 180 deg, which then reads as hyperextended): re-solve
-        # those keys from the last key's pose with no temporal pull; keep it where it is in range and costs
-        # less (markers plus limits).
-        if cfg.restart_out_of_range:
-            bad = out_of_range(R_v[pos], prior) & (last >= 0)
-            if np.any(bad):
-                pb = pos[bad]
-                R_keep, t_keep = R_v[pb].copy(), t_v[pb].copy()
-                c_keep = _limited_cost(rig, R_keep, t_keep, obs_v[pb], vis_v[pb], prior, cfg)
-                solve_at(pb, R_v[last[bad]], t_v[last[bad]], None, cfg.cold_iters)
-                worse = out_of_range(R_v[pb], prior) | (
-                    _limited_cost(rig, R_v[pb], t_v[pb], obs_v[pb], vis_v[pb], prior, cfg) > c_keep)
-                R_v[pb[worse]], t_v[pb[worse]] = R_keep[worse], t_keep[worse]
-        for i, p in todo:
-            hist[i].append(p)
+    if cfg.solver == "compiled":
+        # the whole phase in one compiled call: each segment's keys in order on one thread, segments side by side
+        seg_lo = np.cumsum([0] + [len(sg) for sg in segs])
+        cold_first = np.array([i != 0 or carry is None for i in range(len(segs))])
+        hypR, hypT = rigid_init_batch(rig, obs_v[keys], vis_v[keys])
+        compiled.set_threads(_threads())
+        compiled.track_keys(rig, prior, cfg, obs_v, vis_v, tim_v, stiff_v, hidden_v, hscale_v,
+                            keys, seg_lo, cold_first, hypR, hypT,
+                            None if carry is None else (carry.R, carry.trans, carry.time), R_v, t_v, OUT_OF_RANGE_RAD)
+        solved[keys] = True
         if progress is not None:
             progress(int(solved.sum()), n)
+    else:
+        hist: list[list[int]] = [[] for _ in segs]
+        cold_segs = [i for i in range(len(segs)) if i != 0 or carry is None]
+        if cold_segs:
+            pos = np.array([segs[i][0] for i in cold_segs])
+            Rc, Tc, _ = cold(pos)
+            R_v[pos], t_v[pos] = Rc, Tc
+            solved[pos] = True
+            for i in cold_segs:
+                hist[i].append(int(segs[i][0]))
+        for step in range(max(len(sg) for sg in segs)):
+            todo = [(i, int(sg[step])) for i, sg in enumerate(segs) if step < len(sg) and not solved[sg[step]]]
+            if not todo:
+                continue
+            # constant-velocity predictions for all segments of this step in one call: from the carry (segment 0
+            # of a later chunk, no key yet), from the last two keys, or (one key so far) the last key itself
+            pos = np.array([p for _, p in todo])
+            tm2 = tim_v[pos]
+            two = [k for k, (i, _) in enumerate(todo) if len(hist[i]) != 1]
+            one = [k for k, (i, _) in enumerate(todo) if len(hist[i]) == 1]
+            b_idx = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
+            Rp, tp = np.empty((len(todo), J, 3, 3)), np.empty((len(todo), 3))
+            tm1 = np.where(b_idx >= 0, tim_v[np.maximum(b_idx, 0)], carry.time[1] if carry is not None else 0.0)
+            if one:
+                Rp[one], tp[one] = R_v[b_idx[one]], t_v[b_idx[one]]
+            if two:
+                R0, t0, tm0, R1, t1 = [], [], [], [], []
+                for k in two:
+                    h = hist[todo[k][0]]
+                    if not h:  # segment 0 after a carry
+                        R0.append(carry.R[0]), t0.append(carry.trans[0]), tm0.append(carry.time[0])
+                        R1.append(carry.R[1]), t1.append(carry.trans[1])
+                    else:
+                        R0.append(R_v[h[-2]]), t0.append(t_v[h[-2]]), tm0.append(tim_v[h[-2]])
+                        R1.append(R_v[h[-1]]), t1.append(t_v[h[-1]])
+                Rp[two], tp[two] = _extrapolate(np.stack(R0), np.stack(t0), np.array(tm0), np.stack(R1), np.stack(t1),
+                                                tm1[two], tm2[two])
+            dt = tm2 - tm1
+            # A hidden joint's velocity was measured by frames that saw it: it keeps the seen share of it, and
+            # at least a part that fades with hidden_velocity_tau_s (limbs decelerate; a constant velocity
+            # would carry a joint through its range, stopping it at once leaves it where it was last seen).
+            last = np.array([hist[i][-1] if hist[i] else -1 for i, _ in todo])
+            Rlast = np.where((last >= 0)[:, None, None, None], R_v[np.maximum(last, 0)],
+                             carry.R[1][None] if carry is not None else Rp)
+            fade = np.exp(-np.abs(dt) / max(cfg.hidden_velocity_tau_s, 1e-6))
+            hold = np.minimum(hidden_v[pos], 1.0 - fade[:, None])
+            Rp = interpolate_rotmats(Rlast, Rp, 1.0 - hold)
+            sr, st = _sigmas(dt, cfg)
+            solve_at(pos, Rp, tp, Prediction(Rp, tp, sr[:, None] * hscale_v[pos], st), cfg.chain_iters)
+            # Lost track (fast turn, long gap, bad start)? Re-initialize those keys cold and keep the better.
+            cost = _robust_cost(rig, R_v[pos], t_v[pos], obs_v[pos], vis_v[pos], cfg)
+            lost = cost > (cfg.lost_mm / 1000.0) ** 2
+            if np.any(lost):
+                Rc, Tc, cc = cold(pos[lost])
+                better = cc < cost[lost]
+                lp = pos[lost][better]
+                R_v[lp], t_v[lp] = Rc[better], Tc[better]
+            # A joint far past its limits is a basin the temporal term would hold on to (a fast forearm twist
+            # at a tennis contact wound the elbow through 180 deg, which then reads as hyperextended): re-solve
+            # those keys from the last key's pose with no temporal pull; keep it where it is in range and costs
+            # less (markers plus limits).
+            if cfg.restart_out_of_range:
+                bad = out_of_range(R_v[pos], prior) & (last >= 0)
+                if np.any(bad):
+                    pb = pos[bad]
+                    R_keep, t_keep = R_v[pb].copy(), t_v[pb].copy()
+                    c_keep = _limited_cost(rig, R_keep, t_keep, obs_v[pb], vis_v[pb], prior, cfg)
+                    solve_at(pb, R_v[last[bad]], t_v[last[bad]], None, cfg.cold_iters)
+                    worse = out_of_range(R_v[pb], prior) | (
+                        _limited_cost(rig, R_v[pb], t_v[pb], obs_v[pb], vis_v[pb], prior, cfg) > c_keep)
+                    R_v[pb[worse]], t_v[pb[worse]] = R_keep[worse], t_keep[worse]
+            for i, p in todo:
+                hist[i].append(p)
+            if progress is not None:
+                progress(int(solved.sum()), n)
 
     # 2. bisection fill-in between solved frames
     while not solved.all():
@@ -373,30 +417,39 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress) -> TrackRes
         mid = (a + b) // 2
         ta, tb, tm = times[vidx[a]], times[vidx[b]], times[vidx[mid]]
         frac = (tm - ta) / np.where(tb > ta, tb - ta, 1.0)
-        Ri = interpolate_rotmats(R_v[a], R_v[b], np.broadcast_to(frac[:, None], (len(a), J)))
-        ti = t_v[a] + (t_v[b] - t_v[a]) * frac[:, None]
         sr, st = _sigmas(np.minimum(tm - ta, tb - tm), cfg)
         # wide gaps (few frames, rough interpolation) get the key-frame iterations, the last levels fewer
         gapw = np.median(b - a)
         iters = cfg.level_iters + 1 if gapw > 4 else (cfg.level_iters if gapw > 2 else max(1, cfg.level_iters - 1))
-        todo = np.ones(len(mid), dtype=bool)
-        if cfg.interp_tol_mm >= 0 and gapw <= cfg.interp_max_gap:
-            # A midpoint whose interpolated pose already fits its markers as well as its two solved neighbours
-            # fit theirs (within interp_tol_mm robust RMS) keeps the interpolation: one forward pass instead
-            # of a solve. Only the data decides; fast or jerky frames fail the test and are solved.
-            need = np.unique(np.concatenate([a, b])[np.isnan(rms_v[np.concatenate([a, b])])])
-            if len(need):
-                rms_v[need] = np.sqrt(_robust_cost(rig, R_v[need], t_v[need], obs_v[need], vis_v[need], cfg))
-            rms_i = np.sqrt(_robust_cost(rig, Ri, ti, obs_v[mid], vis_v[mid], cfg))
-            keep = rms_i <= np.maximum(rms_v[a], rms_v[b]) + cfg.interp_tol_mm / 1000.0
-            R_v[mid[keep]], t_v[mid[keep]] = Ri[keep], ti[keep]
-            solved[mid[keep]] = True
-            rms_v[mid[keep]] = rms_i[keep]
-            todo = ~keep
-        if todo.any():
-            m2 = mid[todo]
-            solve_at(m2, Ri[todo], ti[todo], Prediction(Ri[todo], ti[todo], sr[todo, None] * hscale_v[m2], st[todo]),
-                     iters)
+        skip = cfg.interp_tol_mm >= 0 and gapw <= cfg.interp_max_gap
+        if cfg.solver == "compiled":
+            # the level in one compiled call: interpolation, the skip test below and the solves, frame by frame
+            need = np.unique(np.concatenate([a, b])) if skip else np.empty(0, dtype=np.int64)
+            need = need[np.isnan(rms_v[need])]
+            compiled.set_threads(_threads())
+            compiled.fill_level(rig, prior, cfg, a, b, mid, frac, sr, st, iters, skip, need, obs_v, vis_v,
+                                stiff_v, hscale_v, R_v, t_v, rms_v, solved)
+        else:
+            Ri = interpolate_rotmats(R_v[a], R_v[b], np.broadcast_to(frac[:, None], (len(a), J)))
+            ti = t_v[a] + (t_v[b] - t_v[a]) * frac[:, None]
+            todo = np.ones(len(mid), dtype=bool)
+            if skip:
+                # A midpoint whose interpolated pose already fits its markers as well as its two solved neighbours
+                # fit theirs (within interp_tol_mm robust RMS) keeps the interpolation: one forward pass instead
+                # of a solve. Only the data decides; fast or jerky frames fail the test and are solved.
+                need = np.unique(np.concatenate([a, b])[np.isnan(rms_v[np.concatenate([a, b])])])
+                if len(need):
+                    rms_v[need] = np.sqrt(_robust_cost(rig, R_v[need], t_v[need], obs_v[need], vis_v[need], cfg))
+                rms_i = np.sqrt(_robust_cost(rig, Ri, ti, obs_v[mid], vis_v[mid], cfg))
+                keep = rms_i <= np.maximum(rms_v[a], rms_v[b]) + cfg.interp_tol_mm / 1000.0
+                R_v[mid[keep]], t_v[mid[keep]] = Ri[keep], ti[keep]
+                solved[mid[keep]] = True
+                rms_v[mid[keep]] = rms_i[keep]
+                todo = ~keep
+            if todo.any():
+                m2 = mid[todo]
+                solve_at(m2, Ri[todo], ti[todo],
+                         Prediction(Ri[todo], ti[todo], sr[todo, None] * hscale_v[m2], st[todo]), iters)
         if progress is not None:
             progress(int(solved.sum()), n)
 
