@@ -478,9 +478,10 @@ def _data_cost(x, obs, vis, w, inv_s2):
 
 
 @njit(**_NB)
-def _chol_solve(H, g, perm, U, step, tmp, nz):
+def _chol_solve(H, g, perm, U, step, tmp, nz, nzc, rk):
     """step = -H^-1 g by a right-looking Cholesky (H = U^T U, rows contiguous) of H permuted by `perm`
-    (leaves first, so a joint's row meets only its chains); rows whose multiplier is exactly zero are skipped.
+    (leaves first, so a joint's row meets only its chains); rows whose multiplier is exactly zero are skipped,
+    and so are they in the triangular solves (row k's nonzero columns nz[k, :nzc[k]]; rk: row k, gathered).
     Returns False when H is not positive definite (the caller then rejects the step)."""
     n = H.shape[0]
     for i in range(n):
@@ -495,26 +496,31 @@ def _chol_solve(H, g, perm, U, step, tmp, nz):
         U[k, k] = d
         cnt = 0
         for j in range(k + 1, n):
-            if U[k, j] != 0.0:
-                U[k, j] /= d
-                nz[cnt] = j
+            v = U[k, j]
+            if v != 0.0:
+                v /= d
+                U[k, j] = v
+                nz[k, cnt] = j
+                rk[cnt] = v
                 cnt += 1
+        nzc[k] = cnt
         for a in range(cnt):
-            i = nz[a]
-            u = U[k, i]
+            i = nz[k, a]
+            u = rk[a]
             for b in range(a, cnt):
-                j = nz[b]
-                U[i, j] -= u * U[k, j]
+                U[i, nz[k, b]] -= u * rk[b]
     for i in range(n):
         tmp[i] = g[perm[i]]
     for k in range(n):  # U^T z = P g
         z = tmp[k] / U[k, k]
         tmp[k] = z
-        for i in range(k + 1, n):
+        for a in range(nzc[k]):
+            i = nz[k, a]
             tmp[i] -= U[k, i] * z
     for i in range(n - 1, -1, -1):  # U u = z
         s = tmp[i]
-        for j in range(i + 1, n):
+        for a in range(nzc[i]):
+            j = nz[i, a]
             s -= U[i, j] * tmp[j]
         tmp[i] = s / U[i, i]
     for i in range(n):
@@ -550,7 +556,9 @@ def _solve_one(Rl0, t0, obs, vis, stiff, iters, robust, has_pred, pR, pt, ir, it
     L = np.empty((n, n))
     step = np.empty(n)
     tmp = np.empty(n)
-    nz = np.empty(n, dtype=np.int64)
+    nz = np.empty((n, n), dtype=np.int64)
+    nzc = np.empty(n, dtype=np.int64)
+    rk = np.empty(n)
     G = np.empty((J, J, 3, 3))
     S = np.empty((J, 3))
     q = np.empty((J, 3))
@@ -573,7 +581,7 @@ def _solve_one(Rl0, t0, obs, vis, stiff, iters, robust, has_pred, pR, pt, ir, it
             cost0 += _temporal(Rc, tc, pR, pt, ir, it, H, g, True)
         for i in range(n):
             H[i, i] = H[i, i] * (1.0 + lam) + 1e-9
-        ok = _chol_solve(H, g, perm, L, step, tmp, nz)
+        ok = _chol_solve(H, g, perm, L, step, tmp, nz, nzc, rk)
         if ok:
             for j in range(J):
                 _exp(step[3 * j], step[3 * j + 1], step[3 * j + 2], E)
@@ -1150,9 +1158,12 @@ def track_keys(rig, prior, cfg, obs_v, vis_v, tim_v, stiff_v, hidden_v, hscale_v
     knobs = np.array([cfg.chain_iters, cfg.cold_iters], dtype=np.int64)
     flags = np.array([(cfg.lost_mm / 1000.0) ** 2, cfg.hidden_velocity_tau_s, cfg.temporal_rot_rad_s,
                       cfg.temporal_trans_m_s, out_of_range_rad, float(cfg.restart_out_of_range)])
-    _track_keys(_c(obs_v), _c(vis_v, np.bool_), _c(tim_v), _c(stiff_v), _c(hidden_v), _c(hscale_v),
-                _c(keys, np.int64), _c(seg_lo, np.int64), _c(cold_first, np.bool_), _c(hypR), _c(hypT),
-                carry is not None, cR, cT, ctime, knobs, flags, *_kernel_args(rig, prior, cfg), R_v, t_v)
+    # segments one at a time to whichever thread is free (a static split of five segments over two threads
+    # would give one of them three)
+    with numba.parallel_chunksize(1):
+        _track_keys(_c(obs_v), _c(vis_v, np.bool_), _c(tim_v), _c(stiff_v), _c(hidden_v), _c(hscale_v),
+                    _c(keys, np.int64), _c(seg_lo, np.int64), _c(cold_first, np.bool_), _c(hypR), _c(hypT),
+                    carry is not None, cR, cT, ctime, knobs, flags, *_kernel_args(rig, prior, cfg), R_v, t_v)
 
 
 def fill_level(rig, prior, cfg, a, b, mid, frac, sr, st, iters: int, skip: bool, need, obs_v, vis_v, stiff_v,
