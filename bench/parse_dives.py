@@ -3,7 +3,8 @@ on held-out simulated athletes, the stream / head ablation with epochs to conver
 Top-1 under capture faults, and a subset of dives through the real pipeline (simulate -> C3D -> ingest -> fit).
 
     python bench/parse_dives.py [--train-athletes 6] [--test-athletes 3] [--epochs 15] [--seeds 0 1] [--jobs 2]
-                                [--prior /work/shared/data/smes/diving_smpl_pose_pca.json] [--fit-dives 8]
+                                [--prior /work/shared/data/smes/diving_smpl_pose_pca.json] [--cache DIR]
+                                [--configs J:samb J+B:samb J+B+P:samb J+B+P:blackbox] [--fit-data FIT.npz]
 
 Data: every feasible dive of `simulate.dives.feasible_dives` (101 dive numbers, all six groups) once per athlete;
 train and test athletes are disjoint draws (seed s and 100 + s). Alpha: the body poses projected onto the prior
@@ -15,7 +16,9 @@ interpolation; swaps = spans where left and right limbs trade places.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import os
 import sys
 import tempfile
 import time
@@ -31,7 +34,7 @@ FAULTS = [("clean", 0.0, 0.0), ("gaps 10%", 0.10, 0.0), ("gaps 30%", 0.30, 0.0),
 ATTRS = ("direction", "armstand", "somersaults", "twists", "position")
 
 
-def _features(trials, schema, rng=None, gap=0.0, swap=0.0):
+def _features(trials, schema, rng=None, gap=0.0, swap=0.0, no_trans=False):
     from parsing.data import ParseData
     from parsing.features import motion_features
     from simulate.dives import degrade, dive_motion
@@ -41,6 +44,8 @@ def _features(trials, schema, rng=None, gap=0.0, swap=0.0):
         m = dive_motion(t)
         if gap or swap:
             m = degrade(m, rng, gap_rate=gap, swap_rate=swap)
+        if no_trans:       # `sportscap infer` writes zero translation (a weak-perspective camera has no metric one)
+            m = dataclasses.replace(m, trans=None)
         items.append((motion_features(m), t.attrs, t.athlete, "direct"))
     return ParseData.build(schema, items)
 
@@ -51,98 +56,102 @@ def _converged(history) -> int:
     return next(i + 1 for i, v in enumerate(vals) if v >= 0.95 * best)
 
 
+INFER = "no translation (infer)"
+
+
+def _data_paths(cache: Path, seed: int, a: dict) -> dict[str, Path]:
+    tag = f"seed{seed}-{a['train_athletes']}x{a['test_athletes']}"
+    names = ["train", "test"] + [n for n, g, s in FAULTS if g or s] + [INFER]
+    return {n: cache / f"{tag}-{n.replace(' ', '_').replace('%', 'pc').replace('(', '').replace(')', '')}.npz"
+            for n in names}
+
+
+def prepare_data(args_json: str) -> dict[str, str]:
+    """Build (or find in the cache) one seed's data sets: train, test, the faulted test sets and the test set as
+    `sportscap infer` would hand it over (no metric translation). Returns name -> file."""
+    from body.kinematics import BodyShape
+    from body.loaders import load_body_arrays
+    from parsing.data import write_data
+    from parsing.schema import load_schema
+    from simulate.dives import feasible_dives, sample_dives
+
+    a = json.loads(args_json)
+    seed = a["seed"]
+    paths = _data_paths(Path(a["cache"]), seed, a)
+    if all(p.is_file() for p in paths.values()):
+        return {k: str(v) for k, v in paths.items()}
+    schema = load_schema("diving")
+    dives = feasible_dives(schema)
+    shape = BodyShape.from_model(load_body_arrays("default"))
+    train_trials = sample_dives(a["train_athletes"], dives, shape, seed, first_athlete=0)
+    test_trials = sample_dives(a["test_athletes"], dives, shape, 100 + seed, first_athlete=50)
+    write_data(paths["train"], _features(train_trials, schema))
+    write_data(paths["test"], _features(test_trials, schema))
+    rng = np.random.default_rng(1000 + seed)
+    for name, g, s in FAULTS:
+        if g or s:
+            write_data(paths[name], _features(test_trials, schema, rng, g, s))
+    write_data(paths[INFER], _features(test_trials, schema, no_trans=True))
+    return {k: str(v) for k, v in paths.items()}
+
+
+def _config(text: str) -> tuple[str, str, str]:
+    """'streams:head[:samb_input]'."""
+    parts = text.split(":")
+    from parsing.model import ModelConfig
+
+    return parts[0], parts[1], parts[2] if len(parts) > 2 else ModelConfig.samb_input
+
+
+def _key(streams: str, head: str, samb_input: str) -> str:
+    from parsing.model import ModelConfig
+
+    return f"{streams} {head}" + (f" ({samb_input})" if head == "samb" and samb_input != ModelConfig.samb_input else "")
+
+
 def worker(args_json: str) -> dict:
     import torch
 
     torch.set_num_threads(1)
     import priors
-    from body.kinematics import BodyShape
-    from body.loaders import load_body_arrays
+    from parsing.data import read_data
     from parsing.model import ModelConfig
-    from parsing.schema import load_schema
     from parsing.training import TrainConfig, evaluate, save_parser, train_parser
-    from simulate.dives import feasible_dives, sample_dives
 
     a = json.loads(args_json)
     seed = a["seed"]
-    schema = load_schema("diving")
-    dives = feasible_dives(schema)
-    shape = BodyShape.from_model(load_body_arrays("default"))
+    files = a["data"]
     t0 = time.perf_counter()
-    train_trials = sample_dives(a["train_athletes"], dives, shape, seed, first_athlete=0)
-    test_trials = sample_dives(a["test_athletes"], dives, shape, 100 + seed, first_athlete=50)
-    train = _features(train_trials, schema)
-    test = _features(test_trials, schema)
+    train, test = read_data(files["train"]), read_data(files["test"])
+    faulted = {name: read_data(p) for name, p in files.items() if name not in ("train", "test")}
     data_s = time.perf_counter() - t0
     space = priors.load(a["prior"])
-    out = {"seed": seed, "labels": len(set(train.label.tolist())), "train": len(train), "test": len(test), "data_seconds": data_s, "runs": {}}
-    faulted = {name: _features(test_trials, schema, np.random.default_rng(1000 + seed), g, s)
-               for name, g, s in FAULTS if g or s}
-    for streams, head in a["configs"]:
+    out = {"seed": seed, "labels": len(set(train.label.tolist())), "train": len(train), "test": len(test),
+           "data_seconds": data_s, "runs": {}}
+    extra = {k: read_data(p) for k, p in a.get("extra", {}).items()}   # e.g. the through-fit test set
+    for streams, head, samb_input in a["configs"]:
         t1 = time.perf_counter()
-        res = train_parser(train, space if "P" in streams else None, ModelConfig(streams=streams, head=head),
-                           TrainConfig(epochs=a["epochs"], seed=seed, lr=a["lr"]), val=test,
-                           prior_spec=a["prior"])
+        res = train_parser(train, space if "P" in streams else None,
+                           ModelConfig(streams=streams, head=head, samb_input=samb_input),
+                           TrainConfig(epochs=a["epochs"], seed=seed, lr=a["lr"]), val=test, prior_spec=a["prior"])
         sp = space if "P" in streams else None
         row = {"test": evaluate(res.bundle, test, sp), "step_ms": res.step_seconds * 1000,
                "epochs_to_converge": _converged(res.history), "history": res.history,
                "train_seconds": time.perf_counter() - t1,
-               "faults": {name: evaluate(res.bundle, d, sp)["label"] for name, d in faulted.items()}}
-        key = f"{streams} {head}"
+               "faults": {name: evaluate(res.bundle, d, sp)["label"] for name, d in faulted.items()},
+               "extra": {}, "load_end": os.getloadavg()}
+        for name, d in extra.items():      # per source (fit / truth) rows of the extra data sets
+            for src in sorted(set(d.source.tolist())):
+                row["extra"][f"{name} {src}"] = evaluate(res.bundle, d.subset(d.source == src), sp)
+        key = _key(streams, head, samb_input)
         out["runs"][key] = row
         if a.get("models"):
-            save_parser(Path(a["models"]) / f"seed{seed}-{streams}-{head}", res)
-        print(f"[seed {seed}] {key}: dive Top-1 {row['test']['label']:.3f}, converged at epoch "
-              f"{row['epochs_to_converge']}, {row['step_ms']:.0f} ms/step, {row['train_seconds']:.0f} s", flush=True)
+            save_parser(Path(a["models"]) / f"seed{seed}-{streams}-{head}-{samb_input}", res)
+        print(f"[seed {seed}] {key}: dive Top-1 {row['test']['label']:.3f} (from attributes "
+              f"{row['test'].get('label_from_attrs', float('nan')):.3f}), converged at epoch "
+              f"{row['epochs_to_converge']}, {row['step_ms']:.0f} ms/step, {row['train_seconds']:.0f} s, load "
+              f"{row['load_end'][0]:.1f}", flush=True)
     return out
-
-
-def fit_subset(n_dives: int, seed: int, work: Path):
-    """`n_dives` dives by one athlete through simulate -> C3D -> ingest (read_trial) -> calibrate + fit; returns
-    (attrs, truth Motion, fit Motion) per dive and the fit's frames per second."""
-    import dataclasses
-
-    from body.kinematics import BodyShape
-    from body.loaders import load_body_arrays
-    from body.markers import resolve_layout
-    from fit.config import FitConfig
-    from fit.pipeline import calibrate_trials, fit_trial
-    from fit.prior import default_pose_prior
-    from mocap_ingest.c3d_read import read_trial
-    from parsing.features import Motion
-    from parsing.schema import load_schema
-    from simulate import FaultConfig, simulate_session
-    from simulate.dives import dive_move, feasible_dives
-
-    schema = load_schema("diving")
-    rng = np.random.default_rng(seed)
-    dives = [feasible_dives(schema)[i] for i in rng.choice(len(feasible_dives(schema)), n_dives, replace=False)]
-    moves = [dataclasses.replace(dive_move(d), name=schema.encode(d)) for d in dives]
-    sim = simulate_session(work, "diving", athletes=1, trials=len(moves), seed=seed, moves=moves,
-                           faults=FaultConfig(), marker_set="plug-in-gait-39")
-    model = load_body_arrays("default")
-    cfg = FitConfig()
-    sts = list(sim.trials)
-    trials = [read_trial(t.c3d, up_axis="+Z") for t in sts]   # the lab frame simulate_session writes (Z up)
-    shape = BodyShape.from_model(model, cfg.num_betas)
-    spec = resolve_layout(None, model, labels=trials[0].labels)
-    prior = default_pose_prior(model.num_joints)
-    calib = calibrate_trials(shape, trials, spec, prior, cfg, [t.kind == "static" for t in sts])
-    by_name = {m.name: d for m, d in zip(moves, dives)}
-    out, frames, secs = [], 0, 0.0
-    for st, tr in zip(sts, trials):
-        if st.kind == "static":
-            continue
-        d = by_name[st.move]
-        t1 = time.perf_counter()
-        f = fit_trial(shape, calib, tr, spec, prior, cfg)
-        secs += time.perf_counter() - t1
-        frames += f.num_frames
-        truth = st.load_truth()
-        T = len(truth.poses)
-        out.append((d, Motion(truth.poses, truth.trans, truth.betas, np.ones(T, bool), truth.rate_hz, st.trial, "truth"),
-                    Motion(f.poses, f.trans, f.betas, f.frame_valid, f.rate_hz, st.trial, "fit")))
-    return out, frames / max(secs, 1e-9)
 
 
 def main() -> None:
@@ -154,76 +163,81 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--prior", default="/work/shared/data/smes/diving_smpl_pose_pca.json")
-    ap.add_argument("--fit-dives", type=int, default=8)
     ap.add_argument("--configs", nargs="+", default=[f"{s}:{h}" for s, h in CONFIGS],
-                    help="streams:head pairs to train (default: all four)")
+                    help="streams:head[:samb_input] to train (default: the four of the ablation)")
+    ap.add_argument("--cache", type=Path, default=None,
+                    help="folder for the simulated data sets (reused when present; default: a fresh temp folder)")
+    ap.add_argument("--fit-data", type=Path, default=None,
+                    help="a data set from 'sportscap parse simulate --through-fit --with-truth': every model is "
+                         "also scored on its fitted rows and on the same dives' true poses")
     ap.add_argument("--json", type=Path, default=None, help="also write every figure here")
     args = ap.parse_args()
     t_start = time.perf_counter()
-    print(f"load average at start: {open('/proc/loadavg').read().split()[:3]}", flush=True)
+    print(f"load average at start: {os.getloadavg()}", flush=True)
     from concurrent.futures import ProcessPoolExecutor
 
     models = Path(tempfile.mkdtemp(prefix="parse-bench-"))
-    configs = [tuple(c.split(":")) for c in args.configs]
+    cache = args.cache or models / "data"
+    cache.mkdir(parents=True, exist_ok=True)
+    configs = [_config(c) for c in args.configs]
+    base = {"train_athletes": args.train_athletes, "test_athletes": args.test_athletes, "cache": str(cache)}
+    t_data = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=min(args.jobs, len(args.seeds))) as ex:
+        files = dict(zip(args.seeds, ex.map(prepare_data, [json.dumps(base | {"seed": s}) for s in args.seeds])))
+    print(f"data sets ready in {time.perf_counter() - t_data:.0f} s ({cache})", flush=True)
+    extra = {"through fit": str(args.fit_data)} if args.fit_data else {}
     # one job per (seed, config): on a shared machine more, smaller processes finish sooner
-    jobs = [json.dumps({"seed": s, "train_athletes": args.train_athletes, "test_athletes": args.test_athletes,
-                        "epochs": args.epochs, "lr": args.lr, "prior": args.prior, "models": str(models),
-                        "configs": [c]}) for s in args.seeds for c in configs]
+    jobs = [json.dumps({"seed": s, "epochs": args.epochs, "lr": args.lr, "prior": args.prior, "models": str(models),
+                        "configs": [c], "data": files[s], "extra": extra}) for s in args.seeds for c in configs]
     with ProcessPoolExecutor(max_workers=args.jobs) as ex:
-        futs = [ex.submit(worker, j) for j in jobs]
-        fit_rows, fit_fps = [], 0.0
-        if args.fit_dives:
-            fit_rows, fit_fps = fit_subset(args.fit_dives, 7, models / "sim")
-        parts = [f.result() for f in futs]
+        parts = list(ex.map(worker, jobs))
     results = []
     for s in args.seeds:       # merge each seed's runs
         mine = [p for p in parts if p["seed"] == s]
         results.append(mine[0] | {"runs": {k: v for p in mine for k, v in p["runs"].items()}})
+    keys = [_key(*c) for c in configs]
 
     r0 = results[0]
     print(f"\ndata: {r0['train']} training dives ({args.train_athletes} athletes), {r0['test']} test dives "
           f"({args.test_athletes} held-out athletes), {r0['labels']} dive numbers; prior {args.prior}; "
           f"{args.epochs} epochs, lr {args.lr}")
     cols = ATTRS + ("label", "label_from_attrs")
+
+    def cell(vals):
+        return "-" if vals[0] is None else f"{np.mean(vals):.3f} ({'/'.join(f'{x:.2f}' for x in vals)})"
+
     print("\nTop-1 on held-out athletes, mean of seeds " + ", ".join(map(str, args.seeds)) + " (each seed in brackets)")
-    print(f"{'model':20s} " + " ".join(f"{c[:12]:>17s}" for c in cols) + f" {'conv. epoch':>12s} {'ms/step':>8s}")
-    for streams, head in configs:
-        key = f"{streams} {head}"
-        cells = []
-        for c in cols:
-            v = [r["runs"][key]["test"].get(c) for r in results]
-            cells.append("-" if v[0] is None else f"{np.mean(v):.3f} ({'/'.join(f'{x:.2f}' for x in v)})")
+    print(f"{'model':28s} " + " ".join(f"{c[:12]:>17s}" for c in cols) + f" {'conv. epoch':>12s} {'ms/step':>8s}")
+    for key in keys:
+        cells = [cell([r["runs"][key]["test"].get(c) for r in results]) for c in cols]
         conv = "/".join(str(r["runs"][key]["epochs_to_converge"]) for r in results)
         ms = np.mean([r["runs"][key]["step_ms"] for r in results])
-        print(f"{key:20s} " + " ".join(f"{c:>17s}" for c in cells) + f" {conv:>12s} {ms:8.0f}")
-    print("\nDive-number Top-1 (task head) under capture faults on the test athletes, mean of seeds")
-    print(f"{'model':20s} " + " ".join(f"{n:>20s}" for n, _, _ in FAULTS))
-    for streams, head in configs:
-        key = f"{streams} {head}"
+        print(f"{key:28s} " + " ".join(f"{c:>17s}" for c in cells) + f" {conv:>12s} {ms:8.0f}")
+    names = [n for n, _, _ in FAULTS] + [INFER]
+    print("\nDive-number Top-1 (task head) on the test athletes, models trained clean; mean of seeds")
+    print(f"{'model':28s} " + " ".join(f"{n:>22s}" for n in names))
+    for key in keys:
         vals = [np.mean([r["runs"][key]["test"]["label"] if n == "clean" else r["runs"][key]["faults"][n]
-                         for r in results]) for n, _, _ in FAULTS]
-        print(f"{key:20s} " + " ".join(f"{v:20.3f}" for v in vals))
-    if fit_rows:
-        from parsing.features import motion_features
-        from parsing.schema import load_schema
-        from parsing.training import load_parser, parse
-        import priors
+                         for r in results]) for n in names]
+        print(f"{key:28s} " + " ".join(f"{v:22.3f}" for v in vals))
+    if extra:
+        sets = sorted(results[0]["runs"][keys[0]]["extra"])
+        print(f"\nThrough the real pipeline ({args.fit_data}): Top-1 per row source, mean of seeds (each seed)")
+        print(f"{'model':28s} {'set':22s} " + " ".join(f"{c[:12]:>17s}" for c in cols) + f" {'n':>5s}")
+        n_rows = {}
+        from parsing.data import read_data
 
-        schema = load_schema("diving")
-        space = priors.load(args.prior)
-        print(f"\nThrough the real pipeline ({len(fit_rows)} dives, 1 athlete, simulate -> C3D with default faults "
-              f"-> read_trial -> calibrate + fit at {fit_fps:.0f} frames/s), seed {args.seeds[0]} models")
-        print(f"{'model':20s} {'truth poses':>12s} {'fitted poses':>13s}")
-        for streams, head in configs:
-            b = load_parser(models / f"seed{args.seeds[0]}-{streams}-{head}")
-            sp = space if "P" in streams else None
-            ok_t = np.mean([parse(b, motion_features(t), sp).label == schema.encode(d) for d, t, _ in fit_rows])
-            ok_f = np.mean([parse(b, motion_features(f), sp).label == schema.encode(d) for d, _, f in fit_rows])
-            print(f"{streams + ' ' + head:20s} {ok_t:12.3f} {ok_f:13.3f}")
-        print("dives: " + ", ".join(schema.encode(d) for d, _, _ in fit_rows))
-    print(f"\ntotal {time.perf_counter() - t_start:.0f} s; load average at end: {open('/proc/loadavg').read().split()[:3]}")
+        d = read_data(args.fit_data)
+        for src in set(d.source.tolist()):
+            n_rows[f"through fit {src}"] = int(np.sum(d.source == src))
+        for key in keys:
+            for name in sets:
+                cells = [cell([r["runs"][key]["extra"][name].get(c) for r in results]) for c in cols]
+                print(f"{key:28s} {name:22s} " + " ".join(f"{c:>17s}" for c in cells) + f" {n_rows.get(name, 0):5d}")
+    print(f"\ntotal {time.perf_counter() - t_start:.0f} s; load average at end: {os.getloadavg()}")
     if args.json:
-        args.json.write_text(json.dumps({"results": results}, indent=1, default=float))
+        args.json.write_text(json.dumps({"results": results, "args": {k: str(v) for k, v in vars(args).items()}},
+                                        indent=1, default=float))
 
 
 if __name__ == "__main__":

@@ -20,21 +20,47 @@ def simulate(
     seed: Annotated[Optional[int], typer.Option("--seed", help="Random seed (default: the library's 0).")] = None,
     first_athlete: Annotated[Optional[int], typer.Option("--first-athlete", min=0, help="Athlete ids start after this (keep train and test athletes apart; default: the library's 0).")] = None,
     repeats: Annotated[Optional[int], typer.Option("--repeats", min=1, max=20, help="Times each athlete does each dive (default: the library's 1).")] = None,
+    through_fit: Annotated[bool, typer.Option("--through-fit", help="Through the real pipeline: C3D files with the simulator's faults -> ingest into --store -> fit; the rows are the fits' poses.")] = False,
+    store: Annotated[Optional[Path], typer.Option("--store", help="With --through-fit: the store (and its simulated sessions beside it) to work in; a new folder is best.")] = None,
+    with_truth: Annotated[bool, typer.Option("--with-truth", help="With --through-fit: also the same dives' true poses (rows with source 'truth').")] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing file.")] = False,
     as_json: JsonOption = False,
 ) -> None:
     """Simulate dives from the FINA grammar (every feasible dive x athletes) and write a parsing data set."""
     from core.errors import UserInputError
     from core.options import given
-    from simulate.dives import simulate_parse_data
 
     if out.exists() and not force:
         raise UserInputError("file exists", path=out, hint="pass --force to replace it")
-    data = simulate_parse_data(out, **given(athletes=athletes, seed=seed, first_athlete=first_athlete, per_dive=repeats))
+    if (store is not None or with_truth) and not through_fit:
+        raise UserInputError("--store and --with-truth go with --through-fit")
+    seconds = None
+    if through_fit:
+        from simulate.dives import fit_parse_data
+
+        if store is None:
+            raise UserInputError("--through-fit needs --store DIR (the store and simulated sessions are kept there)")
+        if first_athlete is not None or repeats is not None:
+            raise UserInputError("--first-athlete and --repeats are for the direct path: through the fitter each "
+                                 "seed draws its own athletes, once per dive")
+        rep = fit_parse_data(out, work=store, with_truth=with_truth, **given(athletes=athletes, seed=seed))
+        data, seconds = rep.data, {k: round(v, 1) for k, v in rep.seconds.items()}
+    else:
+        from simulate.dives import simulate_parse_data
+
+        data = simulate_parse_data(out, **given(athletes=athletes, seed=seed, first_athlete=first_athlete,
+                                                per_dive=repeats))
     info = {"file": str(out), "samples": len(data), "labels": len(set(data.label.tolist())),
-            "athletes": len(set(data.athlete.tolist()))}
-    typer.echo(json.dumps(info, indent=2) if as_json else
-               f"{info['samples']} dives ({info['labels']} dive numbers, {info['athletes']} athletes) -> {out}")
+            "athletes": len(set(data.athlete.tolist())), "sources": sorted(set(data.source.tolist()))}
+    if seconds is not None:
+        info["seconds"] = seconds
+    if as_json:
+        typer.echo(json.dumps(info, indent=2))
+        return
+    typer.echo(f"{info['samples']} dives ({info['labels']} dive numbers, {info['athletes']} athletes, "
+               f"{'/'.join(info['sources'])}) -> {out}")
+    if seconds is not None:
+        typer.echo("seconds: " + ", ".join(f"{k} {v}" for k, v in seconds.items()))
 
 
 @app.command("train")

@@ -30,6 +30,7 @@ __all__ = ["ModelConfig", "ActionParser", "skeleton_partitions", "parsing_loss",
 
 STREAMS = ("J", "J+B", "J+B+P")
 HEADS = ("samb", "blackbox")
+SAMB_INPUTS = ("log_softmax", "logits", "softmax")
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,9 @@ class ModelConfig:
     task_hidden: int = 128
     dropout: float = 0.2
     task_weight: float = 2.0                       # L = L_attr + task_weight L_task (the paper's 2)
+    # what SAMB stacks for its label layers: the attribute FC outputs as log-probabilities (default), raw, or
+    # as probabilities (the first version; its label head was capped by the uncertain twist count, see README)
+    samb_input: str = "log_softmax"
     frames: int = 90
     alpha_dim: int = 0                             # P-stream input channels (sum of the prior's components)
     attr_sizes: tuple[int, ...] = ()
@@ -55,6 +59,8 @@ class ModelConfig:
             raise ValueError(f"streams must be one of {STREAMS}, got {self.streams!r}")
         if self.head not in HEADS:
             raise ValueError(f"head must be one of {HEADS}, got {self.head!r}")
+        if self.samb_input not in SAMB_INPUTS:
+            raise ValueError(f"samb_input must be one of {SAMB_INPUTS}, got {self.samb_input!r}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -62,6 +68,7 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ModelConfig":
+        d = {"samb_input": "softmax"} | dict(d)        # models saved before the option stacked probabilities
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
@@ -209,9 +216,13 @@ class ActionParser(nn.Module):
         h = self.drop(torch.cat(feats, dim=1))
         if self.cfg.head == "samb":
             attrs = [head(h) for head in self.attr_heads]
-            # the stacked attribute outputs (probabilities) are all the task layers see: the label is a
-            # function of the attributes, as the grammar says
-            stacked = torch.cat([torch.softmax(a, dim=1) for a in attrs], dim=1)
+            # the stacked attribute outputs are all the task layers see: the label is a function of the
+            # attributes, as the grammar says. As log-probabilities a linear layer can already add up a label's
+            # attribute evidence (the grammar's joint log-probability); probabilities near 0.5 (an unsure twist
+            # count) lose that and the label head does worse than the grammar reading the same attributes.
+            act = {"log_softmax": lambda a: torch.log_softmax(a, dim=1), "logits": lambda a: a,
+                   "softmax": lambda a: torch.softmax(a, dim=1)}[self.cfg.samb_input]
+            stacked = torch.cat([act(a) for a in attrs], dim=1)
             return {"attrs": attrs, "label": self.task(stacked)}
         return {"attrs": [], "label": self.task(h)}
 

@@ -26,7 +26,7 @@ from parsing.schema import Schema, load_schema
 from simulate.library.diving import LINE, PIKE, STRAIGHT_ARMS_IN, TUCK
 from simulate.motions import GRAVITY, Key, Move, Segment
 
-__all__ = ["dive_move", "feasible_dives", "DiveTrial", "realize_dive", "BOARDS"]
+__all__ = ["dive_move", "feasible_dives", "DiveTrial", "realize_dive", "BOARDS", "fit_parse_data", "FitDataReport"]
 
 BOARDS = (1.0, 3.0, 5.0, 7.5, 10.0)
 STRAIGHT = dict(hip_flex=0, knee=0, ankle=40, spine_flex=-6, neck_flex=-4, arm_elev=12, arm_fwd=0, elbow=5,
@@ -289,3 +289,93 @@ def simulate_parse_data(out=None, *, athletes: int = 8, seed: int = 0, first_ath
     if out is not None:
         write_data(out, data)
     return data
+
+
+@dataclass(frozen=True)
+class FitDataReport:
+    """What `fit_parse_data` did: the data set, dives fitted, frames, and wall time per stage (seconds)."""
+
+    data: object                     # parsing.data.ParseData
+    dives: int
+    frames: int
+    seconds: dict[str, float]        # simulate, ingest, fit, features
+
+    @property
+    def seconds_per_dive(self) -> float:
+        return sum(self.seconds.values()) / max(self.dives, 1)
+
+
+def fit_parse_data(out=None, *, work, athletes: int = 3, seed: int = 0, dives: Sequence[Mapping[str, str]] | None = None,
+                   faults=None, rate_hz: float = 120.0, with_truth: bool = False, max_trials: int = 99,
+                   progress=None) -> FitDataReport:
+    """A parsing data set through the real pipeline, with the library calls the CLI makes: `simulate_session`
+    (C3D files of `athletes` athletes with the simulator's faults, `faults=None`: the default FaultConfig) ->
+    `mocap_ingest.actions.ingest` into the store `work`/store -> `fit.fit_store` (stage 1 per athlete, the
+    compiled stage-2 solver) -> each fit's poses read back as `parse run` reads a fit (`read_motion`). Rows have
+    source "fit"; `with_truth` adds the same dives' simulator ground-truth poses as rows with source "truth"
+    (a paired comparison of fitted vs perfect poses).
+
+    A session holds at most `max_trials` motion trials per athlete, so the dives are split into sessions of
+    fewer dives, each with its own seed (seed * 100 + part): athletes differ between parts, and athlete names
+    carry the part's seed. Every dive is done once per athlete of its part."""
+    import time
+    from pathlib import Path
+
+    from core.errors import UserInputError
+    from fit import fit_store
+    from mocap_ingest.actions import ingest
+    from mocap_ingest.store import Store
+    from parsing.data import ParseData, write_data
+    from parsing.features import Motion, motion_features, read_motion
+    from simulate.session import simulate_session
+
+    if not 1 <= athletes <= 99 or not 1 <= max_trials <= 99:
+        raise UserInputError(f"athletes and max_trials must be in 1..99, got {athletes}, {max_trials}")
+    schema = load_schema("diving")
+    dives = feasible_dives(schema) if dives is None else [schema.check(d) for d in dives]
+    moves = [dataclasses.replace(dive_move(d), name=schema.encode(d)) for d in dives]
+    by_label = {schema.encode(d): dict(d) for d in dives}
+    parts = np.array_split(np.arange(len(moves)), -(-len(moves) // max_trials))
+    work = Path(work)
+    store = work / "store"
+    secs = {"simulate": 0.0, "ingest": 0.0, "fit": 0.0, "features": 0.0}
+    items, frames = [], 0
+    for p, idx in enumerate(parts):
+        part_seed = seed * 100 + p
+        t0 = time.perf_counter()
+        sim = simulate_session(work / f"sim-{part_seed}", "diving", athletes=athletes, trials=len(idx),
+                               seed=part_seed, moves=[moves[i] for i in idx], faults=faults, rate_hz=rate_hz,
+                               overwrite=True)
+        t1 = time.perf_counter()
+        rep = ingest(list(sim.session_dirs), store=store)
+        if not rep.ok:
+            raise UserInputError(f"{len(rep.failed)} simulated files failed to ingest: {rep.failed[0].error}")
+        t2 = time.perf_counter()
+        truth_of = {t.trial: t for t in sim.trials}
+        sids = sorted({t.session_id for r in rep.results for t in r.trials})
+        outcomes = [o for sid in sids for o in fit_store(store, sid)]
+        t3 = time.perf_counter()
+        with Store.open(store, create=False) as st:
+            for o in outcomes:
+                rec = st.trial(o.trial_id)
+                simt = truth_of.get(rec.name)
+                if rec.kind == "static" or simt is None or simt.kind == "static":
+                    continue
+                attrs = by_label[simt.move]
+                who = f"s{part_seed}-{simt.athlete}"
+                items.append((motion_features(read_motion(st.fit_path(o.fit_id))), attrs, who, "fit"))
+                frames += o.frames
+                if with_truth:
+                    tr = simt.load_truth()
+                    m = Motion(tr.poses, tr.trans, tr.betas, np.ones(len(tr.poses), bool), tr.rate_hz, simt.trial,
+                               "truth")
+                    items.append((motion_features(m), attrs, who, "truth"))
+        t4 = time.perf_counter()
+        for k, dt in zip(secs, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            secs[k] += dt
+        if progress:
+            progress(p + 1, len(parts), sum(1 for it in items if it[3] == "fit"))
+    data = ParseData.build(schema, items)
+    if out is not None:
+        write_data(out, data)
+    return FitDataReport(data, sum(1 for it in items if it[3] == "fit"), frames, secs)

@@ -188,3 +188,39 @@ def test_run_asks_for_the_prior_when_the_model_records_no_path(few, smes, tmp_pa
     assert cli.main(["parse", "run", str(motion), "--model", str(tmp_path / "m")]) == 2
     assert "records no prior to load" in capsys.readouterr().err
     assert cli.main(["parse", "run", str(motion), "--model", str(tmp_path / "m"), "--prior", smes.path]) == 0
+
+
+def test_samb_stacks_log_probabilities_and_old_models_keep_their_probabilities():
+    import torch
+
+    cfg = ModelConfig(streams="J", attr_sizes=(3, 2), num_labels=4, **TINY)
+    assert cfg.samb_input == "log_softmax"
+    assert ModelConfig.from_dict({k: v for k, v in cfg.to_dict().items() if k != "samb_input"}).samb_input == "softmax"
+    with pytest.raises(ValueError, match="samb_input must be one of"):
+        ModelConfig(samb_input="probabilities")
+    from parsing.model import ActionParser
+
+    seen = {}
+    m = ActionParser(cfg).eval()
+    m.task.register_forward_hook(lambda mod, inp, out: seen.setdefault("x", inp[0]))
+    out = m(torch.zeros(2, FRAMES, 24, 3))
+    want = torch.cat([torch.log_softmax(a, 1) for a in out["attrs"]], 1)
+    assert torch.allclose(seen["x"], want)
+
+
+def test_through_fit_data_are_the_fits_of_the_simulated_dives(tmp_path, capsys):
+    """One dive through simulate -> C3D (default faults) -> ingest -> fit, with its true poses beside it."""
+    from parsing.schema import load_schema
+    from simulate.dives import fit_parse_data
+
+    s = load_schema("diving")
+    rep = fit_parse_data(tmp_path / "fit.npz", work=tmp_path / "work", athletes=1, seed=3, dives=[s.decode("105B")],
+                         with_truth=True)
+    d = read_data(tmp_path / "fit.npz")
+    assert list(d.label) == ["105B", "105B"] and list(d.source) == ["fit", "truth"] and rep.dives == 1
+    assert rep.frames > 100 and set(rep.seconds) == {"simulate", "ingest", "fit", "features"}
+    err = np.linalg.norm(d.joints[0] - d.joints[1], axis=-1)       # canonical joints, body heights
+    assert np.median(err) < 0.03, np.median(err)                   # the fit follows the dive (~5 cm)
+    assert np.abs(d.body_poses[0] - d.body_poses[1]).mean() < 0.15
+    assert cli.main(["parse", "simulate", str(tmp_path / "x.npz"), "--store", str(tmp_path / "s")]) == 2
+    assert "go with --through-fit" in capsys.readouterr().err
