@@ -1,17 +1,22 @@
 """Action parsing on simulated dives (SportsCap Tab. 6 on our data): Top-1 per attribute and for the dive number
 on held-out simulated athletes, the stream / head ablation with epochs to converge, time per training step,
-Top-1 under capture faults, and a subset of dives through the real pipeline (simulate -> C3D -> ingest -> fit).
+Top-1 under capture faults and without translation (as `sportscap infer` output), and on a data set made through
+the real pipeline (`sportscap parse simulate --through-fit --with-truth`: simulate -> C3D -> ingest -> fit).
 
     python bench/parse_dives.py [--train-athletes 6] [--test-athletes 3] [--epochs 15] [--seeds 0 1] [--jobs 2]
                                 [--prior /work/shared/data/smes/diving_smpl_pose_pca.json] [--cache DIR]
                                 [--configs J:samb J+B:samb J+B+P:samb J+B+P:blackbox] [--fit-data FIT.npz]
+                                [--models DIR]
+    python bench/parse_dives.py --rescore DIR --fit-data FIT.npz      # the kept models on a through-fit set
 
 Data: every feasible dive of `simulate.dives.feasible_dives` (101 dive numbers, all six groups) once per athlete;
 train and test athletes are disjoint draws (seed s and 100 + s). Alpha: the body poses projected onto the prior
 (default: the released SMES diving space, 25 components, one space). Epochs to converge: the first epoch whose
 held-out dive-number Top-1 is within 95 % of that run's best. One worker process per seed (`--jobs`), torch on one
 thread each. Faults (joint level, `simulate.dives.degrade`): gaps = spans of invalid frames filled by
-interpolation; swaps = spans where left and right limbs trade places.
+interpolation; swaps = spans where left and right limbs trade places. "no translation (infer)": the test dives
+with the pelvis trajectory dropped, as `parsing.features.read_motion` hands over `sportscap infer`'s smpl.npz (zero
+trans: a weak-perspective camera has no metric translation), so the pelvis stays at the origin.
 """
 from __future__ import annotations
 
@@ -154,6 +159,27 @@ def worker(args_json: str) -> dict:
     return out
 
 
+def rescore(models: Path, fit_data: Path, prior: str) -> None:
+    """Score models kept by an earlier run (`--models`) on a through-fit data set, per row source."""
+    import priors
+    from parsing.data import read_data
+    from parsing.training import evaluate, load_parser
+
+    d = read_data(fit_data)
+    space = priors.load(prior)
+    cols = ATTRS + ("label", "label_from_attrs")
+    srcs = sorted(set(d.source.tolist()))
+    print(f"{fit_data}: " + ", ".join(f"{int(np.sum(d.source == s))} rows {s}" for s in srcs)
+          + f" ({len(set(d.athlete.tolist()))} athletes); load average {os.getloadavg()}")
+    print(f"{'model':34s} {'rows':6s} " + " ".join(f"{c[:12]:>12s}" for c in cols))
+    for folder in sorted(p for p in models.iterdir() if (p / "parser.pt").is_file()):
+        b = load_parser(folder)
+        sp = space if b.prior else None
+        for src in srcs:
+            r = evaluate(b, d.subset(d.source == src), sp)
+            print(f"{folder.name:34s} {src:6s} " + " ".join(f"{r[c]:12.3f}" if c in r else f"{'-':>12s}" for c in cols))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--train-athletes", type=int, default=6)
@@ -170,13 +196,21 @@ def main() -> None:
     ap.add_argument("--fit-data", type=Path, default=None,
                     help="a data set from 'sportscap parse simulate --through-fit --with-truth': every model is "
                          "also scored on its fitted rows and on the same dives' true poses")
+    ap.add_argument("--models", type=Path, default=None, help="keep the trained models here (default: a temp folder)")
+    ap.add_argument("--rescore", type=Path, default=None,
+                    help="train nothing: score the models kept in this folder (--models of a run) on --fit-data")
     ap.add_argument("--json", type=Path, default=None, help="also write every figure here")
     args = ap.parse_args()
+    if args.rescore:
+        if not args.fit_data:
+            ap.error("--rescore needs --fit-data")
+        return rescore(args.rescore, args.fit_data, args.prior)
     t_start = time.perf_counter()
     print(f"load average at start: {os.getloadavg()}", flush=True)
     from concurrent.futures import ProcessPoolExecutor
 
-    models = Path(tempfile.mkdtemp(prefix="parse-bench-"))
+    models = args.models or Path(tempfile.mkdtemp(prefix="parse-bench-"))
+    models.mkdir(parents=True, exist_ok=True)
     cache = args.cache or models / "data"
     cache.mkdir(parents=True, exist_ok=True)
     configs = [_config(c) for c in args.configs]
