@@ -138,7 +138,10 @@ def worker(args_json: str) -> dict:
         t1 = time.perf_counter()
         res = train_parser(train, space if "P" in streams else None,
                            ModelConfig(streams=streams, head=head, samb_input=samb_input),
-                           TrainConfig(epochs=a["epochs"], seed=seed, lr=a["lr"]), val=test, prior_spec=a["prior"])
+                           TrainConfig(epochs=a["epochs"], seed=seed, lr=a["lr"]), val=test, prior_spec=a["prior"],
+                           progress=lambda h, k=_key(streams, head, samb_input): print(
+                               f"[seed {seed}] {k} epoch {h['epoch']}: held-out {h['val_top1']:.3f}, "
+                               f"{h['seconds']:.0f} s", flush=True))
         sp = space if "P" in streams else None
         row = {"test": evaluate(res.bundle, test, sp), "step_ms": res.step_seconds * 1000,
                "epochs_to_converge": _converged(res.history), "history": res.history,
