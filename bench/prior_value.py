@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -346,7 +347,7 @@ def _train(name, over, ds: Path, out: Path, space, body, args, seed: int, steps:
     cfg = TrainConfig(prior=f"{space.name}@{space.version}", data=str(ds), out=str(out), epochs=epochs, seed=seed,
                       batch_size=args.batch_size, lr=args.lr, width=args.width, hidden=args.hidden, backbone=backbone,
                       augment=True, progress=False, val_every=10 ** 6, max_steps=steps,
-                      weights=LossWeights(smpl=args.w_smpl, cls=cls), **over)
+                      weights=LossWeights(smpl=args.w_smpl, cls=cls), class_weights=args.class_weights, **over)
     t0 = time.perf_counter()
     r = train(cfg, space=space, body_model=body)
     return r, time.perf_counter() - t0
@@ -368,7 +369,9 @@ def _mean_std(vals):
     return f"{v.mean():.3f}" + (f" ± {v.std(ddof=0):.3f}" if len(v) > 1 else "")
 
 
-def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> dict:
+def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve, save=lambda results: None) -> dict:
+    """One sport: the lab path, filming, the ablation rows, the learning curve; `save(results)` after every run
+    (a long run killed part-way keeps what it measured)."""
     from pairs.format import write_pairs
     from trainer.synthetic import SceneConfig
 
@@ -423,12 +426,14 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
         f"sub-motion accuracy, clsSeq: from the sequence")
     log(HEADER)
     base_done = False
+    cw = "" if args.class_weights == "none" else f"-cw{args.class_weights}"
+    results["class_weights"] = args.class_weights
     plan = [(r, args.backbone) for r in rows] + [("semantic", d) for d in depths if d != args.backbone]
     for row, backbone in plan:
         over, paper = ROWS[row]
         for seed in args.seeds:
             label = f"{row}{'' if backbone == args.backbone else ' ' + backbone} (s{seed})"
-            out = work / "runs" / f"{row.replace('/', '').replace(' ', '_')}-{backbone}-n{args.n_train}-{args.steps}steps-s{seed}"
+            out = work / "runs" / f"{row.replace('/', '').replace(' ', '_')}-{backbone}-n{args.n_train}-{args.steps}steps{cw}-s{seed}"
             r, secs = _train(row, over, ds, out, space, body, args, seed, args.steps, args.n_train, backbone)
             if not base_done:
                 b = r.baseline
@@ -439,27 +444,38 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
             ev = evaluate_run(out, test_path, body, test_f, sport)
             log(_fmt_row(label, ev, r, secs))
             results["rows"].append({"row": row, "paper": paper, "backbone": backbone, "seed": seed, "eval": ev,
-                                    "seconds_per_step": r.seconds_per_step, "steps": r.steps, "seconds": secs})
+                                    "seconds_per_step": r.seconds_per_step, "steps": r.steps, "seconds": secs,
+                                    "load": list(os.getloadavg())})
+            save(results)
     _summaries(results, log)
     for n in curve:
         if n > len(train_f.labels):
+            log(f"[{sport}] learning curve: {n} images asked, only {len(train_f.labels)} filmed; skipped")
             continue
         dsn = ds if n == args.n_train else dataset(n)
+        # a fixed step count, or the same number of epochs at every size (steps = epochs * n / batch)
+        steps = args.steps if args.curve_epochs is None else max(1, int(round(args.curve_epochs * n / args.batch_size)))
         for row in ("w/o L_prior", "semantic"):
             for seed in args.curve_seeds:
                 prev = [x for x in results["rows"] if n == args.n_train and x["row"] == row and x["seed"] == seed
-                        and x["backbone"] == args.backbone]
+                        and x["backbone"] == args.backbone and x["steps"] == steps]
                 if prev:
-                    ev = prev[0]["eval"]
+                    ev, secs = prev[0]["eval"], prev[0]["seconds"]
                 else:
-                    out = work / "runs" / f"curve-{row.replace('/', '').replace(' ', '_')}-n{n}-{args.steps}steps-s{seed}"
-                    r, secs = _train(row, ROWS[row][0], dsn, out, space, body, args, seed, args.steps, n, args.backbone)
+                    out = work / "runs" / f"curve-{row.replace('/', '').replace(' ', '_')}-n{n}-{steps}steps{cw}-s{seed}"
+                    r, secs = _train(row, ROWS[row][0], dsn, out, space, body, args, seed, steps, n, args.backbone)
                     ev = evaluate_run(out, test_path, body, test_f, sport)
-                results["curve"].append({"n": n, "row": row, "seed": seed, "pck@0.5": ev["auto"]["pck@0.5"],
+                    log(_fmt_row(f"curve n={n} {row} (s{seed})", ev, r, secs))
+                results["curve"].append({"n": n, "row": row, "seed": seed, "steps": steps,
+                                         "epochs": steps * args.batch_size / n, "pck@0.5": ev["auto"]["pck@0.5"],
                                          "pck@0.3": ev["auto"]["pck@0.3"], "pa_mpjpe_mm": ev["auto"]["pa_mpjpe_mm"],
+                                         "mpjpe_mm": ev["auto"]["mpjpe_mm"], "cls": ev["cls"]["single"]["all"],
+                                         "cls_seq": ev["cls"]["sequence"]["all"], "seconds": secs,
                                          "unseen_pck@0.5": ev["groups"].get(UNSEEN_GROUP, {}).get("pck@0.5")})
+                save(results)
     if results["curve"]:
-        log(f"\n[{sport}] learning curve ({args.steps} steps each, seeds {args.curve_seeds}): PCK@0.5 / PA-MPJPE mm"
+        log(f"\n[{sport}] learning curve ({'%g epochs' % args.curve_epochs if args.curve_epochs else '%d steps' % args.steps}"
+            f" each, seeds {args.curve_seeds}): PCK@0.5 / PA-MPJPE mm"
             + (" / unseen dive group PCK@0.5" if sport == "diving" else ""))
         for n in sorted({c["n"] for c in results["curve"]}):
             parts = []
@@ -469,7 +485,7 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
                 if sport == "diving" and c[0]["unseen_pck@0.5"] is not None:
                     s += f" / {_mean_std([x['unseen_pck@0.5'] for x in c])}"
                 parts.append(s)
-            log(f"  n={n:5d}  " + "   ".join(parts))
+            log(f"  n={n:5d} ({c[0]['steps']} steps)  " + "   ".join(parts))
     return results
 
 
@@ -541,16 +557,20 @@ def markdown(results: list[dict]) -> str:
             grp = ", ".join(f"{g}: {ms([a['groups'][g]['pck@0.5'] for a in e])}" for g in e[0]["groups"])
             lines.append(f"| {row} {bb} | " + " | ".join(cells) + f" | {grp} |")
         if res["curve"]:
-            lines += ["", f"Learning curve ({sport}, {rows[0]['steps']} steps each): PCK@0.5 / PA-MPJPE mm / unseen "
-                      "group PCK@0.5", "", "| labelled training images | w/o L_prior | semantic |", "|---|---|---|"]
+            lines += ["", f"Learning curve ({sport}): PCK@0.5 / PA-MPJPE mm / unseen group PCK@0.5 / sub-motion acc. "
+                      "1 frame", "", "| labelled training images (steps, epochs) | seeds | w/o L_prior | semantic |",
+                      "|---|---|---|---|"]
             for n in sorted({c["n"] for c in res["curve"]}):
                 cells = []
                 for row in ("w/o L_prior", "semantic"):
                     c = [x for x in res["curve"] if x["n"] == n and x["row"] == row]
                     u = [x["unseen_pck@0.5"] for x in c if x["unseen_pck@0.5"] is not None]
-                    cells.append(f"{ms([x['pck@0.5'] for x in c])} / {np.mean([x['pa_mpjpe_mm'] for x in c]):.0f}"
-                                 + (f" / {ms(u)}" if u else ""))
-                lines.append(f"| {n} | " + " | ".join(cells) + " |")
+                    cells.append(f"{ms([x['pck@0.5'] for x in c])} / {ms([x['pa_mpjpe_mm'] for x in c], '{:.0f}')}"
+                                 + (f" / {ms(u)}" if u else "") + (f" / {ms([x['cls'] for x in c])}" if "cls" in c[0] else ""))
+                c0 = [x for x in res["curve"] if x["n"] == n][0]
+                st = c0.get("steps", rows[0]["steps"])
+                lines.append(f"| {n} ({st}, {st * 32 / n if 'epochs' not in c0 else c0['epochs']:.1f}) | "
+                             f"{len({x['seed'] for x in res['curve'] if x['n'] == n})} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
 
@@ -570,6 +590,11 @@ def main(argv=None) -> int:
     ap.add_argument("--n-test", type=int, default=300, help="held-out images (every k-th frame of every trial)")
     ap.add_argument("--curve", type=int, nargs="*", default=[100, 300, 800], help="learning-curve sizes")
     ap.add_argument("--curve-seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--curve-epochs", type=float, default=None,
+                    help="train each learning-curve size for this many epochs (steps = epochs * n / batch); "
+                         "default: --steps at every size")
+    ap.add_argument("--class-weights", default="balanced", choices=("none", "balanced"),
+                    help="sub-motion cross-entropy weighting (TrainConfig.class_weights; 'none' is the paper's)")
     ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
     ap.add_argument("--sport2-rows", nargs="+", default=["w/o L_prior", "semantic"], choices=list(ROWS),
                     help="rows for the second and later sports")
@@ -623,10 +648,17 @@ def main(argv=None) -> int:
 
     log(f"prior_value: {' '.join(sys.argv[1:]) or '(defaults)'}; work {work}")
     out = []
+
+    def save(current):
+        if args.json:
+            from core.atomic import atomic_write_text
+
+            atomic_write_text(args.json, json.dumps(out + [current], indent=1, default=float) + "\n")
+
     for i, sport in enumerate(args.sports):
         rows = args.rows if i == 0 else args.sport2_rows
         res = run_sport(sport, args, body, work / sport, log, rows, args.depth if i == 0 else [],
-                        args.curve if i == 0 else [])
+                        args.curve if i == 0 else [], save)
         out.append(res)
     log(f"\ntotal {time.perf_counter() - t_all:.0f} s; load average {open('/proc/loadavg').read().split()[:3]}")
     log("\n" + markdown(out))

@@ -36,6 +36,7 @@ def train(
     w_data: Annotated[Optional[float], typer.Option("--w-data", help="Weight of L_data (default: the library's 10.0).")] = None,
     w_smpl: Annotated[Optional[float], typer.Option("--w-smpl", help="Weight of L_smpl (default: the library's 2.0).")] = None,
     w_cls: Annotated[Optional[float], typer.Option("--w-cls", help="Weight of the sub-motion cross-entropy (default: the library's 1.0).")] = None,
+    class_weights: Annotated[Optional[str], typer.Option("--class-weights", help="Sub-motion cross-entropy: none (paper) or balanced (weights from the training label counts, for rare sub-motions) (default: the library's none).")] = None,
     val_every: Annotated[Optional[int], typer.Option("--val-every", help="Validate every N epochs (default: the library's 1).")] = None,
     body_model: BodyModelOption = "default",
     registry: RegistryOption = None,
@@ -48,7 +49,7 @@ def train(
                        width=width, device=device, seed=seed, no_prior_loss=no_prior_loss, space=space,
                        prior_target=prior_target, augment=not no_augment, w_prior=w_prior, w_data=w_data,
                        w_smpl=w_smpl, w_cls=w_cls, val_every=val_every, body_model=body_model, registry=registry,
-                       progress=not as_json)
+                       progress=not as_json, class_weights=class_weights)
     if as_json:
         typer.echo(json.dumps(train_json(res), indent=2))
         return

@@ -17,7 +17,7 @@ def train(*, prior: str, data: str | Path, out: str | Path, epochs: int | None =
           prior_target: str | None = None, augment: bool = True, w_prior: float | None = None,
           w_data: float | None = None, w_smpl: float | None = None, w_cls: float | None = None,
           val_every: int | None = None, body_model: str = "default", registry: str | Path | None = None,
-          progress: bool = True):
+          progress: bool = True, class_weights: str | None = None):
     """Train (or resume) the run in `out` on the paired dataset `data` and the prior `prior`; a `TrainResult`."""
     import trainer
     from trainer import LossWeights, TrainConfig
@@ -27,7 +27,8 @@ def train(*, prior: str, data: str | Path, out: str | Path, epochs: int | None =
                       weights=weights, body_model=body_model, registry=None if registry is None else str(registry),
                       progress=progress,
                       **given(epochs=epochs, batch_size=batch_size, lr=lr, backbone=backbone, width=width,
-                              device=device, seed=seed, space=space, prior_target=prior_target, val_every=val_every))
+                              device=device, seed=seed, space=space, prior_target=prior_target, val_every=val_every,
+                              class_weights=class_weights))
     return trainer.train(cfg)
 
 

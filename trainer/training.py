@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +26,7 @@ from trainer.checkpoint import check_identity, load_checkpoint, save_checkpoint
 from pairs.format import PairedData, dataset_file, read_pairs
 from pairs.errors import DatasetFormatError
 from trainer.errors import CheckpointMismatchError, UserInputError
-from trainer.losses import LossWeights, total_loss
+from trainer.losses import LossWeights, class_balanced_weights, total_loss
 from trainer.metrics import evaluate
 from trainer.prior import MODES, PriorTables
 from trainer.resnet import BACKBONES
@@ -37,14 +37,17 @@ log = logging.getLogger(__name__)
 
 # Options that define what is trained: a resumed run must use the same values.
 _IDENTITY = ("prior", "space", "backbone", "width", "hidden", "batch_size", "lr", "seed", "no_prior_loss",
-             "prior_target", "augment", "weights", "held_out", "body_model")
+             "prior_target", "augment", "weights", "held_out", "body_model", "class_weights")
+CLASS_WEIGHTS = ("none", "balanced")
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run. no_prior_loss: the paper's "w/o L_prior" ablation (pose parameters regressed
     directly, no L_prior). space: "per-submotion" or "general". prior_target: alpha_bar of L_prior,
-    "mean" (the training set's mean coefficients, the paper) or "gt" (each frame's own coefficients)."""
+    "mean" (the training set's mean coefficients, the paper) or "gt" (each frame's own coefficients).
+    class_weights: the sub-motion cross-entropy unweighted ("none", the paper) or "balanced" (weights from the
+    training frames' label counts, `losses.class_balanced_weights`: rare sub-motions count as much as common ones)."""
 
     prior: str
     data: str
@@ -69,6 +72,7 @@ class TrainConfig:
     ckpt_every: int = 200
     max_steps: int | None = None    # stop (with a checkpoint) after this many steps in total
     progress: bool = True
+    class_weights: str = "none"
 
     def check(self) -> "TrainConfig":
         if self.epochs < 1:
@@ -83,6 +87,8 @@ class TrainConfig:
             raise UserInputError(f"--space must be one of {', '.join(MODES)}, got {self.space!r}")
         if self.prior_target not in ("mean", "gt"):
             raise UserInputError(f"--prior-target must be 'mean' or 'gt', got {self.prior_target!r}")
+        if self.class_weights not in CLASS_WEIGHTS:
+            raise UserInputError(f"--class-weights must be one of {', '.join(CLASS_WEIGHTS)}, got {self.class_weights!r}")
         if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
             raise UserInputError(f"--device must be cpu or cuda, got {self.device!r}")
         return self
@@ -262,7 +268,9 @@ def train(cfg: TrainConfig, *, space=None, body_model=None) -> TrainResult:
             raise CheckpointMismatchError(f"checkpoint was trained on another dataset (digest "
                                           f"{ck['dataset_digest'][:19]}), not {data_path}", path=last,
                                           hint="use the same --data, or a new --out")
-        diff = [k for k, v in cfg.identity().items() if json.dumps(ck["config"].get(k), default=str)
+        # an option added after a checkpoint was written counts as its default there
+        defaults = {f.name: f.default for f in fields(TrainConfig) if f.default is not MISSING}
+        diff = [k for k, v in cfg.identity().items() if json.dumps(ck["config"].get(k, defaults.get(k)), default=str)
                 != json.dumps(v, default=str)]
         if diff:
             raise CheckpointMismatchError(f"run was started with other options (different: {', '.join(diff)})",
@@ -310,6 +318,10 @@ def train(cfg: TrainConfig, *, space=None, body_model=None) -> TrainResult:
     stop_at = total_steps if cfg.max_steps is None else min(total_steps, cfg.max_steps)
     aug = AugmentConfig() if cfg.augment else AugmentConfig.off()
     weights_t = torch.as_tensor(tables.weights, device=device)
+    cls_w = None
+    if cfg.class_weights == "balanced":
+        cls_w = torch.as_tensor(class_balanced_weights(t_train["submotion"].numpy(), len(tables.classes)), device=device)
+        log.info("sub-motion cross-entropy weights %s", dict(zip(tables.classes, cls_w.tolist())))
     comps, means, mask = model.components, model.means, model.mask
 
     def state(epoch_done: int) -> dict:
@@ -345,7 +357,7 @@ def train(cfg: TrainConfig, *, space=None, body_model=None) -> TrainResult:
                 target = alpha_bar[m]
                 if cfg.prior_target == "gt" and "theta" in b and tables.representation == "smpl_body":
                     target = torch.einsum("bd,bkd->bk", b["theta"] - means[m], comps[m]) * mask[m]
-                losses = total_loss(pred, b, target, None if cfg.no_prior_loss else weights_t[m], cfg.weights)
+                losses = total_loss(pred, b, target, None if cfg.no_prior_loss else weights_t[m], cfg.weights, cls_w)
                 opt.zero_grad(set_to_none=True)
                 losses.total.backward()
                 opt.step()

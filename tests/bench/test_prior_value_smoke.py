@@ -21,7 +21,7 @@ def _bench():
 def test_prior_value_runs_the_lab_path_at_a_tiny_size(tmp_path, capsys):
     out = tmp_path / "figures.json"
     rc = _bench().main(["--tiny", "--sports", "diving", "--n-train", "16", "--n-test", "8", "--curve", "8",
-                        "--work", str(tmp_path / "work"), "--json", str(out)])
+                        "--curve-epochs", "3", "--work", str(tmp_path / "work"), "--json", str(out)])
     assert rc == 0
     printed = capsys.readouterr().out
     assert "built value-diving@1.0.0 from the training athletes only" in printed
@@ -38,6 +38,8 @@ def test_prior_value_runs_the_lab_path_at_a_tiny_size(tmp_path, capsys):
         assert set(r["eval"]["cls"]["single"]) >= {"all", "take-off"}
     assert 0.0 <= res["baseline"]["pck@0.5"] <= 1.0
     assert {(c["n"], c["row"]) for c in res["curve"]} == {(8, "w/o L_prior"), (8, "semantic")}
+    assert {c["steps"] for c in res["curve"]} == {3}        # --curve-epochs 3: 3 epochs of 8 images, batch 8
+    assert res["class_weights"] == "balanced"               # the bench's default sub-motion loss
     # the Markdown tables (docs/results.md) come back from the JSON alone
     assert _bench().main(["--report", str(out)]) == 0
     table = capsys.readouterr().out
