@@ -20,6 +20,10 @@ The lab path as a lab runs it, through the library actions the CLI calls:
    for boxing a window of neighbouring frames), the unseen dive group on its own, seconds per step, and the
    mean-pose baseline; then a learning curve over the number of labelled training images.
 
+Sub-motion loss: class-balanced cross-entropy by default (`--class-weights balanced`, TrainConfig.class_weights):
+the twist and entry are a few frames of each dive and plain cross-entropy (`--class-weights none`, the paper's)
+never predicts them at CPU budgets.
+
 Regime: 2D supervision (`--w-smpl 0`, default): SMART's images carry 2D keypoints and sub-motion labels,
 the prior comes from separate mocap, which is the paper's setting for Tab. 2. `--w-smpl 2` adds the paper's
 3D-parameter loss (images with mocap pose labels). Decoding for the PCK columns uses the predicted sub-motion
@@ -27,6 +31,7 @@ the prior comes from separate mocap, which is the paper's setting for Tab. 2. `-
 
     python bench/prior_value.py --tiny                    # smoke size (tests/bench), well under a minute
     python bench/prior_value.py                           # the CPU default (docs/results.md gives the command run)
+    python bench/prior_value.py --steps 600 --curve 250 1000 --curve-epochs 24 --curve-seeds 0 1   # same epochs per size
     python bench/prior_value.py --size 128 --width 64 --steps 3000 --curve 250 1000 4000 --depth resnet18 resnet50
 """
 from __future__ import annotations
@@ -389,7 +394,7 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve, save
     space = lab["space"]
     names = _classes(space)
     rng = np.random.default_rng(args.seed_data)
-    n_max = max([args.n_train] + list(curve))
+    n_max = max([args.n_train, args.n_film or 0] + list(curve))   # one filmed set; the rows and sizes take its first n
     train_f = _collect(lab["train_trials"], names, n_max, rng, args.exposure, args.blur_min_deg, contiguous=False)
     test_f = _collect(lab["test_trials"], names, args.n_test, rng, args.exposure, args.blur_min_deg, contiguous=True)
     scene = SceneConfig(size=args.size, seed=args.seed_data, source_px=tuple(args.source_px), clutter=args.clutter,
@@ -587,6 +592,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fit-quick", action="store_true", help="a lighter fit calibration (smoke runs)")
     ap.add_argument("--clean", action="store_true", help="simulate clean markers (default: the simulator's faults)")
     ap.add_argument("--n-train", type=int, default=800, help="labelled training images of the ablation rows")
+    ap.add_argument("--n-film", type=int, default=None, help="training images to film (default: the largest of "
+                    "--n-train and --curve); runs on one --work folder must agree on it to reuse the filmed images")
     ap.add_argument("--n-test", type=int, default=300, help="held-out images (every k-th frame of every trial)")
     ap.add_argument("--curve", type=int, nargs="*", default=[100, 300, 800], help="learning-curve sizes")
     ap.add_argument("--curve-seeds", type=int, nargs="+", default=[0])
