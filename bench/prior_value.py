@@ -269,7 +269,7 @@ def _load_model(run: Path, body):
                       hidden=c["hidden"], no_prior_loss=c["no_prior_loss"])
     model = build_model(tables, body, cfg)
     model.load_state_dict(ck["model"])
-    return model.eval(), tables
+    return model.eval(), tables, c
 
 
 def _predict(model, t: dict, labels=None, batch: int = 128) -> dict:
@@ -287,14 +287,16 @@ def _predict(model, t: dict, labels=None, batch: int = 128) -> dict:
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def evaluate_run(run: Path, test_path: Path, body, test: Frames, sport: str) -> dict:
-    """Held-out metrics of a trained run: overall, per sub-motion, per dive group (seen / unseen), classifier."""
+def evaluate_run(run: Path, test_path: Path, body, test: Frames, sport: str, timing: dict | None = None) -> dict:
+    """Held-out metrics of a trained run: overall, per sub-motion, per dive group (seen / unseen), classifier.
+    timing: {"stay": (M,), "log_prior": (M,)} from the training annotations (`_timing`): the dive-order decode
+    with sub-motion durations, on scaled likelihoods where the run's loss was unweighted."""
     from pairs.format import read_pairs
     from trainer.metrics import evaluate
     from trainer.sequence import decode_sequences, log_softmax
     from trainer.training import dataset_tensors
 
-    model, tables = _load_model(run, body)
+    model, tables, run_cfg = _load_model(run, body)
     t = dataset_tensors(read_pairs(test_path), tables)
     gt2d, vis, sub = t["joints2d"].numpy(), t["visibility"].numpy(), t["submotion"].numpy()
     gt3d = t["joints3d"].numpy()
@@ -315,8 +317,32 @@ def evaluate_run(run: Path, test_path: Path, body, test: Frames, sport: str) -> 
     seq = decode_sequences(lp, test.sequence, test.time, order=order, window=9)
     res["cls"] = {"single": _per_class(single, sub, classes), "sequence": _per_class(seq, sub, classes),
                   "confusion": _confusion(single, sub, len(classes)).tolist(), "classes": list(classes),
+                  "confusion_sequence": _confusion(seq, sub, len(classes)).tolist(),
                   "sequence_kind": "dive order (Viterbi)" if order is not None else "9-frame window"}
+    if order is not None and timing is not None:
+        # a balanced loss already divides out the class frequencies; an unweighted one needs them removed
+        lprior = timing["log_prior"] if run_cfg.get("class_weights", "none") == "none" else None
+        timed = decode_sequences(lp, test.sequence, test.time, order=order, stay=timing["stay"], log_prior=lprior)
+        res["cls"]["timed"] = _per_class(timed, sub, classes)
+        res["cls"]["confusion_timed"] = _confusion(timed, sub, len(classes)).tolist()
+        res["cls"]["timed_kind"] = ("dive order + durations" + (" on scaled likelihoods" if lprior is not None else ""))
     return res
+
+
+def _timing(train_trials, test: Frames, classes, train_labels: np.ndarray) -> dict:
+    """What the lab's annotated training trials say about sub-motion timing: the mean run of each sub-motion
+    in units of the held-out frames' spacing, as per-frame stay probabilities, and the log label frequencies
+    of the filmed training images."""
+    from trainer.sequence import mean_run_lengths, stay_probabilities
+
+    lab = np.concatenate([tr[4] for tr in train_trials])
+    seq = np.concatenate([np.full(len(tr[4]), i) for i, tr in enumerate(train_trials)])
+    gaps = [np.diff(np.sort(test.time[test.sequence == s])) for s in np.unique(test.sequence)]
+    step = float(np.median(np.concatenate([g for g in gaps if len(g)]))) if any(len(g) for g in gaps) else 1.0
+    runs = mean_run_lengths(lab, seq, len(classes), step=step)
+    n = np.bincount(train_labels[train_labels >= 0], minlength=len(classes))[:len(classes)].astype(float)
+    return {"stay": stay_probabilities(runs), "log_prior": np.log(np.maximum(n, 1) / max(n.sum(), 1)),
+            "mean_runs": runs, "step": step}
 
 
 def _per_class(pred, sub, classes) -> dict:
@@ -413,6 +439,10 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve, save
         f"{tcounts}, held-out {counts}; held-out dive groups "
         f"{ {g: int((test_f.group == g).sum()) for g in sorted(set(test_f.group))} }")
     test_path = work / "test" / "pairs.h5"
+    timing = _timing(lab["train_trials"], test_f, names, train_f.labels[:args.n_train]) if sport == "diving" else None
+    if timing is not None:
+        log(f"[{sport}] sub-motion mean runs from the training annotations, in held-out frame steps of "
+            f"{timing['step']:.0f} mocap frames: {dict(zip(names, np.round(timing['mean_runs'], 1).tolist()))}")
 
     def dataset(n: int) -> Path:
         sub = train_d.__class__(**{k: getattr(train_d, k)[:n] for k in
@@ -446,7 +476,7 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve, save
                     f"{b['pa_mpjpe_mm']:8.1f}")
                 results["baseline"] = {k: b[k] for k in ("pck@0.3", "pck@0.5", "mpjpe_mm", "pa_mpjpe_mm")}
                 base_done = True
-            ev = evaluate_run(out, test_path, body, test_f, sport)
+            ev = evaluate_run(out, test_path, body, test_f, sport, timing)
             log(_fmt_row(label, ev, r, secs))
             results["rows"].append({"row": row, "paper": paper, "backbone": backbone, "seed": seed, "eval": ev,
                                     "seconds_per_step": r.seconds_per_step, "steps": r.steps, "seconds": secs,
@@ -469,13 +499,14 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve, save
                 else:
                     out = work / "runs" / f"curve-{row.replace('/', '').replace(' ', '_')}-n{n}-{steps}steps{cw}-s{seed}"
                     r, secs = _train(row, ROWS[row][0], dsn, out, space, body, args, seed, steps, n, args.backbone)
-                    ev = evaluate_run(out, test_path, body, test_f, sport)
+                    ev = evaluate_run(out, test_path, body, test_f, sport, timing)
                     log(_fmt_row(f"curve n={n} {row} (s{seed})", ev, r, secs))
                 results["curve"].append({"n": n, "row": row, "seed": seed, "steps": steps,
                                          "epochs": steps * args.batch_size / n, "pck@0.5": ev["auto"]["pck@0.5"],
                                          "pck@0.3": ev["auto"]["pck@0.3"], "pa_mpjpe_mm": ev["auto"]["pa_mpjpe_mm"],
                                          "mpjpe_mm": ev["auto"]["mpjpe_mm"], "cls": ev["cls"]["single"]["all"],
                                          "cls_seq": ev["cls"]["sequence"]["all"], "seconds": secs,
+                                         "cls_timed": ev["cls"].get("timed", {}).get("all"),
                                          "unseen_pck@0.5": ev["groups"].get(UNSEEN_GROUP, {}).get("pck@0.5")})
                 save(results)
     if results["curve"]:
@@ -532,10 +563,10 @@ def markdown(results: list[dict]) -> str:
         classes = rows[0]["eval"]["cls"]["classes"]
         lines += [f"**{sport}** ({res['n_test']} held-out frames; steps {rows[0]['steps']})", "",
                   "| row (Tab. 2) | backbone | seeds | PCK@0.3 | PCK@0.5 | MPJPE mm | PA-MPJPE mm | PCK@0.5, true sub-motion's space "
-                  "| sub-motion acc. 1 frame | sequence | s/step |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| sub-motion acc. 1 frame | sequence | sequence + durations | s/step |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         b = res["baseline"]
         lines.append(f"| mean-pose baseline | | | {b['pck@0.3']:.3f} | {b['pck@0.5']:.3f} | {b['mpjpe_mm']:.0f} | "
-                     f"{b['pa_mpjpe_mm']:.0f} | | | | |")
+                     f"{b['pa_mpjpe_mm']:.0f} | | | | | |")
         keys = []
         for x in rows:
             if (x["row"], x["backbone"]) not in keys:
@@ -547,9 +578,10 @@ def markdown(results: list[dict]) -> str:
                          f"{ms([a['auto']['pck@0.5'] for a in e])} | {ms([a['auto']['mpjpe_mm'] for a in e], '{:.0f}')} | "
                          f"{ms([a['auto']['pa_mpjpe_mm'] for a in e], '{:.0f}')} | {ms([a['oracle']['pck@0.5'] for a in e])} | "
                          f"{ms([a['cls']['single']['all'] for a in e])} | {ms([a['cls']['sequence']['all'] for a in e])} | "
+                         f"{ms([a['cls']['timed']['all'] for a in e]) if all('timed' in a['cls'] for a in e) else ''} | "
                          f"{np.mean([x['seconds_per_step'] for x in xs]):.2f} |")
         lines += ["", f"Per sub-motion ({sport}): PCK@0.5 (predicted sub-motion's space) and the classifier's accuracy, "
-                  "single frame -> sequence; per dive group PCK@0.5", "",
+                  "single frame -> sequence (-> sequence + durations); per dive group PCK@0.5", "",
                   "| row | " + " | ".join(f"{c} (n={res['test_counts'][c]})" for c in classes) + " | groups |",
                   "|---|" + "---|" * (len(classes) + 1)]
         for row, bb in keys:
@@ -557,8 +589,9 @@ def markdown(results: list[dict]) -> str:
             cells = []
             for c in classes:
                 pk = [a["auto"]["per_submotion"][c]["pck@0.5"] for a in e if c in a["auto"]["per_submotion"]]
+                timed = (f" -> {ms([a['cls']['timed'][c] for a in e])}" if all('timed' in a['cls'] for a in e) else "")
                 cells.append(f"{ms(pk)}; acc {ms([a['cls']['single'][c] for a in e])} -> "
-                             f"{ms([a['cls']['sequence'][c] for a in e])}")
+                             f"{ms([a['cls']['sequence'][c] for a in e])}{timed}")
             grp = ", ".join(f"{g}: {ms([a['groups'][g]['pck@0.5'] for a in e])}" for g in e[0]["groups"])
             lines.append(f"| {row} {bb} | " + " | ".join(cells) + f" | {grp} |")
         if res["curve"]:

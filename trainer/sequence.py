@@ -7,12 +7,20 @@ trial whose labels follow a given order, each sub-motion one contiguous run, any
 (a left-to-right Viterbi over the classifier's per-frame log-probabilities). `smooth_decode` is for sports
 without a fixed order (boxing combinations): the argmax of log-probabilities averaged over a window of
 neighbouring frames. `decode_sequences` applies either to every trial of a set (frames sorted by time).
+
+Two optional pieces of what a lab knows from its annotated training trials: the sub-motions' durations
+(`stay_probabilities`: a left-to-right HMM whose expected run in sub-motion r is its mean annotated length,
+so a 4-frame entry is not stretched over half the trial, nor a twist squeezed to one frame) and the training
+label frequencies (`log_prior`: the classifier's posteriors divided by the class prior are scaled
+likelihoods, the HMM's emission; without it a classifier trained on frequent take-offs and somersaults
+keeps pulling the path into them).
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["decode_sequences", "log_softmax", "ordered_decode", "smooth_decode"]
+__all__ = ["decode_sequences", "log_softmax", "mean_run_lengths", "ordered_decode", "smooth_decode",
+           "stay_probabilities"]
 
 
 def log_softmax(logits: np.ndarray) -> np.ndarray:
@@ -21,10 +29,12 @@ def log_softmax(logits: np.ndarray) -> np.ndarray:
     return z - np.log(np.exp(z).sum(-1, keepdims=True))
 
 
-def ordered_decode(log_probs: np.ndarray, order) -> np.ndarray:
-    """log_probs: (T, M) per-frame class log-probabilities in time order; order: class indices in the
-    order they must appear (classes not listed are never chosen). -> (T,) labels maximizing the summed
-    log-probability subject to that order (non-decreasing position in `order`)."""
+def ordered_decode(log_probs: np.ndarray, order, stay=None) -> np.ndarray:
+    """log_probs: (T, M) per-frame class log-probabilities (or scaled log-likelihoods) in time order; order:
+    class indices in the order they must appear (classes not listed are never chosen). stay: None, or (M,)
+    per-frame probabilities of staying in each class (`stay_probabilities`; a move to any later class costs
+    log(1 - stay), staying log(stay)). -> (T,) labels maximizing the summed log-probability (plus the
+    transition terms) subject to that order (non-decreasing position in `order`)."""
     lp = np.asarray(log_probs, np.float64)[:, list(order)]          # (T, R) in rank order
     T, R = lp.shape
     if T == 0:
@@ -34,10 +44,22 @@ def ordered_decode(log_probs: np.ndarray, order) -> np.ndarray:
     score[0] = lp[0]
     back[0] = np.arange(R)
     ranks = np.arange(R)
+    if stay is not None:
+        st = np.clip(np.asarray(stay, np.float64)[list(order)], 1e-6, 1 - 1e-6)
+        log_stay, log_leave = np.log(st), np.log1p(-st)
     for t in range(1, T):  # the recursion is sequential in time; each step is vectorized over ranks
         prev = score[t - 1]
-        best = np.maximum.accumulate(prev)                            # best over ranks <= r
-        arg = np.maximum.accumulate(np.where(prev == best, ranks, -1))  # the latest rank attaining it
+        if stay is None:
+            best = np.maximum.accumulate(prev)                            # best over ranks <= r
+            arg = np.maximum.accumulate(np.where(prev == best, ranks, -1))  # the latest rank attaining it
+        else:
+            out = prev + log_leave                                        # leaving rank r' for a later one
+            lower = np.concatenate([[-np.inf], np.maximum.accumulate(out)[:-1]])   # best over ranks < r
+            lower_arg = np.concatenate([[0], np.maximum.accumulate(np.where(out == np.maximum.accumulate(out),
+                                                                            ranks, -1))[:-1]])
+            own = prev + log_stay
+            best = np.maximum(own, lower)
+            arg = np.where(own >= lower, ranks, lower_arg)
         score[t] = lp[t] + best
         back[t] = arg
     r = int(np.argmax(score[-1]))
@@ -46,6 +68,30 @@ def ordered_decode(log_probs: np.ndarray, order) -> np.ndarray:
         path[t] = r
         r = int(back[t, r])
     return np.asarray(order, np.int64)[path]
+
+
+def mean_run_lengths(labels: np.ndarray, sequence: np.ndarray, num_classes: int, step: float = 1.0) -> np.ndarray:
+    """(M,) mean length of each class's contiguous runs in labelled trials, in units of `step` frames (the
+    spacing of the frames to be decoded). labels: (N,) per frame in time order within each trial, -1 for
+    unlabelled; sequence: (N,) trial id. Classes never seen get NaN."""
+    lab, seq = np.asarray(labels, np.int64), np.asarray(sequence)
+    new = np.ones(len(lab), bool)
+    new[1:] = (lab[1:] != lab[:-1]) | (seq[1:] != seq[:-1])   # a run starts
+    starts = np.flatnonzero(new)
+    lengths = np.diff(np.append(starts, len(lab)))
+    cls = lab[starts]
+    keep = cls >= 0
+    total = np.bincount(cls[keep], lengths[keep], minlength=num_classes)[:num_classes]
+    runs = np.bincount(cls[keep], minlength=num_classes)[:num_classes]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(runs > 0, total / np.maximum(runs, 1) / step, np.nan)
+
+
+def stay_probabilities(mean_runs: np.ndarray) -> np.ndarray:
+    """(M,) -> (M,) per-frame stay probability of a geometric duration with the given mean run length
+    (1 - 1 / L, L >= 1); classes without a length (NaN) get 0.5."""
+    L = np.asarray(mean_runs, np.float64)
+    return np.where(np.isfinite(L), 1.0 - 1.0 / np.maximum(L, 1.0 + 1e-6), 0.5)
 
 
 def smooth_decode(log_probs: np.ndarray, window: int = 5) -> np.ndarray:
@@ -63,14 +109,18 @@ def smooth_decode(log_probs: np.ndarray, window: int = 5) -> np.ndarray:
 
 
 def decode_sequences(log_probs: np.ndarray, sequence: np.ndarray, time: np.ndarray, order=None,
-                     window: int = 5) -> np.ndarray:
+                     window: int = 5, stay=None, log_prior=None) -> np.ndarray:
     """Per-frame labels for a set of frames from many trials. sequence: (N,) trial id per frame; time: (N,)
-    frame index (sorts each trial). order: class order for `ordered_decode`, None for `smooth_decode`."""
+    frame index (sorts each trial). order: class order for `ordered_decode` (with `stay`, (M,) or None),
+    None for `smooth_decode`. log_prior: (M,) log class frequencies of the classifier's training set,
+    subtracted from the log-probabilities first (scaled likelihoods), or None."""
     lp = np.asarray(log_probs, np.float64)
+    if log_prior is not None:
+        lp = lp - np.asarray(log_prior, np.float64)
     out = np.empty(len(lp), np.int64)
     seq = np.asarray(sequence)
     for s in np.unique(seq):
         idx = np.flatnonzero(seq == s)
         idx = idx[np.argsort(np.asarray(time)[idx], kind="stable")]
-        out[idx] = ordered_decode(lp[idx], order) if order is not None else smooth_decode(lp[idx], window)
+        out[idx] = ordered_decode(lp[idx], order, stay) if order is not None else smooth_decode(lp[idx], window)
     return out

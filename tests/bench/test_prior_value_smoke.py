@@ -36,6 +36,7 @@ def test_prior_value_runs_the_lab_path_at_a_tiny_size(tmp_path, capsys):
         assert r["steps"] == 2 and r["seconds_per_step"] > 0
         assert "2" in r["eval"]["groups"]          # the back dive group, which no training athlete dives
         assert set(r["eval"]["cls"]["single"]) >= {"all", "take-off"}
+        assert set(r["eval"]["cls"]["timed"]) == set(r["eval"]["cls"]["single"])   # dive order + durations
     assert 0.0 <= res["baseline"]["pck@0.5"] <= 1.0
     assert {(c["n"], c["row"]) for c in res["curve"]} == {(8, "w/o L_prior"), (8, "semantic")}
     assert {c["steps"] for c in res["curve"]} == {3}        # --curve-epochs 3: 3 epochs of 8 images, batch 8

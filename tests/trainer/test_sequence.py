@@ -52,3 +52,57 @@ def test_decode_sequences_sorts_each_trial_by_time_and_keeps_trials_apart():
     perm = np.random.default_rng(3).permutation(17)
     got = decode_sequences(lp[perm], seq[perm], time[perm], order=[0, 1, 2, 3])
     np.testing.assert_array_equal(got, np.concatenate([a, b])[perm])
+
+
+def _path_score(lp, labels, stay):
+    """The decoder's objective for one labelling: log-probabilities plus log(stay) / log(1 - stay) moves."""
+    s = lp[np.arange(len(labels)), labels].sum()
+    for a, b in zip(labels[:-1], labels[1:]):
+        s += np.log(stay[a]) if a == b else np.log1p(-stay[a])
+    return s
+
+
+def test_the_duration_decode_is_the_best_ordered_path_under_its_transition_costs():
+    from trainer.sequence import stay_probabilities
+
+    rng = np.random.default_rng(4)
+    stay = stay_probabilities(np.array([8.0, 1.5, 20.0, 3.0]))
+    for trial in range(5):
+        lp = log_softmax(rng.normal(0, 1.5, (14, 4)))
+        got = ordered_decode(lp, [1, 3, 0], stay)
+        rank = {1: 0, 3: 1, 0: 2}
+        assert set(got) <= {0, 1, 3} and (np.diff([rank[g] for g in got]) >= 0).all()
+        best = max(_path_score(lp, np.array([1] * a + [3] * (b - a) + [0] * (14 - b)), stay)
+                   for a in range(15) for b in range(a, 15))
+        assert np.isclose(_path_score(lp, got, stay), best), trial
+
+
+def test_durations_keep_a_short_sub_motion_short():
+    from trainer.sequence import stay_probabilities
+
+    truth = np.repeat([0, 1, 3], [12, 12, 4])           # the entry is 4 frames
+    z = np.zeros((28, 4))
+    z[np.arange(28), truth] = 1.0
+    z[12:24, 3] += 0.9                                  # somersault frames that look a little like the entry
+    z[12:18, 3] += 0.2                                  # ... the first of them a little more
+    lp = log_softmax(z)
+    plain = ordered_decode(lp, [0, 1, 2, 3])
+    assert (plain == 3).sum() > 4                       # without durations the entry eats into the somersault
+    timed = ordered_decode(lp, [0, 1, 2, 3], stay_probabilities(np.array([12.0, 12.0, 5.0, 4.0])))
+    np.testing.assert_array_equal(timed, truth)
+
+
+def test_mean_run_lengths_and_the_prior_correction():
+    from trainer.sequence import mean_run_lengths
+
+    labels = np.array([0, 0, 0, 1, 1, -1, 0, 0, 0, 0, 0, 2])
+    seq = np.array([0] * 6 + [1] * 6)
+    np.testing.assert_allclose(mean_run_lengths(labels, seq, 4, step=0.5), [8.0, 4.0, 2.0, np.nan])
+    # a classifier that favours the frequent class 0 by 1 nat everywhere: the frequencies' log removes the bias
+    truth = np.repeat([0, 1], [6, 6])
+    z = np.where(np.arange(2) == truth[:, None], 0.6, 0.0)
+    z[:, 0] += 1.0
+    lp = log_softmax(z)
+    assert (decode_sequences(lp, np.zeros(12), np.arange(12), order=[0, 1]) == 0).all()
+    got = decode_sequences(lp, np.zeros(12), np.arange(12), order=[0, 1], log_prior=np.log([0.73, 0.27]))
+    np.testing.assert_array_equal(got, truth)
