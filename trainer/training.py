@@ -230,6 +230,15 @@ def _alpha_mean(tables: PriorTables, t: dict) -> np.ndarray:
     return out
 
 
+def _recorded_seconds_per_step(run: Path) -> float:
+    """The time per step an earlier session of this run recorded (0.0 if none): re-opening a finished run
+    trains no step and must not overwrite it with zero."""
+    try:
+        return float(json.loads((run / "metrics.json").read_text()).get("seconds_per_step", 0.0))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return 0.0
+
+
 def _write_json(path: Path, obj) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
 
@@ -383,7 +392,7 @@ def train(cfg: TrainConfig, *, space=None, body_model=None) -> TrainResult:
         bar.close()
     finished = step >= total_steps
     final = _evaluate(model, t_val, tables, device) if len(val_idx) else {}
-    sps = step_time / max(timed, 1)
+    sps = step_time / timed if timed else _recorded_seconds_per_step(run)   # a finished run re-opened
     summary = {"finished": finished, "step": step, "epochs": cfg.epochs, "metrics": final, "baseline_mean_pose": baseline,
                "best_pck@0.5": best, "seconds_per_step": sps, "prior": tables.identity, "body_model": body_id,
                "space": cfg.space, "no_prior_loss": cfg.no_prior_loss, "backbone": cfg.backbone}

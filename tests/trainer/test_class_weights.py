@@ -86,3 +86,15 @@ def test_training_uses_the_weights_and_a_resume_must_keep_them(space, body_model
     del ck["config"]["class_weights"]
     save_checkpoint(last, ck)
     assert train(_cfg(tiny_dataset, tmp_path / "plain"), space=space, body_model=body_model).finished
+
+
+def test_reopening_a_finished_run_keeps_its_recorded_time_per_step(space, body_model, tiny_dataset, tmp_path):
+    import json
+
+    from trainer.training import train
+
+    first = train(_cfg(tiny_dataset, tmp_path / "r", epochs=1), space=space, body_model=body_model)
+    again = train(_cfg(tiny_dataset, tmp_path / "r", epochs=1), space=space, body_model=body_model)
+    assert first.seconds_per_step > 0 and again.steps == first.steps
+    assert again.seconds_per_step == first.seconds_per_step
+    assert json.loads((tmp_path / "r" / "metrics.json").read_text())["seconds_per_step"] == first.seconds_per_step
