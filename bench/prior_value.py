@@ -322,17 +322,19 @@ def evaluate_run(run: Path, test_path: Path, body, test: Frames, sport: str, tim
     if order is not None and timing is not None:
         # a balanced loss already divides out the class frequencies; an unweighted one needs them removed
         lprior = timing["log_prior"] if run_cfg.get("class_weights", "none") == "none" else None
-        timed = decode_sequences(lp, test.sequence, test.time, order=order, stay=timing["stay"], log_prior=lprior)
+        timed = decode_sequences(lp, test.sequence, test.time, order=order, stay=timing["stay"], log_prior=lprior,
+                                 required=timing["required"])
         res["cls"]["timed"] = _per_class(timed, sub, classes)
         res["cls"]["confusion_timed"] = _confusion(timed, sub, len(classes)).tolist()
-        res["cls"]["timed_kind"] = ("dive order + durations" + (" on scaled likelihoods" if lprior is not None else ""))
+        res["cls"]["timed_kind"] = ("dive order + durations, " + "/".join(classes[i] for i in timing["required"])
+                                    + " in every dive" + (", on scaled likelihoods" if lprior is not None else ""))
     return res
 
 
 def _timing(train_trials, test: Frames, classes, train_labels: np.ndarray) -> dict:
     """What the lab's annotated training trials say about sub-motion timing: the mean run of each sub-motion
     in units of the held-out frames' spacing, as per-frame stay probabilities, and the log label frequencies
-    of the filmed training images."""
+    of the filmed training images, and the sub-motions present in every training trial."""
     from trainer.sequence import mean_run_lengths, stay_probabilities
 
     lab = np.concatenate([tr[4] for tr in train_trials])
@@ -341,8 +343,10 @@ def _timing(train_trials, test: Frames, classes, train_labels: np.ndarray) -> di
     step = float(np.median(np.concatenate([g for g in gaps if len(g)]))) if any(len(g) for g in gaps) else 1.0
     runs = mean_run_lengths(lab, seq, len(classes), step=step)
     n = np.bincount(train_labels[train_labels >= 0], minlength=len(classes))[:len(classes)].astype(float)
+    # sub-motions every annotated training trial holds (every dive takes off, somersaults, enters)
+    required = [i for i in range(len(classes)) if all((tr[4] == i).any() for tr in train_trials)]
     return {"stay": stay_probabilities(runs), "log_prior": np.log(np.maximum(n, 1) / max(n.sum(), 1)),
-            "mean_runs": runs, "step": step}
+            "mean_runs": runs, "step": step, "required": required}
 
 
 def _per_class(pred, sub, classes) -> dict:
@@ -351,6 +355,8 @@ def _per_class(pred, sub, classes) -> dict:
     for i, c in enumerate(classes):
         sel = sub == i
         out[c] = float((pred[sel] == i).mean()) if sel.any() else float("nan")
+    per = [out[c] for c in classes if np.isfinite(out[c])]
+    out["mean_per_class"] = float(np.mean(per)) if per else float("nan")   # what a rare class's loss shows in
     return out
 
 
@@ -442,7 +448,8 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve, save
     timing = _timing(lab["train_trials"], test_f, names, train_f.labels[:args.n_train]) if sport == "diving" else None
     if timing is not None:
         log(f"[{sport}] sub-motion mean runs from the training annotations, in held-out frame steps of "
-            f"{timing['step']:.0f} mocap frames: {dict(zip(names, np.round(timing['mean_runs'], 1).tolist()))}")
+            f"{timing['step']:.0f} mocap frames: {dict(zip(names, np.round(timing['mean_runs'], 1).tolist()))}; in every "
+            f"training trial: {[names[i] for i in timing['required']]}")
 
     def dataset(n: int) -> Path:
         sub = train_d.__class__(**{k: getattr(train_d, k)[:n] for k in
@@ -554,6 +561,10 @@ def markdown(results: list[dict]) -> str:
         v = np.asarray(xs, float)
         return f.format(v.mean()) + (" ± " + f.format(v.std()) if len(v) > 1 else "")
 
+    def acc(e, kind):   # overall accuracy (mean of the per-class accuracies)
+        per = [a["cls"][kind].get("mean_per_class") for a in e]
+        return ms([a["cls"][kind]["all"] for a in e]) + (f" ({ms(per)})" if None not in per else "")
+
     lines = []
     for res in results:
         rows = res["rows"]
@@ -563,7 +574,7 @@ def markdown(results: list[dict]) -> str:
         classes = rows[0]["eval"]["cls"]["classes"]
         lines += [f"**{sport}** ({res['n_test']} held-out frames; steps {rows[0]['steps']})", "",
                   "| row (Tab. 2) | backbone | seeds | PCK@0.3 | PCK@0.5 | MPJPE mm | PA-MPJPE mm | PCK@0.5, true sub-motion's space "
-                  "| sub-motion acc. 1 frame | sequence | sequence + durations | s/step |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| sub-motion acc. 1 frame (mean per class) | sequence | sequence + durations | s/step |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         b = res["baseline"]
         lines.append(f"| mean-pose baseline | | | {b['pck@0.3']:.3f} | {b['pck@0.5']:.3f} | {b['mpjpe_mm']:.0f} | "
                      f"{b['pa_mpjpe_mm']:.0f} | | | | | |")
@@ -577,8 +588,8 @@ def markdown(results: list[dict]) -> str:
             lines.append(f"| {row} ({xs[0]['paper']}) | {bb} | {len(xs)} | {ms([a['auto']['pck@0.3'] for a in e])} | "
                          f"{ms([a['auto']['pck@0.5'] for a in e])} | {ms([a['auto']['mpjpe_mm'] for a in e], '{:.0f}')} | "
                          f"{ms([a['auto']['pa_mpjpe_mm'] for a in e], '{:.0f}')} | {ms([a['oracle']['pck@0.5'] for a in e])} | "
-                         f"{ms([a['cls']['single']['all'] for a in e])} | {ms([a['cls']['sequence']['all'] for a in e])} | "
-                         f"{ms([a['cls']['timed']['all'] for a in e]) if all('timed' in a['cls'] for a in e) else ''} | "
+                         f"{acc(e, 'single')} | {acc(e, 'sequence')} | "
+                         f"{acc(e, 'timed') if all('timed' in a['cls'] for a in e) else ''} | "
                          f"{np.mean([x['seconds_per_step'] for x in xs]):.2f} |")
         lines += ["", f"Per sub-motion ({sport}): PCK@0.5 (predicted sub-motion's space) and the classifier's accuracy, "
                   "single frame -> sequence (-> sequence + durations); per dive group PCK@0.5", "",

@@ -29,40 +29,42 @@ def log_softmax(logits: np.ndarray) -> np.ndarray:
     return z - np.log(np.exp(z).sum(-1, keepdims=True))
 
 
-def ordered_decode(log_probs: np.ndarray, order, stay=None) -> np.ndarray:
+def ordered_decode(log_probs: np.ndarray, order, stay=None, required=()) -> np.ndarray:
     """log_probs: (T, M) per-frame class log-probabilities (or scaled log-likelihoods) in time order; order:
     class indices in the order they must appear (classes not listed are never chosen). stay: None, or (M,)
     per-frame probabilities of staying in each class (`stay_probabilities`; a move to any later class costs
-    log(1 - stay), staying log(stay)). -> (T,) labels maximizing the summed log-probability (plus the
-    transition terms) subject to that order (non-decreasing position in `order`)."""
-    lp = np.asarray(log_probs, np.float64)[:, list(order)]          # (T, R) in rank order
+    log(1 - stay), staying log(stay)). required: classes every trial holds (at least one frame each, when the
+    trial has as many frames; every dive takes off, somersaults and enters, only some twist). -> (T,) labels
+    maximizing the summed log-probability (plus the transition terms) subject to that order (non-decreasing
+    position in `order`)."""
+    order = list(order)
+    lp = np.asarray(log_probs, np.float64)[:, order]          # (T, R) in rank order
     T, R = lp.shape
     if T == 0:
         return np.zeros(0, np.int64)
+    need = np.array([c in set(required) for c in order])
+    if need.sum() > T:   # too short a trial to hold them all: drop the requirement rather than fail
+        need[:] = False
+    # A[r', r]: log transition; a move may skip ranks, never a required one
+    before = np.concatenate([[0], np.cumsum(need)])                 # required ranks strictly before each rank
+    ranks = np.arange(R)
+    skipped = before[ranks][None, :] - before[ranks + 1][:, None]   # required ranks strictly between r' and r
+    A = np.where((ranks[:, None] < ranks[None, :]) & (skipped == 0), 0.0, -np.inf)
+    np.fill_diagonal(A, 0.0)
+    if stay is not None:
+        st = np.clip(np.asarray(stay, np.float64)[order], 1e-6, 1 - 1e-6)
+        A = A + np.where(np.eye(R, dtype=bool), np.log(st)[:, None], np.log1p(-st)[:, None])   # from row r'
     score = np.empty((T, R))
     back = np.empty((T, R), np.int64)   # the rank held at t - 1 on the best path into (t, r)
-    score[0] = lp[0]
-    back[0] = np.arange(R)
-    ranks = np.arange(R)
-    if stay is not None:
-        st = np.clip(np.asarray(stay, np.float64)[list(order)], 1e-6, 1 - 1e-6)
-        log_stay, log_leave = np.log(st), np.log1p(-st)
+    score[0] = np.where(before[:-1] == 0, lp[0], -np.inf)          # start before or at the first required rank
+    back[0] = ranks
     for t in range(1, T):  # the recursion is sequential in time; each step is vectorized over ranks
-        prev = score[t - 1]
-        if stay is None:
-            best = np.maximum.accumulate(prev)                            # best over ranks <= r
-            arg = np.maximum.accumulate(np.where(prev == best, ranks, -1))  # the latest rank attaining it
-        else:
-            out = prev + log_leave                                        # leaving rank r' for a later one
-            lower = np.concatenate([[-np.inf], np.maximum.accumulate(out)[:-1]])   # best over ranks < r
-            lower_arg = np.concatenate([[0], np.maximum.accumulate(np.where(out == np.maximum.accumulate(out),
-                                                                            ranks, -1))[:-1]])
-            own = prev + log_stay
-            best = np.maximum(own, lower)
-            arg = np.where(own >= lower, ranks, lower_arg)
-        score[t] = lp[t] + best
+        cand = score[t - 1][:, None] + A                             # (R', R)
+        arg = R - 1 - np.argmax(cand[::-1], axis=0)                  # on ties the latest rank (stay)
+        score[t] = lp[t] + cand[arg, ranks]
         back[t] = arg
-    r = int(np.argmax(score[-1]))
+    last = np.where(before[R] - before[1:] == 0, score[-1], -np.inf)   # end after the last required rank
+    r = int(np.argmax(last))
     path = np.empty(T, np.int64)
     for t in range(T - 1, -1, -1):
         path[t] = r
@@ -109,9 +111,10 @@ def smooth_decode(log_probs: np.ndarray, window: int = 5) -> np.ndarray:
 
 
 def decode_sequences(log_probs: np.ndarray, sequence: np.ndarray, time: np.ndarray, order=None,
-                     window: int = 5, stay=None, log_prior=None) -> np.ndarray:
+                     window: int = 5, stay=None, log_prior=None, required=()) -> np.ndarray:
     """Per-frame labels for a set of frames from many trials. sequence: (N,) trial id per frame; time: (N,)
-    frame index (sorts each trial). order: class order for `ordered_decode` (with `stay`, (M,) or None),
+    frame index (sorts each trial). order: class order for `ordered_decode` (with `stay`, (M,) or None, and
+    `required`),
     None for `smooth_decode`. log_prior: (M,) log class frequencies of the classifier's training set,
     subtracted from the log-probabilities first (scaled likelihoods), or None."""
     lp = np.asarray(log_probs, np.float64)
@@ -122,5 +125,5 @@ def decode_sequences(log_probs: np.ndarray, sequence: np.ndarray, time: np.ndarr
     for s in np.unique(seq):
         idx = np.flatnonzero(seq == s)
         idx = idx[np.argsort(np.asarray(time)[idx], kind="stable")]
-        out[idx] = ordered_decode(lp[idx], order, stay) if order is not None else smooth_decode(lp[idx], window)
+        out[idx] = ordered_decode(lp[idx], order, stay, required) if order is not None else smooth_decode(lp[idx], window)
     return out

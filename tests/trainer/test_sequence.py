@@ -106,3 +106,23 @@ def test_mean_run_lengths_and_the_prior_correction():
     assert (decode_sequences(lp, np.zeros(12), np.arange(12), order=[0, 1]) == 0).all()
     got = decode_sequences(lp, np.zeros(12), np.arange(12), order=[0, 1], log_prior=np.log([0.73, 0.27]))
     np.testing.assert_array_equal(got, truth)
+
+
+def test_required_sub_motions_appear_and_the_path_is_the_best_that_holds_them():
+    from trainer.sequence import stay_probabilities
+
+    rng = np.random.default_rng(5)
+    stay = stay_probabilities(np.array([6.0, 6.0, 4.0, 3.0]))
+    for trial in range(4):
+        lp = log_softmax(rng.normal(0, 1.5, (12, 4)))
+        lp[:, 1] -= 3.0                                   # the classifier hardly ever says "somersault"
+        got = ordered_decode(lp, [0, 1, 2, 3], stay, required=[0, 1, 3])
+        assert {0, 1, 3} <= set(got) and (np.diff(got) >= 0).all()
+        best = -np.inf
+        for a in range(1, 12):                            # take-off [0, a), somersault [a, b), twist [b, c), entry [c, 12)
+            for b in range(a + 1, 12):
+                for c in range(b, 12):
+                    lab = np.array([0] * a + [1] * (b - a) + [2] * (c - b) + [3] * (12 - c))
+                    best = max(best, _path_score(lp, lab, stay))
+        assert np.isclose(_path_score(lp, got, stay), best), trial
+    assert set(ordered_decode(lp[:2], [0, 1, 2, 3], required=[0, 1, 3])) <= {0, 1, 2, 3}   # too short: no error
