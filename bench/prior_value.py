@@ -20,6 +20,10 @@ The lab path as a lab runs it, through the library actions the CLI calls:
    for boxing a window of neighbouring frames), the unseen dive group on its own, seconds per step, and the
    mean-pose baseline; then a learning curve over the number of labelled training images.
 
+Sub-motion loss: class-balanced cross-entropy by default (`--class-weights balanced`, TrainConfig.class_weights):
+the twist and entry are a few frames of each dive and plain cross-entropy (`--class-weights none`, the paper's)
+never predicts them at CPU budgets.
+
 Regime: 2D supervision (`--w-smpl 0`, default): SMART's images carry 2D keypoints and sub-motion labels,
 the prior comes from separate mocap, which is the paper's setting for Tab. 2. `--w-smpl 2` adds the paper's
 3D-parameter loss (images with mocap pose labels). Decoding for the PCK columns uses the predicted sub-motion
@@ -27,12 +31,14 @@ the prior comes from separate mocap, which is the paper's setting for Tab. 2. `-
 
     python bench/prior_value.py --tiny                    # smoke size (tests/bench), well under a minute
     python bench/prior_value.py                           # the CPU default (docs/results.md gives the command run)
+    python bench/prior_value.py --steps 600 --curve 250 1000 --curve-epochs 24 --curve-seeds 0 1   # same epochs per size
     python bench/prior_value.py --size 128 --width 64 --steps 3000 --curve 250 1000 4000 --depth resnet18 resnet50
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -263,7 +269,7 @@ def _load_model(run: Path, body):
                       hidden=c["hidden"], no_prior_loss=c["no_prior_loss"])
     model = build_model(tables, body, cfg)
     model.load_state_dict(ck["model"])
-    return model.eval(), tables
+    return model.eval(), tables, c
 
 
 def _predict(model, t: dict, labels=None, batch: int = 128) -> dict:
@@ -281,14 +287,16 @@ def _predict(model, t: dict, labels=None, batch: int = 128) -> dict:
     return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def evaluate_run(run: Path, test_path: Path, body, test: Frames, sport: str) -> dict:
-    """Held-out metrics of a trained run: overall, per sub-motion, per dive group (seen / unseen), classifier."""
+def evaluate_run(run: Path, test_path: Path, body, test: Frames, sport: str, timing: dict | None = None) -> dict:
+    """Held-out metrics of a trained run: overall, per sub-motion, per dive group (seen / unseen), classifier.
+    timing: {"stay": (M,), "log_prior": (M,)} from the training annotations (`_timing`): the dive-order decode
+    with sub-motion durations, on scaled likelihoods where the run's loss was unweighted."""
     from pairs.format import read_pairs
     from trainer.metrics import evaluate
     from trainer.sequence import decode_sequences, log_softmax
     from trainer.training import dataset_tensors
 
-    model, tables = _load_model(run, body)
+    model, tables, run_cfg = _load_model(run, body)
     t = dataset_tensors(read_pairs(test_path), tables)
     gt2d, vis, sub = t["joints2d"].numpy(), t["visibility"].numpy(), t["submotion"].numpy()
     gt3d = t["joints3d"].numpy()
@@ -309,8 +317,36 @@ def evaluate_run(run: Path, test_path: Path, body, test: Frames, sport: str) -> 
     seq = decode_sequences(lp, test.sequence, test.time, order=order, window=9)
     res["cls"] = {"single": _per_class(single, sub, classes), "sequence": _per_class(seq, sub, classes),
                   "confusion": _confusion(single, sub, len(classes)).tolist(), "classes": list(classes),
+                  "confusion_sequence": _confusion(seq, sub, len(classes)).tolist(),
                   "sequence_kind": "dive order (Viterbi)" if order is not None else "9-frame window"}
+    if order is not None and timing is not None:
+        # a balanced loss already divides out the class frequencies; an unweighted one needs them removed
+        lprior = timing["log_prior"] if run_cfg.get("class_weights", "none") == "none" else None
+        timed = decode_sequences(lp, test.sequence, test.time, order=order, stay=timing["stay"], log_prior=lprior,
+                                 required=timing["required"])
+        res["cls"]["timed"] = _per_class(timed, sub, classes)
+        res["cls"]["confusion_timed"] = _confusion(timed, sub, len(classes)).tolist()
+        res["cls"]["timed_kind"] = ("dive order + durations, " + "/".join(classes[i] for i in timing["required"])
+                                    + " in every dive" + (", on scaled likelihoods" if lprior is not None else ""))
     return res
+
+
+def _timing(train_trials, test: Frames, classes, train_labels: np.ndarray) -> dict:
+    """What the lab's annotated training trials say about sub-motion timing: the mean run of each sub-motion
+    in units of the held-out frames' spacing, as per-frame stay probabilities, and the log label frequencies
+    of the filmed training images, and the sub-motions present in every training trial."""
+    from trainer.sequence import mean_run_lengths, stay_probabilities
+
+    lab = np.concatenate([tr[4] for tr in train_trials])
+    seq = np.concatenate([np.full(len(tr[4]), i) for i, tr in enumerate(train_trials)])
+    gaps = [np.diff(np.sort(test.time[test.sequence == s])) for s in np.unique(test.sequence)]
+    step = float(np.median(np.concatenate([g for g in gaps if len(g)]))) if any(len(g) for g in gaps) else 1.0
+    runs = mean_run_lengths(lab, seq, len(classes), step=step)
+    n = np.bincount(train_labels[train_labels >= 0], minlength=len(classes))[:len(classes)].astype(float)
+    # sub-motions every annotated training trial holds (every dive takes off, somersaults, enters)
+    required = [i for i in range(len(classes)) if all((tr[4] == i).any() for tr in train_trials)]
+    return {"stay": stay_probabilities(runs), "log_prior": np.log(np.maximum(n, 1) / max(n.sum(), 1)),
+            "mean_runs": runs, "step": step, "required": required}
 
 
 def _per_class(pred, sub, classes) -> dict:
@@ -319,6 +355,8 @@ def _per_class(pred, sub, classes) -> dict:
     for i, c in enumerate(classes):
         sel = sub == i
         out[c] = float((pred[sel] == i).mean()) if sel.any() else float("nan")
+    per = [out[c] for c in classes if np.isfinite(out[c])]
+    out["mean_per_class"] = float(np.mean(per)) if per else float("nan")   # what a rare class's loss shows in
     return out
 
 
@@ -346,7 +384,7 @@ def _train(name, over, ds: Path, out: Path, space, body, args, seed: int, steps:
     cfg = TrainConfig(prior=f"{space.name}@{space.version}", data=str(ds), out=str(out), epochs=epochs, seed=seed,
                       batch_size=args.batch_size, lr=args.lr, width=args.width, hidden=args.hidden, backbone=backbone,
                       augment=True, progress=False, val_every=10 ** 6, max_steps=steps,
-                      weights=LossWeights(smpl=args.w_smpl, cls=cls), **over)
+                      weights=LossWeights(smpl=args.w_smpl, cls=cls), class_weights=args.class_weights, **over)
     t0 = time.perf_counter()
     r = train(cfg, space=space, body_model=body)
     return r, time.perf_counter() - t0
@@ -368,7 +406,9 @@ def _mean_std(vals):
     return f"{v.mean():.3f}" + (f" ± {v.std(ddof=0):.3f}" if len(v) > 1 else "")
 
 
-def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> dict:
+def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve, save=lambda results: None) -> dict:
+    """One sport: the lab path, filming, the ablation rows, the learning curve; `save(results)` after every run
+    (a long run killed part-way keeps what it measured)."""
     from pairs.format import write_pairs
     from trainer.synthetic import SceneConfig
 
@@ -386,7 +426,7 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
     space = lab["space"]
     names = _classes(space)
     rng = np.random.default_rng(args.seed_data)
-    n_max = max([args.n_train] + list(curve))
+    n_max = max([args.n_train, args.n_film or 0] + list(curve))   # one filmed set; the rows and sizes take its first n
     train_f = _collect(lab["train_trials"], names, n_max, rng, args.exposure, args.blur_min_deg, contiguous=False)
     test_f = _collect(lab["test_trials"], names, args.n_test, rng, args.exposure, args.blur_min_deg, contiguous=True)
     scene = SceneConfig(size=args.size, seed=args.seed_data, source_px=tuple(args.source_px), clutter=args.clutter,
@@ -405,6 +445,11 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
         f"{tcounts}, held-out {counts}; held-out dive groups "
         f"{ {g: int((test_f.group == g).sum()) for g in sorted(set(test_f.group))} }")
     test_path = work / "test" / "pairs.h5"
+    timing = _timing(lab["train_trials"], test_f, names, train_f.labels[:args.n_train]) if sport == "diving" else None
+    if timing is not None:
+        log(f"[{sport}] sub-motion mean runs from the training annotations, in held-out frame steps of "
+            f"{timing['step']:.0f} mocap frames: {dict(zip(names, np.round(timing['mean_runs'], 1).tolist()))}; in every "
+            f"training trial: {[names[i] for i in timing['required']]}")
 
     def dataset(n: int) -> Path:
         sub = train_d.__class__(**{k: getattr(train_d, k)[:n] for k in
@@ -423,12 +468,14 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
         f"sub-motion accuracy, clsSeq: from the sequence")
     log(HEADER)
     base_done = False
+    cw = "" if args.class_weights == "none" else f"-cw{args.class_weights}"
+    results["class_weights"] = args.class_weights
     plan = [(r, args.backbone) for r in rows] + [("semantic", d) for d in depths if d != args.backbone]
     for row, backbone in plan:
         over, paper = ROWS[row]
         for seed in args.seeds:
             label = f"{row}{'' if backbone == args.backbone else ' ' + backbone} (s{seed})"
-            out = work / "runs" / f"{row.replace('/', '').replace(' ', '_')}-{backbone}-n{args.n_train}-{args.steps}steps-s{seed}"
+            out = work / "runs" / f"{row.replace('/', '').replace(' ', '_')}-{backbone}-n{args.n_train}-{args.steps}steps{cw}-s{seed}"
             r, secs = _train(row, over, ds, out, space, body, args, seed, args.steps, args.n_train, backbone)
             if not base_done:
                 b = r.baseline
@@ -436,30 +483,42 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
                     f"{b['pa_mpjpe_mm']:8.1f}")
                 results["baseline"] = {k: b[k] for k in ("pck@0.3", "pck@0.5", "mpjpe_mm", "pa_mpjpe_mm")}
                 base_done = True
-            ev = evaluate_run(out, test_path, body, test_f, sport)
+            ev = evaluate_run(out, test_path, body, test_f, sport, timing)
             log(_fmt_row(label, ev, r, secs))
             results["rows"].append({"row": row, "paper": paper, "backbone": backbone, "seed": seed, "eval": ev,
-                                    "seconds_per_step": r.seconds_per_step, "steps": r.steps, "seconds": secs})
+                                    "seconds_per_step": r.seconds_per_step, "steps": r.steps, "seconds": secs,
+                                    "load": list(os.getloadavg())})
+            save(results)
     _summaries(results, log)
     for n in curve:
         if n > len(train_f.labels):
+            log(f"[{sport}] learning curve: {n} images asked, only {len(train_f.labels)} filmed; skipped")
             continue
         dsn = ds if n == args.n_train else dataset(n)
+        # a fixed step count, or the same number of epochs at every size (steps = epochs * n / batch)
+        steps = args.steps if args.curve_epochs is None else max(1, int(round(args.curve_epochs * n / args.batch_size)))
         for row in ("w/o L_prior", "semantic"):
             for seed in args.curve_seeds:
                 prev = [x for x in results["rows"] if n == args.n_train and x["row"] == row and x["seed"] == seed
-                        and x["backbone"] == args.backbone]
+                        and x["backbone"] == args.backbone and x["steps"] == steps]
                 if prev:
-                    ev = prev[0]["eval"]
+                    ev, secs = prev[0]["eval"], prev[0]["seconds"]
                 else:
-                    out = work / "runs" / f"curve-{row.replace('/', '').replace(' ', '_')}-n{n}-{args.steps}steps-s{seed}"
-                    r, secs = _train(row, ROWS[row][0], dsn, out, space, body, args, seed, args.steps, n, args.backbone)
-                    ev = evaluate_run(out, test_path, body, test_f, sport)
-                results["curve"].append({"n": n, "row": row, "seed": seed, "pck@0.5": ev["auto"]["pck@0.5"],
+                    out = work / "runs" / f"curve-{row.replace('/', '').replace(' ', '_')}-n{n}-{steps}steps{cw}-s{seed}"
+                    r, secs = _train(row, ROWS[row][0], dsn, out, space, body, args, seed, steps, n, args.backbone)
+                    ev = evaluate_run(out, test_path, body, test_f, sport, timing)
+                    log(_fmt_row(f"curve n={n} {row} (s{seed})", ev, r, secs))
+                results["curve"].append({"n": n, "row": row, "seed": seed, "steps": steps,
+                                         "epochs": steps * args.batch_size / n, "pck@0.5": ev["auto"]["pck@0.5"],
                                          "pck@0.3": ev["auto"]["pck@0.3"], "pa_mpjpe_mm": ev["auto"]["pa_mpjpe_mm"],
+                                         "mpjpe_mm": ev["auto"]["mpjpe_mm"], "cls": ev["cls"]["single"]["all"],
+                                         "cls_seq": ev["cls"]["sequence"]["all"], "seconds": secs,
+                                         "cls_timed": ev["cls"].get("timed", {}).get("all"),
                                          "unseen_pck@0.5": ev["groups"].get(UNSEEN_GROUP, {}).get("pck@0.5")})
+                save(results)
     if results["curve"]:
-        log(f"\n[{sport}] learning curve ({args.steps} steps each, seeds {args.curve_seeds}): PCK@0.5 / PA-MPJPE mm"
+        log(f"\n[{sport}] learning curve ({'%g epochs' % args.curve_epochs if args.curve_epochs else '%d steps' % args.steps}"
+            f" each, seeds {args.curve_seeds}): PCK@0.5 / PA-MPJPE mm"
             + (" / unseen dive group PCK@0.5" if sport == "diving" else ""))
         for n in sorted({c["n"] for c in results["curve"]}):
             parts = []
@@ -469,7 +528,7 @@ def run_sport(sport: str, args, body, work: Path, log, rows, depths, curve) -> d
                 if sport == "diving" and c[0]["unseen_pck@0.5"] is not None:
                     s += f" / {_mean_std([x['unseen_pck@0.5'] for x in c])}"
                 parts.append(s)
-            log(f"  n={n:5d}  " + "   ".join(parts))
+            log(f"  n={n:5d} ({c[0]['steps']} steps)  " + "   ".join(parts))
     return results
 
 
@@ -502,6 +561,10 @@ def markdown(results: list[dict]) -> str:
         v = np.asarray(xs, float)
         return f.format(v.mean()) + (" ± " + f.format(v.std()) if len(v) > 1 else "")
 
+    def acc(e, kind):   # overall accuracy (mean of the per-class accuracies)
+        per = [a["cls"][kind].get("mean_per_class") for a in e]
+        return ms([a["cls"][kind]["all"] for a in e]) + (f" ({ms(per)})" if None not in per else "")
+
     lines = []
     for res in results:
         rows = res["rows"]
@@ -511,10 +574,10 @@ def markdown(results: list[dict]) -> str:
         classes = rows[0]["eval"]["cls"]["classes"]
         lines += [f"**{sport}** ({res['n_test']} held-out frames; steps {rows[0]['steps']})", "",
                   "| row (Tab. 2) | backbone | seeds | PCK@0.3 | PCK@0.5 | MPJPE mm | PA-MPJPE mm | PCK@0.5, true sub-motion's space "
-                  "| sub-motion acc. 1 frame | sequence | s/step |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "| sub-motion acc. 1 frame (mean per class) | sequence | sequence + durations | s/step |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         b = res["baseline"]
         lines.append(f"| mean-pose baseline | | | {b['pck@0.3']:.3f} | {b['pck@0.5']:.3f} | {b['mpjpe_mm']:.0f} | "
-                     f"{b['pa_mpjpe_mm']:.0f} | | | | |")
+                     f"{b['pa_mpjpe_mm']:.0f} | | | | | |")
         keys = []
         for x in rows:
             if (x["row"], x["backbone"]) not in keys:
@@ -525,10 +588,11 @@ def markdown(results: list[dict]) -> str:
             lines.append(f"| {row} ({xs[0]['paper']}) | {bb} | {len(xs)} | {ms([a['auto']['pck@0.3'] for a in e])} | "
                          f"{ms([a['auto']['pck@0.5'] for a in e])} | {ms([a['auto']['mpjpe_mm'] for a in e], '{:.0f}')} | "
                          f"{ms([a['auto']['pa_mpjpe_mm'] for a in e], '{:.0f}')} | {ms([a['oracle']['pck@0.5'] for a in e])} | "
-                         f"{ms([a['cls']['single']['all'] for a in e])} | {ms([a['cls']['sequence']['all'] for a in e])} | "
+                         f"{acc(e, 'single')} | {acc(e, 'sequence')} | "
+                         f"{acc(e, 'timed') if all('timed' in a['cls'] for a in e) else ''} | "
                          f"{np.mean([x['seconds_per_step'] for x in xs]):.2f} |")
         lines += ["", f"Per sub-motion ({sport}): PCK@0.5 (predicted sub-motion's space) and the classifier's accuracy, "
-                  "single frame -> sequence; per dive group PCK@0.5", "",
+                  "single frame -> sequence (-> sequence + durations); per dive group PCK@0.5", "",
                   "| row | " + " | ".join(f"{c} (n={res['test_counts'][c]})" for c in classes) + " | groups |",
                   "|---|" + "---|" * (len(classes) + 1)]
         for row, bb in keys:
@@ -536,21 +600,26 @@ def markdown(results: list[dict]) -> str:
             cells = []
             for c in classes:
                 pk = [a["auto"]["per_submotion"][c]["pck@0.5"] for a in e if c in a["auto"]["per_submotion"]]
+                timed = (f" -> {ms([a['cls']['timed'][c] for a in e])}" if all('timed' in a['cls'] for a in e) else "")
                 cells.append(f"{ms(pk)}; acc {ms([a['cls']['single'][c] for a in e])} -> "
-                             f"{ms([a['cls']['sequence'][c] for a in e])}")
+                             f"{ms([a['cls']['sequence'][c] for a in e])}{timed}")
             grp = ", ".join(f"{g}: {ms([a['groups'][g]['pck@0.5'] for a in e])}" for g in e[0]["groups"])
             lines.append(f"| {row} {bb} | " + " | ".join(cells) + f" | {grp} |")
         if res["curve"]:
-            lines += ["", f"Learning curve ({sport}, {rows[0]['steps']} steps each): PCK@0.5 / PA-MPJPE mm / unseen "
-                      "group PCK@0.5", "", "| labelled training images | w/o L_prior | semantic |", "|---|---|---|"]
+            lines += ["", f"Learning curve ({sport}): PCK@0.5 / PA-MPJPE mm / unseen group PCK@0.5 / sub-motion acc. "
+                      "1 frame", "", "| labelled training images (steps, epochs) | seeds | w/o L_prior | semantic |",
+                      "|---|---|---|---|"]
             for n in sorted({c["n"] for c in res["curve"]}):
                 cells = []
                 for row in ("w/o L_prior", "semantic"):
                     c = [x for x in res["curve"] if x["n"] == n and x["row"] == row]
                     u = [x["unseen_pck@0.5"] for x in c if x["unseen_pck@0.5"] is not None]
-                    cells.append(f"{ms([x['pck@0.5'] for x in c])} / {np.mean([x['pa_mpjpe_mm'] for x in c]):.0f}"
-                                 + (f" / {ms(u)}" if u else ""))
-                lines.append(f"| {n} | " + " | ".join(cells) + " |")
+                    cells.append(f"{ms([x['pck@0.5'] for x in c])} / {ms([x['pa_mpjpe_mm'] for x in c], '{:.0f}')}"
+                                 + (f" / {ms(u)}" if u else "") + (f" / {ms([x['cls'] for x in c])}" if "cls" in c[0] else ""))
+                c0 = [x for x in res["curve"] if x["n"] == n][0]
+                st = c0.get("steps", rows[0]["steps"])
+                lines.append(f"| {n} ({st}, {st * 32 / n if 'epochs' not in c0 else c0['epochs']:.1f}) | "
+                             f"{len({x['seed'] for x in res['curve'] if x['n'] == n})} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
 
@@ -567,9 +636,16 @@ def main(argv=None) -> int:
     ap.add_argument("--fit-quick", action="store_true", help="a lighter fit calibration (smoke runs)")
     ap.add_argument("--clean", action="store_true", help="simulate clean markers (default: the simulator's faults)")
     ap.add_argument("--n-train", type=int, default=800, help="labelled training images of the ablation rows")
+    ap.add_argument("--n-film", type=int, default=None, help="training images to film (default: the largest of "
+                    "--n-train and --curve); runs on one --work folder must agree on it to reuse the filmed images")
     ap.add_argument("--n-test", type=int, default=300, help="held-out images (every k-th frame of every trial)")
     ap.add_argument("--curve", type=int, nargs="*", default=[100, 300, 800], help="learning-curve sizes")
     ap.add_argument("--curve-seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--curve-epochs", type=float, default=None,
+                    help="train each learning-curve size for this many epochs (steps = epochs * n / batch); "
+                         "default: --steps at every size")
+    ap.add_argument("--class-weights", default="balanced", choices=("none", "balanced"),
+                    help="sub-motion cross-entropy weighting (TrainConfig.class_weights; 'none' is the paper's)")
     ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
     ap.add_argument("--sport2-rows", nargs="+", default=["w/o L_prior", "semantic"], choices=list(ROWS),
                     help="rows for the second and later sports")
@@ -623,10 +699,17 @@ def main(argv=None) -> int:
 
     log(f"prior_value: {' '.join(sys.argv[1:]) or '(defaults)'}; work {work}")
     out = []
+
+    def save(current):
+        if args.json:
+            from core.atomic import atomic_write_text
+
+            atomic_write_text(args.json, json.dumps(out + [current], indent=1, default=float) + "\n")
+
     for i, sport in enumerate(args.sports):
         rows = args.rows if i == 0 else args.sport2_rows
         res = run_sport(sport, args, body, work / sport, log, rows, args.depth if i == 0 else [],
-                        args.curve if i == 0 else [])
+                        args.curve if i == 0 else [], save)
         out.append(res)
     log(f"\ntotal {time.perf_counter() - t_all:.0f} s; load average {open('/proc/loadavg').read().split()[:3]}")
     log("\n" + markdown(out))
