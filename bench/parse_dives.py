@@ -4,7 +4,7 @@ Top-1 under capture faults and without translation (as `sportscap infer` output)
 the real pipeline (`sportscap parse simulate --through-fit --with-truth`: simulate -> C3D -> ingest -> fit).
 
     python bench/parse_dives.py [--train-athletes 6] [--test-athletes 3] [--epochs 15] [--seeds 0 1] [--jobs 2]
-                                [--prior /work/shared/data/smes/diving_smpl_pose_pca.json] [--cache DIR]
+                                [--prior ../shared/data/smes/diving_smpl_pose_pca.json] [--cache DIR]
                                 [--configs J:samb J+B:samb J+B+P:samb J+B+P:blackbox] [--fit-data FIT.npz]
                                 [--models DIR]
     python bench/parse_dives.py --rescore DIR --fit-data FIT.npz      # the kept models on a through-fit set
@@ -191,7 +191,7 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--prior", default="/work/shared/data/smes/diving_smpl_pose_pca.json")
+    ap.add_argument("--prior", default=str(Path(__file__).resolve().parents[2] / "shared/data/smes/diving_smpl_pose_pca.json"))
     ap.add_argument("--configs", nargs="+", default=[f"{s}:{h}" for s, h in CONFIGS],
                     help="streams:head[:samb_input] to train (default: the four of the ablation)")
     ap.add_argument("--cache", type=Path, default=None,

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from core.threads import one_blas_thread
 
 from fit.config import FitConfig
 from fit.prior import PosePrior
@@ -258,7 +258,7 @@ def track_frames(
     """Fit T frames. obs (T, M, 3) m (NaN where missing), vis (T, M) bool, times (T,) s.
     progress(solved, usable): after each key-frame step and each fill-in level (frames with a pose so far)."""
     # One BLAS thread: every product here is small; threaded OpenBLAS only spins against the solver's threads.
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         return _track_frames(rig, obs, vis, times, prior, cfg, carry, progress)
 
 
