@@ -151,7 +151,7 @@ def real(model, cfgs, path: Path, quick: bool):
 def compile_times() -> tuple[float, float]:
     """Seconds the compiled solver's `warm_up` takes in a fresh process with an empty numba cache (the first
     compile) and in a second fresh process that finds the first one's cache."""
-    code = "from fit import compiled; print(compiled.warm_up())"
+    code = "from fit import warmup; print(warmup.warm_up())"
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         out = [float(subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, check=True, text=True,
@@ -173,10 +173,10 @@ def main() -> None:
 
     logging.basicConfig(level=logging.WARNING)
     from body.loaders import load_body_arrays
-    from fit import FitConfig, compiled
+    from fit import FitConfig, warmup
 
     compile_s = None if args.skip_compile_time else compile_times()
-    warm = compiled.warm_up()  # this process: load the kernels before any timed fit
+    warm = warmup.warm_up()  # this process: load the kernels before any timed fit
     model = load_body_arrays("default")
     cfgs = {name: FitConfig(solver=name) for name in args.solvers.split(",")}
     rows = []

@@ -23,8 +23,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.parse_args(argv)
     try:
-        from fit import compiled
-        print(f"compiled kernels ready in {compiled.warm_up():.1f} s (disk cache or first compile)")
+        from fit import warmup
+        print(f"compiled kernels ready in {warmup.warm_up():.1f} s (disk cache or first compile)")
     except ImportError:  # a tree without the compiled solver (the before figure)
         pass
     from pipeline import run_demo

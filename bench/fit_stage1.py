@@ -77,12 +77,14 @@ def main(argv=None) -> int:
     from mocap_ingest.c3d_read import read_trials
 
     warm = []
-    for mod in ("compiled", "compiled_calibrate"):
+    for mod in ("warmup", "compiled", "compiled_calibrate"):  # the first this tree has (trees before fit.warmup)
         try:
             m = __import__(f"fit.{mod}", fromlist=["warm_up"])
         except ImportError:
             continue
         warm.append(f"fit.{mod} {m.warm_up():.1f} s")
+        if mod == "warmup":
+            break
     cfg = FitConfig() if args.solver is None else FitConfig(solver=args.solver)
     print(f"tree {REPO}; solver {getattr(cfg, 'solver', 'numpy')}; kernels ready: {', '.join(warm) or '-'}; "
           f"{os.cpu_count()} cpus, load {_load()}")

@@ -78,11 +78,11 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--cprofile", action="store_true", help="also print the top cProfile entries")
     args = ap.parse_args()
-    from fit import compiled, track
+    from fit import compiled, track, warmup
     from fit.config import FitConfig
 
     cfg = FitConfig(solver=args.solver)
-    compiled.warm_up()
+    warmup.warm_up()
     rig, obs, vis, times, prior = _setup(SHARED / args.file, cfg)
     T = len(times)
     C = cfg.chunk_frames

@@ -11,7 +11,7 @@ frame's arithmetic is the same whichever thread runs it, so results do not depen
 The numpy solver stays the reference (`FitConfig.solver = "numpy"`); `tests/fit/test_compiled_solver.py`
 checks the two agree (poses 1e-6 rad, costs 1e-9 relative). Compiled functions are cached on disk
 (`cache=True`): numba writes next to this file when it can, else under NUMBA_CACHE_DIR or the user's cache
-folder, so only the first process on a machine compiles (see `warm_up`).
+folder, so only the first process on a machine compiles (see `fit.warmup`).
 """
 from __future__ import annotations
 
@@ -1105,8 +1105,9 @@ def needs_compile() -> bool:
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's disk cache) every kernel on a tiny toy body; returns the seconds it took.
-    Every later call with real data reuses these (the kernels take the same argument types)."""
+    """Compile (or load from numba's disk cache) the per-frame solver kernels on a tiny toy body; returns the
+    seconds it took. Every later call with real data reuses these (the kernels take the same argument types).
+    The tracker's kernels (`track_keys`, `fill_level`) are driven by fit.track: `fit.warmup.warm_up` does all."""
     from body.kinematics import BodyShape, build_marker_rig
     from body.testing import make_toy_smpl_arrays
     from fit.config import FitConfig
@@ -1129,14 +1130,6 @@ def warm_up() -> float:
         solve_frames(rig, R, tr, obs, vis, prior, cfg, 1, pred=Prediction(R, tr, np.ones(B), np.ones(B)))
         robust_cost(rig, R, tr, obs, vis)
     frame_costs(rig, R, tr, obs, vis, vis.astype(np.float64), prior, cfg)
-    from fit.track import track_frames  # the tracker's kernels (key frames, fill-in levels): a short walk
-
-    T = 24
-    R = np.broadcast_to(np.eye(3), (T, J, 3, 3)).copy()
-    tr = np.zeros((T, 3))
-    tr[:, 0] = np.linspace(0.0, 0.1, T)
-    obs = marker_forward(rig, R, tr)
-    track_frames(rig, obs, np.ones(obs.shape[:2], dtype=bool), np.arange(T) / 120.0, prior, cfg)
     return time.perf_counter() - t0
 
 

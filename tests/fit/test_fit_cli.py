@@ -79,7 +79,15 @@ def test_fit_run_show_export(stored, capsys):
     assert back.num_frames == 90 and back.num_markers == len(json.loads(open(stored["layout"]).read())["labels"])
 
 
-def test_fit_errors_are_one_line(stored, capsys):
+def _warm(monkeypatch):
+    """As on a machine whose solver is already compiled: a cold numba cache adds one note line up front (its own test)."""
+    from fit import compiled
+
+    monkeypatch.setattr(compiled, "needs_compile", lambda: False)
+
+
+def test_fit_errors_are_one_line(stored, capsys, monkeypatch):
+    _warm(monkeypatch)
     assert cli.main(["fit", "no-such-trial", "--store", stored["store"], "--body-model", stored["npz"],
                      "--layout", stored["layout"]]) == 1
     err = capsys.readouterr().err
@@ -89,9 +97,10 @@ def test_fit_errors_are_one_line(stored, capsys):
     assert cli.main(["fit", "export", "fit-nope", "--format", "bvh", "--out", "x", "--store", stored["store"]]) == 2
 
 
-def test_fit_shows_stage1_and_stage2_progress_lines(stored, capsys):
+def test_fit_shows_stage1_and_stage2_progress_lines(stored, capsys, monkeypatch):
     """Not on a terminal (a log, this test): one line per long step when it starts, the calibration's result
     when it ends."""
+    _warm(monkeypatch)
     args = ["--store", stored["store"], "--body-model", stored["npz"], "--layout", stored["layout"]]
     assert cli.main(["fit", stored["trial"], *args]) == 0
     err = capsys.readouterr().err.splitlines()
@@ -174,7 +183,7 @@ def test_fit_says_when_the_first_run_compiles_the_solver(stop_at, tmp_path, caps
 
 
 def test_needs_compile_reads_numba_cache_index():
-    from fit import compiled
+    from fit import compiled, warmup
 
-    compiled.warm_up()
+    warmup.warm_up()
     assert compiled.needs_compile() is False   # warm_up compiled (or loaded) every kernel: their index is on disk

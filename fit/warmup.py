@@ -1,0 +1,42 @@
+"""Every compiled kernel of the fitter made ready at once (compiled, or loaded from numba's disk cache).
+
+Its own module because the tracker's kernels are reached through `fit.track`, which imports `fit.compiled`:
+warming them from inside `fit.compiled` would make the two import each other. Benches call this before
+anything they time; the first process on a machine pays the compile (reported by bench/fit_accuracy.py).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from fit import compiled, compiled_calibrate
+from fit.track import track_frames
+
+__all__ = ["warm_up"]
+
+
+def warm_up() -> float:
+    """Stage 2's solver kernels, the tracker's key-frame and fill-in kernels (a 24-frame walk of a toy body) and
+    stage 1's kernels; returns the seconds it took."""
+    from body.kinematics import BodyShape, build_marker_rig
+    from body.testing import make_toy_smpl_arrays
+    from fit.config import FitConfig
+    from fit.prior import default_pose_prior
+
+    t0 = time.perf_counter()
+    compiled.warm_up()
+    toy = make_toy_smpl_arrays(num_betas=2)
+    shape = BodyShape.from_model(toy)
+    ids = np.arange(0, toy.num_vertices, max(1, toy.num_vertices // 12))[:12]
+    zero = np.zeros(shape.num_betas)
+    rig = build_marker_rig(shape, zero, ids, shape.rest_vertices(zero, ids))
+    T = 24
+    R = np.broadcast_to(np.eye(3), (T, rig.num_joints, 3, 3)).copy()
+    tr = np.zeros((T, 3))
+    tr[:, 0] = np.linspace(0.0, 0.1, T)  # a short walk: key frames and one fill-in level at least
+    obs = compiled.marker_forward(rig, R, tr)
+    track_frames(rig, obs, np.ones(obs.shape[:2], dtype=bool), np.arange(T) / 120.0,
+                 default_pose_prior(rig.num_joints), FitConfig())
+    compiled_calibrate.warm_up()
+    return time.perf_counter() - t0
