@@ -86,15 +86,6 @@ def main() -> None:
         shutil.rmtree(tmp, ignore_errors=True)
         return
     results = {}
-    if not args.no_local:
-        store = fresh("local")
-        t0 = time.perf_counter()
-        with threadpool_limits(1):
-            for s in ar.sessions:
-                fit_store(store, s, layout=ar.layout, cfg=cfg, model=model)
-        wall = time.perf_counter() - t0
-        results["local"] = (wall, arrays(store))
-        print(f"single process: {wall:.1f} s, {ar.trials / wall:.2f} trials/s, {ar.frames / wall:.0f} frames/s")
 
     tasks_per_run = None
     for n in args.workers:
@@ -121,6 +112,18 @@ def main() -> None:
         print(f"{n} worker(s): {wall:.1f} s ({ar.trials / wall:.2f} trials/s, {ar.frames / wall:.0f} frames/s) for "
               f"{tasks_per_run} tasks; cluster start {t_up:.1f} s; scheduler round trip per no-op task "
               f"{overhead * 1000:.2f} ms")
+
+    # after the cluster passes: with it first, the 2-worker pass measured 34 s instead of 14-17 s (this process,
+    # the scheduler's and the client's, had fitted with the solver's thread pool; not pinned down further)
+    if not args.no_local:  # the same fits in this one process (the solver on 2 threads), for comparison
+        store = fresh("local")
+        t0 = time.perf_counter()
+        with threadpool_limits(1):
+            for s in ar.sessions:
+                fit_store(store, s, layout=ar.layout, cfg=cfg, model=model)
+        wall = time.perf_counter() - t0
+        results["local"] = (wall, arrays(store))
+        print(f"single process: {wall:.1f} s, {ar.trials / wall:.2f} trials/s, {ar.frames / wall:.0f} frames/s")
 
     ref = next(iter(results.values()))[1]
     same = all(r[1] == ref for r in results.values())

@@ -33,9 +33,13 @@ def connect(workers: int | None = None, scheduler: str | None = None):
     check_workers(workers)
     # the in-process scheduler's info lines (dashboard hints) are not the user's business; warnings stay
     logging.getLogger("distributed").setLevel(max(logging.WARNING, logging.getLogger("distributed").level))
-    # ":0": a free port for the dashboard (None would take 8787 and warn when another cluster has it)
+    # ":0": a free port for the dashboard (None would take 8787 and warn when another cluster has it).
+    # One fitter thread per worker (SPORTSCAP_FIT_THREADS, default 2): the cluster's parallelism is its worker
+    # processes, one per core; two solver threads in each of N workers would run 2N threads on N cores.
+    # CRITICAL: a worker's shutdown heartbeat error (a traceback) is not the user's business; failures of
+    # tasks reach the user through TaskPool's one-line reports.
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+                           silence_logs=logging.CRITICAL, env={"SPORTSCAP_FIT_THREADS": "1"})
     return Client(cluster), cluster
 
 
