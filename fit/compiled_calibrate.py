@@ -29,7 +29,7 @@ from scipy.linalg.lapack import dtrtrs
 
 # fit.compiled's per-frame kernels (forward pass, robust weights, prior); importing it also points numba's cache
 # at a writable folder when the install is read-only
-from fit.compiled import _forward, _prior, _robust
+from fit.compiled import _forward, _prior, _prior_arrays, _robust
 
 __all__ = ["system", "schur_step", "costs", "vertex_normals", "warm_up"]
 
@@ -273,10 +273,6 @@ def layout(rig) -> _Layout:
     if lay is None:
         lay = _LAYOUTS[rig] = _Layout(rig)
     return lay
-
-
-def _prior_arrays(prior):
-    return tuple(np.array(a, dtype=np.float64) for a in (prior.mean, prior.precision, prior.lo, prior.hi))
 
 
 def system(lay: _Layout, rig, R, trans, obs0, vis, sd, cols, joints_dirs, prior, cfg, a):

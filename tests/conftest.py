@@ -72,3 +72,13 @@ def stop_at(monkeypatch):
 
     install.Stopped = CallStopped
     return install
+
+
+@pytest.fixture(scope="module")
+def dask_client():
+    """A real Dask client on a LocalCluster of 2 worker processes, one thread each (one per test module)."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+            Client(cluster) as c:
+        yield c

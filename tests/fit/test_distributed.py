@@ -50,22 +50,13 @@ def local(archive, model, tmp_path_factory):
     return store, outcomes
 
 
-@pytest.fixture(scope="module")
-def cluster_client():
-    from distributed import Client, LocalCluster
-
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
-            Client(cluster) as c:
-        yield c
-
-
 @pytest.fixture
-def client(cluster_client):
+def client(dask_client):
     """The module's cluster with nothing in memory: task keys are content hashes, so results a previous test
     left on the workers would answer this test's tasks without running them."""
-    cluster_client.restart()
-    cluster_client.wait_for_workers(2, timeout=120)
-    return cluster_client
+    dask_client.restart()
+    dask_client.wait_for_workers(2, timeout=120)
+    return dask_client
 
 
 @pytest.fixture
