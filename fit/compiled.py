@@ -345,6 +345,17 @@ def _temporal(Rl, t, pR, pt, ir, it, H, g, want_grad):
 
 
 @njit(**_NB)
+def _lever(coef, y, W, pw, m, ai, a, K, out, row):
+    """out[row] = sum_k coef[m, ai, k] y[m, k] - W[m, ai] pw[a]: marker m's lever arm about joint a (its
+    skinning-blended rest offsets minus the joint's weighted world position), what the pose Jacobian crosses."""
+    for cc in range(3):
+        s = 0.0
+        for k in range(K):
+            s += coef[m, ai, k] * y[m, k, cc]
+        out[row, cc] = s - W[m, ai] * pw[a, cc]
+
+
+@njit(**_NB)
 def _assemble(Rl, t, x, Rw, pw, y, obs, vis, wd, act, nact, coef, W, pairs, G, S, q, H, g):
     """Data term of the normal equations into H (n, n) and g (n,); returns the data cost.
 
@@ -393,11 +404,7 @@ def _assemble(Rl, t, x, Rw, pw, y, obs, vis, wd, act, nact, coef, W, pairs, G, S
         A = nact[m]
         for ai in range(A):
             a = act[m, ai]
-            for cc in range(3):
-                s = 0.0
-                for k in range(K):
-                    s += coef[m, ai, k] * y[m, k, cc]
-                c[ai, cc] = s - W[m, ai] * pw[a, cc]
+            _lever(coef, y, W, pw, m, ai, a, K, c, ai)
             S[a, 0] += w * c[ai, 0]
             S[a, 1] += w * c[ai, 1]
             S[a, 2] += w * c[ai, 2]

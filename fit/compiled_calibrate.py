@@ -29,7 +29,7 @@ from scipy.linalg.lapack import dtrtrs
 
 # fit.compiled's per-frame kernels (forward pass, robust weights, prior); importing it also points numba's cache
 # at a writable folder when the install is read-only
-from fit.compiled import _forward, _prior, _prior_arrays, _robust
+from fit.compiled import _forward, _lever, _prior, _prior_arrays, _robust
 
 __all__ = ["system", "schur_step", "costs", "vertex_normals", "warm_up"]
 
@@ -81,7 +81,7 @@ def _system_one(Rl, t, obs, vis, order, parents, rest, points, bones, bone_w, po
     idx = np.empty(3 * A_max + 3, dtype=np.int64)
     Jg = np.empty((3, S + 3))      # one marker's global Jacobian: betas, then its own 3 placement coordinates
     Am = np.empty((3, 3))
-    cvec = np.empty(3)
+    cvec = np.empty((1, 3))
     for m in range(M):
         wd = w[m] * inv_s2
         if not vis[m] or wd == 0.0:
@@ -89,18 +89,14 @@ def _system_one(Rl, t, obs, vis, order, parents, rest, points, bones, bone_w, po
         na = nact[m]
         for ai in range(na):
             a = act[m, ai]
-            for cc in range(3):
-                v = 0.0
-                for k in range(K):
-                    v += coef[m, ai, k] * y[m, k, cc]
-                cvec[cc] = v - W[m, ai] * pw[a, cc]
+            _lever(coef, y, W, pw, m, ai, a, K, cvec, 0)
             for i in range(3):  # column i of Rw_a crossed with c
                 e0 = Rw[a, 0, i]
                 e1 = Rw[a, 1, i]
                 e2 = Rw[a, 2, i]
-                Ju[0, 3 * a + i] = e1 * cvec[2] - e2 * cvec[1]
-                Ju[1, 3 * a + i] = e2 * cvec[0] - e0 * cvec[2]
-                Ju[2, 3 * a + i] = e0 * cvec[1] - e1 * cvec[0]
+                Ju[0, 3 * a + i] = e1 * cvec[0, 2] - e2 * cvec[0, 1]
+                Ju[1, 3 * a + i] = e2 * cvec[0, 0] - e0 * cvec[0, 2]
+                Ju[2, 3 * a + i] = e0 * cvec[0, 1] - e1 * cvec[0, 0]
                 idx[3 * ai + i] = 3 * a + i
         for i in range(3):
             for c in range(3):
