@@ -625,6 +625,8 @@ def markdown(results: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
+    from trainer.training import CLASS_WEIGHTS
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tiny", action="store_true", help="smoke size: 2+1 athletes, 1 dive, 48 images, 2 steps, 1 seed")
     ap.add_argument("--sports", nargs="+", default=["diving", "boxing"], choices=("diving", "boxing", "gymnastics"))
@@ -644,7 +646,7 @@ def main(argv=None) -> int:
     ap.add_argument("--curve-epochs", type=float, default=None,
                     help="train each learning-curve size for this many epochs (steps = epochs * n / batch); "
                          "default: --steps at every size")
-    ap.add_argument("--class-weights", default="balanced", choices=("none", "balanced"),
+    ap.add_argument("--class-weights", default="balanced", choices=CLASS_WEIGHTS,
                     help="sub-motion cross-entropy weighting (TrainConfig.class_weights; 'none' is the paper's)")
     ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
     ap.add_argument("--sport2-rows", nargs="+", default=["w/o L_prior", "semantic"], choices=list(ROWS),

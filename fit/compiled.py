@@ -1111,20 +1111,28 @@ def needs_compile() -> bool:
     return not all(Path(k._cache._cache_file._index_path).exists() for k in kernels)
 
 
+def toy_rig():
+    """(toy model arrays, its BodyShape, the 12 marker vertex ids, a rig of them on its template): the tiny body
+    the warm-ups compile on."""
+    from body.kinematics import BodyShape, build_marker_rig
+    from body.testing import make_toy_smpl_arrays
+
+    toy = make_toy_smpl_arrays(num_betas=2)
+    shape = BodyShape.from_model(toy)
+    ids = np.arange(0, toy.num_vertices, max(1, toy.num_vertices // 12))[:12]
+    zero = np.zeros(shape.num_betas)
+    return toy, shape, ids, build_marker_rig(shape, zero, ids, shape.rest_vertices(zero, ids))
+
+
 def warm_up() -> float:
     """Compile (or load from numba's disk cache) the per-frame solver kernels on a tiny toy body; returns the
     seconds it took. Every later call with real data reuses these (the kernels take the same argument types).
     The tracker's kernels (`track_keys`, `fill_level`) are driven by fit.track: `fit.warmup.warm_up` does all."""
-    from body.kinematics import BodyShape, build_marker_rig
-    from body.testing import make_toy_smpl_arrays
     from fit.config import FitConfig
     from fit.prior import default_pose_prior
 
     t0 = time.perf_counter()
-    toy = make_toy_smpl_arrays(num_betas=2)
-    shape = BodyShape.from_model(toy)
-    ids = np.arange(0, toy.num_vertices, max(1, toy.num_vertices // 12))[:12]
-    rig = build_marker_rig(shape, np.zeros(shape.num_betas), ids, shape.rest_vertices(np.zeros(shape.num_betas), ids))
+    rig = toy_rig()[3]
     J = rig.num_joints
     prior, cfg = default_pose_prior(J), FitConfig()
     from fit.solver import Prediction

@@ -29,7 +29,7 @@ from scipy.linalg.lapack import dtrtrs
 
 # fit.compiled's per-frame kernels (forward pass, robust weights, prior); importing it also points numba's cache
 # at a writable folder when the install is read-only
-from fit.compiled import _forward, _lever, _prior, _prior_arrays, _robust
+from fit.compiled import _c, _forward, _lever, _prior, _prior_arrays, _robust, toy_rig
 
 __all__ = ["system", "schur_step", "costs", "vertex_normals", "warm_up"]
 
@@ -216,12 +216,6 @@ def _normals(v, faces, out):
 
 
 # ------------------------------------------------------------------------------------------ python side
-def _c(a, dtype=np.float64):
-    """C-contiguous and writable (read-only arrays would compile another signature)."""
-    a = np.ascontiguousarray(a, dtype=dtype)
-    return a if a.flags.writeable else a.copy()
-
-
 class _Layout:
     """The parts of a rig that depend on its anchors only (bones, weights, active joints, neighbours), packed
     for the kernels; stage 1 builds one per anchor set and swaps rest joints and points per iteration."""
@@ -358,17 +352,12 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 def warm_up() -> float:
     """Compile (or load from numba's disk cache) the stage-1 kernels on a tiny toy body; returns the seconds."""
-    from body.kinematics import BodyShape, build_marker_rig
-    from body.testing import make_toy_smpl_arrays
     from fit.config import FitConfig
     from fit.prior import default_pose_prior
 
     t0 = time.perf_counter()
-    toy = make_toy_smpl_arrays(num_betas=2)
-    shape = BodyShape.from_model(toy)
+    toy, shape, ids, rig = toy_rig()
     S = shape.num_betas
-    ids = np.arange(0, toy.num_vertices, max(1, toy.num_vertices // 12))[:12]
-    rig = build_marker_rig(shape, np.zeros(S), ids, shape.rest_vertices(np.zeros(S), ids))
     J, M = rig.num_joints, len(ids)
     prior, cfg = default_pose_prior(J), FitConfig()
     R = np.broadcast_to(np.eye(3), (2, J, 3, 3)).copy()

@@ -19,18 +19,12 @@ __all__ = ["warm_up"]
 def warm_up() -> float:
     """Stage 2's solver kernels, the tracker's key-frame and fill-in kernels (a 24-frame walk of a toy body) and
     stage 1's kernels; returns the seconds it took."""
-    from body.kinematics import BodyShape, build_marker_rig
-    from body.testing import make_toy_smpl_arrays
     from fit.config import FitConfig
     from fit.prior import default_pose_prior
 
     t0 = time.perf_counter()
     compiled.warm_up()
-    toy = make_toy_smpl_arrays(num_betas=2)
-    shape = BodyShape.from_model(toy)
-    ids = np.arange(0, toy.num_vertices, max(1, toy.num_vertices // 12))[:12]
-    zero = np.zeros(shape.num_betas)
-    rig = build_marker_rig(shape, zero, ids, shape.rest_vertices(zero, ids))
+    rig = compiled.toy_rig()[3]
     T = 24
     R = np.broadcast_to(np.eye(3), (T, rig.num_joints, 3, 3)).copy()
     tr = np.zeros((T, 3))

@@ -36,7 +36,7 @@ from core.cluster import TaskPool, check_workers, failure_reason, own_client
 from core.errors import SportscapError
 from mocap_ingest.ingest import (IngestJob, IngestReport, collect_jobs, failed_job, finish_report, ingest_job,
                                  job_label_map, session_axes)
-from mocap_ingest.store.store import READER_VERSION, ParsedFile
+from mocap_ingest.store.store import READER_VERSION, ParsedFile, raise_parse_error
 
 __all__ = ["ingest_cluster", "parse_key"]
 
@@ -114,7 +114,7 @@ def ingest_cluster(paths: Iterable[str | Path], store, *, up_axis: str | None = 
     for line in run.retried:
         log.warning(line)
     return finish_report(run.results, run.nbytes, time.perf_counter() - t0, retried=tuple(run.retried),
-                         workers=run.workers, parsed_on_cluster=len(run.parse_keys))
+                         workers=run.workers, parsed_on_cluster=len(run.users))
 
 
 class _Run:
@@ -136,7 +136,6 @@ class _Run:
         self.sha: dict[int, str] = {}
         self.users: dict[str, list[int]] = {}  # parse key -> the jobs it serves (the same bytes twice: one task)
         self.parse_f: dict[str, Any] = {}
-        self.parse_keys: set[str] = set()      # every parse submitted
         self.outcome: dict[str, tuple] = {}    # parse key -> (evidence, error) once its evidence task ended
         self.next_job = 0
         self.nbytes = 0
@@ -195,7 +194,6 @@ class _Run:
                                           timeout_s=self.timeout_s, memory_mb=self.memory_mb)
             self.users.setdefault(key, []).append(i)
             if key not in self.parse_f:  # (again, if its result was released since and a failed write needs it)
-                self.parse_keys.add(key)
                 self.parse_f[key] = self.pool.submit(_parse, data, self.allow_truncated, lab, self.timeout_s,
                                                      self.memory_mb, key=key, meaning=("parse", key))
                 self.pool.submit(_evidence, self.parse_f[key], key=key.replace("parse-", "evidence-", 1),
@@ -227,9 +225,7 @@ class _Run:
         if stored is not None:
             return stored, None
         ev, error = self.outcome[key]
-        if error is not None:
-            cls, message, hint = error
-            raise cls(message, path=job.path, hint=hint)
+        raise_parse_error(error, job.path)
         return ev, None
 
     def _parsed(self, i: int) -> ParsedFile | None:

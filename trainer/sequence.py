@@ -42,7 +42,8 @@ def ordered_decode(log_probs: np.ndarray, order, stay=None, required=()) -> np.n
     T, R = lp.shape
     if T == 0:
         return np.zeros(0, np.int64)
-    need = np.array([c in set(required) for c in order])
+    req = set(required)
+    need = np.array([c in req for c in order])
     if need.sum() > T:   # too short a trial to hold them all: drop the requirement rather than fail
         need[:] = False
     # A[r', r]: log transition; a move may skip ranks, never a required one

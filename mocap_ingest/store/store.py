@@ -123,6 +123,14 @@ class ParsedFile:
         return sum(t.markers.nbytes + t.unlabeled.nbytes + t.residuals.nbytes for t in self.trials)
 
 
+def raise_parse_error(error: tuple[type, str, str | None] | None, path) -> None:
+    """Raise a refusal recorded elsewhere (`ParsedFile.error`: a Dask worker's parse) naming `path`, the user's
+    file, as the parser would have here; nothing when `error` is None."""
+    if error is not None:
+        cls, message, hint = error
+        raise cls(message, path=path, hint=hint)
+
+
 def _summary_evidence(summary: dict[str, Any]) -> AxisEvidence | None:
     d = summary.get("details", {}).get("axis_evidence")
     return AxisEvidence.from_json(d) if isinstance(d, dict) else None
@@ -505,9 +513,7 @@ class Store:
             try:
                 if (parsed is not None and parsed.sha256 == staged_sha and parsed.allow_truncated == allow_truncated
                         and parsed.label_map == tuple(sorted((label_map or {}).items()))):
-                    if parsed.error is not None:  # these very bytes failed to parse: the same refusal
-                        cls, message, hint = parsed.error
-                        raise cls(message, path=src, hint=hint)
+                    raise_parse_error(parsed.error, src)  # these very bytes failed to parse: the same refusal
                     trials = list(parsed.trials)  # read from these very bytes already (`file_axis_evidence`)
                 else:
                     try:  # in the lab frame; turned into the session's frame below
