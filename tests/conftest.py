@@ -82,3 +82,18 @@ def dask_client():
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
             Client(cluster) as c:
         yield c
+
+
+# Waits on a local cluster's worker processes: generous, because two CPU-bound jobs beside the suite made a
+# restart of the 2-worker cluster take over distributed's default 120 s (the workers re-import the project).
+CLUSTER_WAIT_S = 900
+
+
+@pytest.fixture
+def restart_cluster():
+    """restart(client, workers=2): fresh worker processes (nothing in their memory), back before it returns."""
+    def restart(client, workers: int = 2) -> None:
+        client.restart(timeout=CLUSTER_WAIT_S, wait_for_workers=False)
+        client.wait_for_workers(workers, timeout=CLUSTER_WAIT_S)
+
+    return restart

@@ -134,9 +134,8 @@ def test_an_interrupted_run_resumes(files, serial, client, tmp_path):
     assert _snapshot(tmp_path / "store") == _snapshot(serial[0])
 
 
-def test_a_killed_worker_is_retried_and_reported(files, serial, client, tmp_path):
-    client.restart()  # cold workers: their first parse starts the parser process, long enough to be caught
-    client.wait_for_workers(2, timeout=120)
+def test_a_killed_worker_is_retried_and_reported(files, serial, client, tmp_path, restart_cluster):
+    restart_cluster(client)  # cold workers: their first parse starts the parser process, long enough to be caught
     killed = []
 
     def kill_a_busy_worker():
