@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -74,26 +75,32 @@ def stop_at(monkeypatch):
     return install
 
 
-@pytest.fixture(scope="module")
-def dask_client():
-    """A real Dask client on a LocalCluster of 2 worker processes, one thread each (one per test module)."""
-    from distributed import Client, LocalCluster
+@contextmanager
+def _local_dask_client():
+    """A Client on a fresh LocalCluster of 2 worker processes, one thread each, started the way `--workers 2`
+    starts one (core.cluster.connect), and closed with it."""
+    from core.cluster import own_client
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
-            Client(cluster) as c:
+    with own_client(workers=2) as c:
+        c.wait_for_workers(2, timeout=CLUSTER_WAIT_S)
         yield c
 
 
-# Waits on a local cluster's worker processes: generous, because two CPU-bound jobs beside the suite made a
-# restart of the 2-worker cluster take over distributed's default 120 s (the workers re-import the project).
+# A generous bound on a starting cluster's workers: two CPU-bound jobs beside the suite slow a worker's start
+# (it imports the project) far past distributed's defaults.
 CLUSTER_WAIT_S = 900
 
 
-@pytest.fixture
-def restart_cluster():
-    """restart(client, workers=2): fresh worker processes (nothing in their memory), back before it returns."""
-    def restart(client, workers: int = 2) -> None:
-        client.restart(timeout=CLUSTER_WAIT_S, wait_for_workers=False)
-        client.wait_for_workers(workers, timeout=CLUSTER_WAIT_S)
+@pytest.fixture(scope="module")
+def dask_client():
+    """A real Dask client on a 2-process LocalCluster shared by one test module."""
+    with _local_dask_client() as c:
+        yield c
 
-    return restart
+
+@pytest.fixture
+def fresh_dask_client():
+    """A 2-process LocalCluster of its own for one test: cold workers with nothing in memory. A new cluster
+    rather than Client.restart: beside two CPU-bound jobs a restart's nannies did not bring the workers back."""
+    with _local_dask_client() as c:
+        yield c

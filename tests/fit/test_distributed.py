@@ -51,11 +51,10 @@ def local(archive, model, tmp_path_factory):
 
 
 @pytest.fixture
-def client(dask_client, restart_cluster):
-    """The module's cluster with nothing in memory: task keys are content hashes, so results a previous test
-    left on the workers would answer this test's tasks without running them."""
-    restart_cluster(dask_client)
-    return dask_client
+def client(fresh_dask_client):
+    """A cluster of this test's own: task keys are content hashes, so results a previous test left on the
+    workers would answer this test's tasks without running them."""
+    return fresh_dask_client
 
 
 @pytest.fixture

@@ -134,8 +134,9 @@ def test_an_interrupted_run_resumes(files, serial, client, tmp_path):
     assert _snapshot(tmp_path / "store") == _snapshot(serial[0])
 
 
-def test_a_killed_worker_is_retried_and_reported(files, serial, client, tmp_path, restart_cluster):
-    restart_cluster(client)  # cold workers: their first parse starts the parser process, long enough to be caught
+def test_a_killed_worker_is_retried_and_reported(files, serial, fresh_dask_client, tmp_path):
+    # cold workers: their first parse starts the parser process, long enough to be caught
+    client = fresh_dask_client
     killed = []
 
     def kill_a_busy_worker():
