@@ -807,8 +807,16 @@ def _limited_cost_one(R, t, obs, vis, kin, lo, hi, inv_s2, lw):
 
 
 @njit(parallel=True, **_NB)
+def _cold_keys(obs, vis, stiff, keys, hypR, hypT, cold_iters, kin, jac, pri, sc, aR, aT, aC):
+    """Every key's cold start (`_cold_one`) side by side: aR (nk, J, 3, 3), aT (nk, 3), aC (nk,) robust cost."""
+    for k in prange(keys.shape[0]):
+        p = keys[k]
+        aC[k] = _cold_one(hypR[k], hypT[k], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, aR[k], aT[k])
+
+
+@njit(parallel=True, **_NB)
 def _track_keys(obs, vis, tim, stiff, hidden, hscale, keys, seg_lo, cold_first, hypR, hypT,
-                has_carry, cR, cT, ctime, knobs, flags, kin, jac, pri, sc, R_v, t_v):
+                has_carry, cR, cT, ctime, knobs, flags, kin, jac, pri, sc, R_v, t_v, ahead, aR, aT, aC):
     """The key-frame phase of fit.track.track_frames: segment s holds keys[seg_lo[s]:seg_lo[s+1]] (frame
     positions), cold-started at its first key where cold_first[s] (hypotheses hypR (nk,4,3,3), hypT (nk,4,3)
     per key), else continued from the carry (cR (2,J,3,3), cT (2,3), ctime (2,)). knobs: chain_iters,
@@ -840,7 +848,11 @@ def _track_keys(obs, vis, tim, stiff, hidden, hscale, keys, seg_lo, cold_first, 
         k0 = seg_lo[s]
         if cold_first[s]:
             p = keys[k0]
-            _cold_one(hypR[k0], hypT[k0], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, R_v[p], t_v[p])
+            if ahead:
+                R_v[p] = aR[k0]
+                t_v[p] = aT[k0]
+            else:
+                _cold_one(hypR[k0], hypT[k0], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, R_v[p], t_v[p])
             h1 = p
             nh = 1
             k0 += 1
@@ -889,7 +901,12 @@ def _track_keys(obs, vis, tim, stiff, hidden, hscale, keys, seg_lo, cold_first, 
             # lost track: a cold restart, the better kept
             cost = _rcost(R_v[p], t_v[p], obs[p], vis[p], kin)
             if cost > lost2:
-                cc = _cold_one(hypR[k], hypT[k], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, Rk, tk)
+                if ahead:
+                    cc = aC[k]
+                    Rk[:] = aR[k]
+                    tk[:] = aT[k]
+                else:
+                    cc = _cold_one(hypR[k], hypT[k], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, Rk, tk)
                 if cc < cost:
                     R_v[p] = Rk
                     t_v[p] = tk
@@ -1107,7 +1124,8 @@ def needs_compile() -> bool:
     """True when numba has no disk cache of the solver kernels yet (first run on this machine, or after the
     code changed location): the next fit then compiles for a minute or two before it shows progress, which
     the commands say up front so that the silence is not mistaken for a hang."""
-    kernels = (_solve_all, _solve_all_serial, _robust_cost_all, _costs_all, _forward_all, _track_keys, _fill_level)
+    kernels = (_solve_all, _solve_all_serial, _robust_cost_all, _costs_all, _forward_all, _track_keys, _fill_level,
+               _cold_keys)
     return not all(Path(k._cache._cache_file._index_path).exists() for k in kernels)
 
 
@@ -1155,10 +1173,20 @@ def _kernel_args(rig, prior, cfg):
 
 
 def track_keys(rig, prior, cfg, obs_v, vis_v, tim_v, stiff_v, hidden_v, hscale_v, keys, seg_lo, cold_first,
-               hypR, hypT, carry, R_v, t_v, out_of_range_rad: float) -> None:
+               hypR, hypT, carry, R_v, t_v, out_of_range_rad: float, cold_ahead: bool = False) -> None:
     """fit.track's key-frame phase in one call (see `_track_keys`): writes R_v (n, J, 3, 3), t_v (n, 3) at the
-    keys. carry: (R (2, J, 3, 3), trans (2, 3), time (2,)) or None."""
+    keys. carry: (R (2, J, 3, 3), trans (2, 3), time (2,)) or None. cold_ahead: every key's cold start is
+    solved first, all side by side, and the sequential phase takes it from there when it needs it: the same
+    results (a cold start depends on its key's markers only), faster when most keys are lost, slower when few
+    are (the unused cold starts are wasted)."""
     J = R_v.shape[1]
+    kin, jac, pri, sc = _kernel_args(rig, prior, cfg)
+    nk = len(keys) if cold_ahead else 0
+    aR, aT, aC = np.empty((nk, J, 3, 3)), np.empty((nk, 3)), np.empty(nk)
+    if cold_ahead:
+        with numba.parallel_chunksize(1):
+            _cold_keys(_c(obs_v), _c(vis_v, np.bool_), _c(stiff_v), _c(keys, np.int64), _c(hypR), _c(hypT),
+                       int(cfg.cold_iters), kin, jac, pri, sc, aR, aT, aC)
     if carry is None:
         cR, cT, ctime = np.zeros((2, J, 3, 3)), np.zeros((2, 3)), np.zeros(2)
     else:
@@ -1171,7 +1199,8 @@ def track_keys(rig, prior, cfg, obs_v, vis_v, tim_v, stiff_v, hidden_v, hscale_v
     with numba.parallel_chunksize(1):
         _track_keys(_c(obs_v), _c(vis_v, np.bool_), _c(tim_v), _c(stiff_v), _c(hidden_v), _c(hscale_v),
                     _c(keys, np.int64), _c(seg_lo, np.int64), _c(cold_first, np.bool_), _c(hypR), _c(hypT),
-                    carry is not None, cR, cT, ctime, knobs, flags, *_kernel_args(rig, prior, cfg), R_v, t_v)
+                    carry is not None, cR, cT, ctime, knobs, flags, kin, jac, pri, sc, R_v, t_v, cold_ahead, aR, aT,
+                    aC)
 
 
 def fill_level(rig, prior, cfg, a, b, mid, frac, sr, st, iters: int, skip: bool, need, obs_v, vis_v, stiff_v,

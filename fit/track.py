@@ -254,15 +254,18 @@ def track_frames(
     cfg: FitConfig,
     carry: Carry | None = None,
     progress: Callable[[int, int], None] | None = None,
+    cold_ahead: bool = False,
 ) -> TrackResult:
     """Fit T frames. obs (T, M, 3) m (NaN where missing), vis (T, M) bool, times (T,) s.
-    progress(solved, usable): after each key-frame step and each fill-in level (frames with a pose so far)."""
+    progress(solved, usable): after each key-frame step and each fill-in level (frames with a pose so far).
+    cold_ahead: the compiled solver solves every key's cold start up front, side by side (the same result;
+    for a caller whose keys are mostly lost, stage 1's quick track on the template body)."""
     # One BLAS thread: every product here is small; threaded OpenBLAS only spins against the solver's threads.
     with one_blas_thread():
-        return _track_frames(rig, obs, vis, times, prior, cfg, carry, progress)
+        return _track_frames(rig, obs, vis, times, prior, cfg, carry, progress, cold_ahead)
 
 
-def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress) -> TrackResult:
+def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress, cold_ahead) -> TrackResult:
     T, M = vis.shape
     J = rig.num_joints
     obs = np.where(vis[..., None], obs, 0.0)
@@ -326,7 +329,8 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress) -> TrackRes
         compiled.set_threads(_threads())
         compiled.track_keys(rig, prior, cfg, obs_v, vis_v, tim_v, stiff_v, hidden_v, hscale_v,
                             keys, seg_lo, cold_first, hypR, hypT,
-                            None if carry is None else (carry.R, carry.trans, carry.time), R_v, t_v, OUT_OF_RANGE_RAD)
+                            None if carry is None else (carry.R, carry.trans, carry.time), R_v, t_v, OUT_OF_RANGE_RAD,
+                            cold_ahead)
         solved[keys] = True
         if progress is not None:
             progress(int(solved.sum()), n)

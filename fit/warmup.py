@@ -31,6 +31,6 @@ def warm_up() -> float:
     tr[:, 0] = np.linspace(0.0, 0.1, T)  # a short walk: key frames and one fill-in level at least
     obs = compiled.marker_forward(rig, R, tr)
     track_frames(rig, obs, np.ones(obs.shape[:2], dtype=bool), np.arange(T) / 120.0,
-                 default_pose_prior(rig.num_joints), FitConfig())
+                 default_pose_prior(rig.num_joints), FitConfig(), cold_ahead=True)  # both paths of the key phase
     compiled_calibrate.warm_up()
     return time.perf_counter() - t0

@@ -43,8 +43,8 @@ def test_compiled_stage1_agrees_with_the_numpy_reference(toy, monkeypatch):
     prior = default_pose_prior()
     # the same quick track for both (the stage-2 solvers agree to 1e-6 rad, not to the last bit): this test is
     # about the Gauss-Newton iterations
-    monkeypatch.setattr(calibrate, "track_frames", lambda rig, o, v, t, p, c: track_frames(
-        rig, o, v, t, p, dataclasses.replace(c, solver="compiled")))
+    monkeypatch.setattr(calibrate, "track_frames", lambda rig, o, v, t, p, c, **kw: track_frames(
+        rig, o, v, t, p, dataclasses.replace(c, solver="compiled"), **kw))
     out = {s: calibrate_subject(shape, inp, lay.labels, lay.vertex_ids, lay.offsets_m, prior,
                                 dataclasses.replace(FAST, solver=s)) for s in ("numpy", "compiled")}
     a, b = out["numpy"], out["compiled"]

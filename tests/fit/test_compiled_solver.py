@@ -126,6 +126,27 @@ def test_track_frames_with_either_solver_gives_the_same_fit():
     assert rot < 1e-6 and np.abs(out[0].trans[v] - out[1].trans[v]).max() < 1e-6
 
 
+@pytest.mark.parametrize("lost_mm", [0.0, 20.0])
+def test_cold_starts_solved_ahead_give_the_same_track(lost_mm):
+    """cold_ahead (stage 1's quick track) solves every key's cold start first, side by side: bitwise the same
+    track, whether every key is lost (lost_mm 0) or few are (the default)."""
+    from simulate.synthetic_trial import make_synthetic_trial
+    from fit.track import track_frames
+
+    toy = make_toy_smpl_arrays(num_betas=4)
+    st = make_synthetic_trial(toy, frames=120, noise_m=0.002, seed=4)
+    shape = BodyShape.from_model(toy)
+    ids = np.asarray(st.vertex_ids, np.int64)
+    betas = np.zeros(shape.num_betas)
+    rig = build_marker_rig(shape, betas, ids, shape.rest_vertices(betas, ids))
+    vis = ~st.trial.missing
+    prior = default_pose_prior(toy.num_joints)
+    cfg = FitConfig(lost_mm=lost_mm, segment_keys=4)   # 15 keys in 3 segments, each cold-started
+    out = [track_frames(rig, st.trial.markers, vis, st.trial.times, prior, cfg, cold_ahead=a) for a in (False, True)]
+    assert out[0].valid.all()
+    assert np.array_equal(out[0].R, out[1].R) and np.array_equal(out[0].trans, out[1].trans)
+
+
 def test_solver_is_a_config_choice_outside_the_fit_identity():
     assert FitConfig().solver == "compiled" and FitConfig(solver="numpy").solver == "numpy"
     with pytest.raises(UserInputError, match="solver must be one of compiled, numpy"):
