@@ -13,6 +13,7 @@ left out of the Jacobian (their derivative is small; the solver stays a Gauss-Ne
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +38,11 @@ def ancestry(parents: np.ndarray) -> np.ndarray:
     return A
 
 
+# model -> {S: (joints_template, joints_dirs, ancestry)}, read-only; no reference back to the model, so an
+# entry goes with its model
+_SHAPES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
 @dataclass(frozen=True, eq=False)
 class BodyShape:
     """Shape-dependent pieces of a model, precomputed once: rest joints and vertices as linear maps of betas."""
@@ -49,10 +55,18 @@ class BodyShape:
 
     @classmethod
     def from_model(cls, model: SMPLArrays, num_betas: int | None = None) -> "BodyShape":
+        """The shape maps of `model` with its first `num_betas` betas; built once per model object and S (the
+        joint-regressor contraction costs ~16 ms: a process that fits subject after subject pays it once)."""
         S = model.num_betas if num_betas is None else min(int(num_betas), model.num_betas)
-        jt = model.J_regressor @ model.v_template
-        jd = np.einsum("jv,vcs->jcs", model.J_regressor, model.shapedirs[:, :, :S])
-        return cls(model, S, jt, jd, ancestry(np.asarray(model.parents)))
+        per_model = _SHAPES.setdefault(model, {})
+        if S not in per_model:
+            jt = model.J_regressor @ model.v_template
+            jd = np.einsum("jv,vcs->jcs", model.J_regressor, model.shapedirs[:, :, :S])
+            maps = (jt, jd, ancestry(np.asarray(model.parents)))
+            for a in maps:
+                a.flags.writeable = False  # shared by every BodyShape of this model
+            per_model[S] = maps
+        return cls(model, S, *per_model[S])
 
     def rest_joints(self, betas: np.ndarray) -> np.ndarray:
         """(J, 3) rest joint positions for betas (S,)."""

@@ -149,6 +149,11 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
         return surf + (skin + tang[:, 2])[:, None] * normals[anchors], surf, basis
 
     use_compiled = cfg.solver == "compiled"
+    vt_lay, sd_lay = shape.model.v_template[lay], np.asarray(shape.model.shapedirs)[lay, :, :S]
+
+    def at_layout(b):
+        """shape.rest_vertices(b, lay) (M, 3), its gathers done once (the same sums)."""
+        return vt_lay + sd_lay @ b
     _normals_memo: list = []
 
     def normals_of(b):
@@ -259,18 +264,19 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
             basis_a = _tangent_basis(normals[anchors])
             cols = np.concatenate([basis_a, normals[anchors][:, :, None]], axis=2)
             sd = np.asarray(shape.model.shapedirs)[anchors, :, :S]
+            vt_a = shape.model.v_template[anchors]  # rest_vertices(b, anchors) = vt_a + sd @ b, gathered once
             pts, _, _ = geometry(betas, anchors, tang, normals)
             rig_a = build_marker_rig(shape, betas, anchors, pts)
             lay_a = cc.layout(rig_a)
 
             def geometry_held(b, t):
                 """`geometry` with this step's anchors and normals (their tangent bases computed once)."""
-                surf = shape.rest_vertices(b, anchors) + np.einsum("mct,mt->mc", basis_a, t[:, :2])
+                surf = vt_a + sd @ b + np.einsum("mct,mt->mc", basis_a, t[:, :2])
                 return surf + (skin + t[:, 2])[:, None] * normals[anchors], surf, basis_a
         for _ in range(cfg.calib_iters):
             pts, surf, basis = (geometry_held(betas, tang) if use_compiled
                                 else geometry(betas, anchors, tang, normals))
-            lay_pts = shape.rest_vertices(betas, lay)
+            lay_pts = at_layout(betas)
             if use_compiled:
                 rig = dataclasses.replace(rig_a, rest_joints=shape.rest_joints(betas), points=pts)
                 H, g, r, w, Hug, Hgg, gg = cc.system(lay_a, rig, R, tr, obs0, vis, sd, cols, shape.joints_dirs,
@@ -317,7 +323,7 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
                 tr2 = tr + du[:, 3 * J:]
                 p2, s2, _ = geometry_held(b2, t2) if use_compiled else geometry(b2, anchors, t2, normals)
                 rig2 = dataclasses.replace(rig, rest_joints=shape.rest_joints(b2), points=p2)
-                cost1 = total(rig2, R2, tr2, w, b2, t2, s2, shape.rest_vertices(b2, lay), a)
+                cost1 = total(rig2, R2, tr2, w, b2, t2, s2, at_layout(b2), a)
                 if cost1 <= cost0:
                     betas, tang, R, tr = b2, t2, R2, tr2
                     lam = max(lam / 3.0, 1e-7)
