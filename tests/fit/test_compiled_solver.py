@@ -106,20 +106,24 @@ def test_compiled_solver_is_the_same_on_any_thread_count_and_batch_split():
     assert np.array_equal(part[0], runs[0][0][:5]) and np.array_equal(part[1], runs[0][1][:5])
 
 
-def test_track_frames_with_either_solver_gives_the_same_fit():
+def _toy_walk(frames: int, noise_m: float, seed: int):
+    """(rig on the template, obs (T, M, 3), vis (T, M), times (T,), prior) of a synthetic toy-body trial."""
     from simulate.synthetic_trial import make_synthetic_trial
-    from fit.track import track_frames
 
     toy = make_toy_smpl_arrays(num_betas=4)
-    st = make_synthetic_trial(toy, frames=80, noise_m=0.001, seed=3)
+    st = make_synthetic_trial(toy, frames=frames, noise_m=noise_m, seed=seed)
     shape = BodyShape.from_model(toy)
     ids = np.asarray(st.vertex_ids, np.int64)
     betas = np.zeros(shape.num_betas)
     rig = build_marker_rig(shape, betas, ids, shape.rest_vertices(betas, ids))
-    obs = st.trial.markers
-    vis = ~st.trial.missing
-    prior = default_pose_prior(toy.num_joints)
-    out = [track_frames(rig, obs, vis, st.trial.times, prior, FitConfig(solver=s)) for s in ("numpy", "compiled")]
+    return rig, st.trial.markers, ~st.trial.missing, st.trial.times, default_pose_prior(toy.num_joints)
+
+
+def test_track_frames_with_either_solver_gives_the_same_fit():
+    from fit.track import track_frames
+
+    rig, obs, vis, times, prior = _toy_walk(80, 0.001, 3)
+    out = [track_frames(rig, obs, vis, times, prior, FitConfig(solver=s)) for s in ("numpy", "compiled")]
     assert np.array_equal(out[0].valid, out[1].valid)
     v = out[0].valid
     rot = np.abs(rotmat_to_rotvec(np.swapaxes(out[0].R[v], -1, -2) @ out[1].R[v])).max()
@@ -130,19 +134,11 @@ def test_track_frames_with_either_solver_gives_the_same_fit():
 def test_cold_starts_solved_ahead_give_the_same_track(lost_mm):
     """cold_ahead (stage 1's quick track) solves every key's cold start first, side by side: bitwise the same
     track, whether every key is lost (lost_mm 0) or few are (the default)."""
-    from simulate.synthetic_trial import make_synthetic_trial
     from fit.track import track_frames
 
-    toy = make_toy_smpl_arrays(num_betas=4)
-    st = make_synthetic_trial(toy, frames=120, noise_m=0.002, seed=4)
-    shape = BodyShape.from_model(toy)
-    ids = np.asarray(st.vertex_ids, np.int64)
-    betas = np.zeros(shape.num_betas)
-    rig = build_marker_rig(shape, betas, ids, shape.rest_vertices(betas, ids))
-    vis = ~st.trial.missing
-    prior = default_pose_prior(toy.num_joints)
+    rig, obs, vis, times, prior = _toy_walk(120, 0.002, 4)
     cfg = FitConfig(lost_mm=lost_mm, segment_keys=4)   # 15 keys in 3 segments, each cold-started
-    out = [track_frames(rig, st.trial.markers, vis, st.trial.times, prior, cfg, cold_ahead=a) for a in (False, True)]
+    out = [track_frames(rig, obs, vis, times, prior, cfg, cold_ahead=a) for a in (False, True)]
     assert out[0].valid.all()
     assert np.array_equal(out[0].R, out[1].R) and np.array_equal(out[0].trans, out[1].trans)
 
