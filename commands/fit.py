@@ -92,9 +92,9 @@ def run(
 def _say_if_compiling(cfg) -> None:
     """One line before a silent minute: the first fit on a machine compiles the solver (numba's disk cache)."""
     if cfg.solver == "compiled":
-        from fit import compiled
+        from fit.warmup import needs_compile
 
-        if compiled.needs_compile():
+        if needs_compile():
             typer.echo("sportscap: note: first fit on this machine: compiling the fitter's solver (1-2 min, once; "
                        "later runs load it from the cache)", err=True)
 

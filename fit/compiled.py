@@ -50,7 +50,7 @@ if _fallback:
     numba.config.CACHE_DIR = _fallback
 
 __all__ = ["solve_frames", "frame_costs", "marker_forward", "track_keys", "fill_level", "warm_up", "set_threads",
-           "needs_compile"]
+           "kernels"]
 
 _NB = dict(cache=True, fastmath=False, nogil=True)
 
@@ -1120,13 +1120,11 @@ def frame_costs(rig, R, trans, obs, vis, w, prior, cfg, *, pred=None, stiff=None
     return out
 
 
-def needs_compile() -> bool:
-    """True when numba has no disk cache of the solver kernels yet (first run on this machine, or after the
-    code changed location): the next fit then compiles for a minute or two before it shows progress, which
-    the commands say up front so that the silence is not mistaken for a hang."""
-    kernels = (_solve_all, _solve_all_serial, _robust_cost_all, _costs_all, _forward_all, _track_keys, _fill_level,
-               _cold_keys)
-    return not all(Path(k._cache._cache_file._index_path).exists() for k in kernels)
+def kernels() -> tuple:
+    """The compiled functions of this module that `fit.warmup.warm_up` makes ready (and `fit.warmup.needs_compile`
+    looks for)."""
+    return (_solve_all, _solve_all_serial, _robust_cost_all, _costs_all, _forward_all, _track_keys, _fill_level,
+            _cold_keys)
 
 
 def toy_rig():

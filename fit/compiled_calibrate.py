@@ -350,6 +350,11 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return out
 
 
+def kernels() -> tuple:
+    """The compiled functions of this module (see `fit.compiled.kernels`)."""
+    return (_system_all, _costs_all, _normals)
+
+
 def warm_up() -> float:
     """Compile (or load from numba's disk cache) the stage-1 kernels on a tiny toy body; returns the seconds."""
     from fit.config import FitConfig

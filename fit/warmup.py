@@ -7,13 +7,14 @@ anything they time; the first process on a machine pays the compile (reported by
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 
 from fit import compiled, compiled_calibrate
 from fit.track import track_frames
 
-__all__ = ["warm_up"]
+__all__ = ["needs_compile", "warm_up"]
 
 
 def warm_up() -> float:
@@ -34,3 +35,11 @@ def warm_up() -> float:
                  default_pose_prior(rig.num_joints), FitConfig(), cold_ahead=True)  # both paths of the key phase
     compiled_calibrate.warm_up()
     return time.perf_counter() - t0
+
+
+def needs_compile() -> bool:
+    """True when numba has no disk cache of some fitter kernel yet, stage 1's included (first run on this
+    machine, or after the code changed location): the next fit then compiles for a minute or two before it
+    shows progress, which the commands say up front so that the silence is not mistaken for a hang."""
+    return not all(Path(k._cache._cache_file._index_path).exists()
+                   for k in (*compiled.kernels(), *compiled_calibrate.kernels()))

@@ -81,9 +81,9 @@ def test_fit_run_show_export(stored, capsys):
 
 def _warm(monkeypatch):
     """As on a machine whose solver is already compiled: a cold numba cache adds one note line up front (its own test)."""
-    from fit import compiled
+    from fit import warmup
 
-    monkeypatch.setattr(compiled, "needs_compile", lambda: False)
+    monkeypatch.setattr(warmup, "needs_compile", lambda: False)
 
 
 def test_fit_errors_are_one_line(stored, capsys, monkeypatch):
@@ -172,9 +172,9 @@ def test_fit_run_gives_the_library_config_and_has_no_device_option(stop_at, tmp_
 def test_fit_says_when_the_first_run_compiles_the_solver(stop_at, tmp_path, capsys, monkeypatch, cold):
     # the first fit on a machine compiles for a minute or two before any progress: one line says so up front
     import fit
-    from fit import compiled
+    from fit import warmup
 
-    monkeypatch.setattr(compiled, "needs_compile", lambda: cold)
+    monkeypatch.setattr(warmup, "needs_compile", lambda: cold)
     stop_at(fit, "fit_store")
     with pytest.raises(stop_at.Stopped):
         cli.main(["fit", "t", "--store", str(tmp_path)])
@@ -183,7 +183,8 @@ def test_fit_says_when_the_first_run_compiles_the_solver(stop_at, tmp_path, caps
 
 
 def test_needs_compile_reads_numba_cache_index():
-    from fit import compiled, warmup
+    from fit import compiled_calibrate, warmup
 
     warmup.warm_up()
-    assert compiled.needs_compile() is False   # warm_up compiled (or loaded) every kernel: their index is on disk
+    assert warmup.needs_compile() is False   # warm_up compiled (or loaded) every kernel: their index is on disk
+    assert compiled_calibrate._system_all in compiled_calibrate.kernels()  # stage 1's kernels are looked for too
