@@ -34,8 +34,8 @@ from typing import Any, Callable, Iterable
 
 from core.cluster import TaskPool, check_workers, failure_reason, own_client
 from core.errors import SportscapError
-from mocap_ingest.ingest import (IngestJob, IngestReport, collect_jobs, failed_job, finish_report, ingest_job,
-                                 job_label_map, session_axes)
+from mocap_ingest.ingest import (IngestJob, IngestReport, collect_jobs, failed_job, finish_report,
+                                 job_label_map, session_axes, store_job)
 from mocap_ingest.store.store import READER_VERSION, ParsedFile, raise_parse_error
 
 __all__ = ["ingest_cluster", "parse_key"]
@@ -250,14 +250,10 @@ class _Run:
                                         label_map=self.label_map, evidence=self._evidence_of)
         for i in self.sessions[sid]:
             job = self.jobs[i]
-            if job.path in unreadable:  # the axis pass could not read it: it fails the same way
-                self.results[i] = failed_job(job, unreadable[job.path])
-            else:
-                self.results[i] = ingest_job(self.store, job, axes[sid], label_map=self.label_map,
-                                             allow_truncated=self.allow_truncated, reader=self.reader, safe=True,
-                                             parsed=self._parsed(i))
-                if self.results[i].ok:
-                    self.nbytes += job.path.stat().st_size
+            self.results[i], n = store_job(self.store, job, axes, unreadable, label_map=self.label_map,
+                                           allow_truncated=self.allow_truncated, reader=self.reader, safe=True,
+                                           parsed=None if job.path in unreadable else self._parsed(i))
+            self.nbytes += n
             self.written += 1
             if self.progress:
                 self.progress(self.written, len(self.jobs), display_text(str(job.path)))

@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 INTERNAL_ERROR = "internal error"  # prefix of a failure that is a bug in sportscap, not a problem of the file
 
 __all__ = ["IngestJob", "IngestReport", "IngestRow", "collect_jobs", "failed_job", "finish_report", "ingest_job",
-           "ingest_paths", "job_label_map", "session_axes"]
+           "ingest_paths", "job_label_map", "session_axes", "store_job"]
 
 
 @dataclass(frozen=True)
@@ -281,6 +281,21 @@ def ingest_job(store, job: IngestJob, session: SessionAxis, *, label_map: dict[s
     return res
 
 
+def store_job(store, job: IngestJob, axes: dict[str, SessionAxis], unreadable: dict[Path, str], *,
+              label_map: dict[str, str] | None, allow_truncated: bool, reader: Any, safe: bool,
+              parsed: Any = None) -> tuple[IngestResult, int]:
+    """One job once `session_axes` has run over its session: (its result, the bytes it stored, 0 if it
+    failed). A job without a file or one the axis pass could not read fails as that said; the rest go to
+    `ingest_job` in their session's frame (axes: session id -> axis)."""
+    from mocap_ingest.store.store import session_id_for
+
+    if job.error or job.path in unreadable:
+        return failed_job(job, job.error or unreadable[job.path]), 0
+    res = ingest_job(store, job, axes[session_id_for(job.path, job.manifest)], label_map=label_map,
+                     allow_truncated=allow_truncated, reader=reader, safe=safe, parsed=parsed)
+    return res, (job.path.stat().st_size if res.ok else 0)
+
+
 def finish_report(results: list[IngestResult], nbytes: int, seconds: float, **extra) -> IngestReport:
     """The report of a batch: its results in job order, one row per trial."""
     rows = tuple(r for res in results for r in _rows(res))
@@ -301,8 +316,6 @@ def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = No
 
     from mocap_ingest.safe_read import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S, SafeReader
 
-    from mocap_ingest.store.store import session_id_for
-
     jobs = collect_jobs(paths)
     results: list[IngestResult] = []
     t0 = time.perf_counter()
@@ -314,14 +327,10 @@ def ingest_paths(paths: Iterable[str | Path], store, *, up_axis: str | None = No
         for i, job in enumerate(jobs):
             if progress:
                 progress(i, len(jobs), display_text(str(job.path)))
-            if job.error or job.path in unreadable:  # a file the axis pass could not read fails the same way
-                results.append(failed_job(job, job.error or unreadable[job.path]))
-                continue
-            results.append(ingest_job(store, job, axes[session_id_for(job.path, job.manifest)],
-                                      label_map=label_map, allow_truncated=allow_truncated, reader=reader,
-                                      safe=safe, parsed=parsed.pop(job.path, None)))
-            if results[-1].ok:
-                nbytes += job.path.stat().st_size
+            res, n = store_job(store, job, axes, unreadable, label_map=label_map, allow_truncated=allow_truncated,
+                               reader=reader, safe=safe, parsed=parsed.pop(job.path, None))
+            results.append(res)
+            nbytes += n
     if progress:
         progress(len(jobs), len(jobs), "")
     return finish_report(results, nbytes, time.perf_counter() - t0)
