@@ -326,7 +326,7 @@ def fit_parse_data(out=None, *, work, athletes: int = 3, seed: int = 0, dives: S
     from mocap_ingest.actions import ingest
     from mocap_ingest.store import Store
     from parsing.data import ParseData, write_data
-    from parsing.features import Motion, motion_features, read_motion
+    from parsing.features import motion_features, read_motion
     from simulate.session import simulate_session
 
     if not 1 <= athletes <= 99 or not 1 <= max_trials <= 99:
@@ -365,11 +365,8 @@ def fit_parse_data(out=None, *, work, athletes: int = 3, seed: int = 0, dives: S
                 who = f"s{part_seed}-{simt.athlete}"
                 items.append((motion_features(read_motion(st.fit_path(o.fit_id))), attrs, who, "fit"))
                 frames += o.frames
-                if with_truth:
-                    tr = simt.load_truth()
-                    m = Motion(tr.poses, tr.trans, tr.betas, np.ones(len(tr.poses), bool), tr.rate_hz, simt.trial,
-                               "truth")
-                    items.append((motion_features(m), attrs, who, "truth"))
+                if with_truth:  # the simulator's poses of the same dive, read as `parse run` reads a .truth.npz
+                    items.append((motion_features(read_motion(simt.truth)), attrs, who, "truth"))
         t4 = time.perf_counter()
         for k, dt in zip(secs, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
             secs[k] += dt
