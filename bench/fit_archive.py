@@ -15,6 +15,7 @@ Run: python bench/fit_archive.py [--sessions 2 --athletes 3 --trials 2 --frames 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import pickle
 import shutil
@@ -52,7 +53,6 @@ def main() -> None:
     from body.loaders import load_body_arrays
     from body.testing import make_toy_smpl_arrays
     from fit import FitConfig
-    from core.cluster import connect
     from fit.distributed import fit_cluster
     from fit.fit_io import read_fit, write_fit
     from fit.pipeline import fit_store
@@ -91,10 +91,8 @@ def main() -> None:
     for n in args.workers:
         store = fresh(f"w{n}")
         t_start = time.perf_counter()
-        client, cluster = connect(workers=n)
-        t_up = time.perf_counter() - t_start
-        try:
-            client.wait_for_workers(n, timeout=300)
+        with _cluster(n) as client:
+            t_up = time.perf_counter() - t_start
             t0 = time.perf_counter()
             rep = fit_cluster(store, ar.sessions, layout=ar.layout, cfg=cfg, model=model, client=client)
             wall = time.perf_counter() - t0
@@ -103,9 +101,6 @@ def main() -> None:
             t1 = time.perf_counter()
             client.gather(client.map(_noop, range(noop), pure=False))
             overhead = (time.perf_counter() - t1) / noop
-        finally:
-            client.close()
-            cluster.close()
         assert not rep.failed, rep.failed
         tasks_per_run = rep.tasks["stage1"] + rep.tasks["chunks"] + rep.tasks["fits"]
         results[n] = (wall, arrays(store), overhead)
@@ -175,6 +170,17 @@ def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+@contextlib.contextmanager
+def _cluster(n: int):
+    """A client on a fresh LocalCluster of n worker processes (as `--workers n` starts one), its workers up;
+    closed with the cluster after the block."""
+    from core.cluster import own_client
+
+    with own_client(workers=n) as client:
+        client.wait_for_workers(n, timeout=300)
+        yield client
+
+
 def _noop(x):
     return x
 
@@ -190,7 +196,7 @@ def bench_ingest(tmp: Path, ar, args) -> None:
     from distributed import get_task_stream
 
     import mocap_ingest.distributed as dist
-    from core.cluster import connect
+    import mocap_ingest.ingest as ingest_mod
     from mocap_ingest.ingest import ingest_paths
     from mocap_ingest.store import Store
 
@@ -206,7 +212,7 @@ def bench_ingest(tmp: Path, ar, args) -> None:
     print(f"single process (one sandboxed parser): {serial:.1f} s, {len(files) / serial:.1f} files/s "
           f"(load average {_load()})")
     writes: list[float] = []
-    real_job = dist.ingest_job
+    real_job = ingest_mod.ingest_job  # what store_job calls for each file, on the client
 
     def timed_job(*a, **kw):  # the client's share: writing each file into the store
         t = time.perf_counter()
@@ -215,14 +221,12 @@ def bench_ingest(tmp: Path, ar, args) -> None:
         finally:
             writes.append(time.perf_counter() - t)
 
-    dist.ingest_job = timed_job
+    ingest_mod.ingest_job = timed_job
     out = {}
     datas = [f.read_bytes() for f in files]
     try:
         for n in args.ingest_workers:
-            client, cluster = connect(workers=n)
-            try:
-                client.wait_for_workers(n, timeout=300)
+            with _cluster(n) as client:
                 # each worker's parser process started (as after its first file): one parse on each
                 client.gather([client.submit(dist._parse, datas[0], False, (), None, None, workers=[w], pure=False)
                                for w in client.scheduler_info()["workers"]])
@@ -236,9 +240,6 @@ def bench_ingest(tmp: Path, ar, args) -> None:
                 t1 = time.perf_counter()  # the scheduler's cost per ingest task: a task carrying a file's bytes
                 client.gather(client.map(len, datas, pure=False))
                 per_task = (time.perf_counter() - t1) / len(datas)
-            finally:
-                client.close()
-                cluster.close()
             same = _ingested(rep) == _ingested(ref)
             out[n] = (wall, statistics.mean(parse_s), per_task, statistics.mean(writes))
             print(f"{n} worker(s): {wall:.1f} s, {len(files) / wall:.1f} files/s; same results as single process: "
@@ -247,7 +248,7 @@ def bench_ingest(tmp: Path, ar, args) -> None:
                   f"{per_task * 1000:.2f} ms (load average {_load()})")
             assert same, "the cluster ingest differs from the single-process one"
     finally:
-        dist.ingest_job = real_job
+        ingest_mod.ingest_job = real_job
     if 1 in out:
         with Store.open(tmp / "ingest-local", create=False) as st:
             parsed_b = statistics.mean(len(pickle.dumps(st.load_trial(t.trial_id))) for t in st.trials())
@@ -284,7 +285,6 @@ def bench_priors_build(store_src: Path, tmp: Path, args) -> None:
     import cProfile
     import pstats
 
-    from core.cluster import connect
     from mocap_ingest.store import Store
     from priors.artifact import write_artifact
     from priors.bins import BinningConfig
@@ -329,16 +329,11 @@ def bench_priors_build(store_src: Path, tmp: Path, args) -> None:
     n = args.read_workers
     with Store.open(store, create=False) as st:
         items = [(str(st.fit_path(r.fit_id)), r, st.trial(r.trial_id, r.revision)) for r in st.latest_fits().values()]
-    client, cluster = connect(workers=n)
-    try:
-        client.wait_for_workers(n, timeout=300)
+    with _cluster(n) as client:
         client.gather(client.map(_read_one, *zip(*items[:n]), pure=False))  # imports loaded on the workers
         t0 = time.perf_counter()
         got = client.gather(client.map(_read_one, *zip(*items), pure=False))
         t_par = time.perf_counter() - t0
-    finally:
-        client.close()
-        cluster.close()
     t0 = time.perf_counter()
     mine = [_read_one(*it) for it in items]
     t_ser = time.perf_counter() - t0
