@@ -4,9 +4,9 @@ override, on the same files. No OpenSim needed: its figures are in peer_opensim.
 21.0 mm with its pelvis free, so x3 asks for <= 7.0 mm here).
 
     python bench/peer_rms_knobs.py                        # the shared tennis serve and CMU 135_02
-    python bench/peer_rms_knobs.py --set robust_sigma_m=0.05 --set calib_frames=48
+    python bench/peer_rms_knobs.py --set robust_sigma_m=0.05 --set lost_mm=40,calib_iters=15   # two rows
 
-Each row is one whole fit (stage 1 + stage 2) with one change from `FitConfig()`; "spread" is the largest
+Each row is one whole fit (stage 1 + stage 2) with its changes from `FitConfig()`; "spread" is the largest
 minus the smallest median over the rows, per file.
 """
 from __future__ import annotations
@@ -30,7 +30,8 @@ KNOBS = ["pose_prior_weight=0.5", "pose_prior_weight=0.25", "prior_stiff_max=1.0
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="*", type=Path, help="C3D files (default: the shared tennis serve and CMU 135_02)")
-    ap.add_argument("--set", action="append", metavar="KEY=VALUE", help=f"overrides to try (default: {' '.join(KNOBS)})")
+    ap.add_argument("--set", action="append", metavar="KEY=VALUE[,KEY=VALUE]",
+                    help=f"a row's overrides, comma-separated (default: one row each of {' '.join(KNOBS)})")
     args = ap.parse_args(argv)
     from fit import FitConfig
     from fit.warmup import warm_up
@@ -38,7 +39,8 @@ def main(argv=None) -> int:
 
     warm_up()
     base = FitConfig().to_dict()
-    rows = [("defaults", {})] + [(kv, {kv.partition("=")[0]: _value(kv.partition("=")[2])}) for kv in args.set or KNOBS]
+    rows = [("defaults", {})] + [(kvs, {kv.partition("=")[0]: _value(kv.partition("=")[2]) for kv in kvs.split(",")})
+                                 for kvs in args.set or KNOBS]
     print("| file | FitConfig change | RMS median mm, OpenSim's markers | RMS median mm, all markers | stage 1 s |")
     print("|---|---|---|---|---|")
     for path in args.files or FILES:
