@@ -29,7 +29,7 @@ from scipy.linalg.lapack import dtrtrs
 
 # fit.compiled's per-frame kernels (forward pass, robust weights, prior); importing it also points numba's cache
 # at a writable folder when the install is read-only
-from fit.compiled import _c, _forward, _lever, _prior, _prior_arrays, _robust, toy_rig
+from fit.compiled import _c, _forward, _lever, _packed, _prior, _prior_arrays, _robust, toy_rig
 
 __all__ = ["system", "schur_step", "costs", "vertex_normals", "warm_up"]
 
@@ -218,36 +218,14 @@ def _normals(v, faces, out):
 # ------------------------------------------------------------------------------------------ python side
 class _Layout:
     """The parts of a rig that depend on its anchors only (bones, weights, active joints, neighbours), packed
-    for the kernels; stage 1 builds one per anchor set and swaps rest joints and points per iteration."""
+    for the kernels; stage 1 builds one per anchor set and swaps rest joints and points per iteration. The
+    arrays are fit.compiled's packing of the same rig (`_Packed`, its Jacobian layout included)."""
 
     def __init__(self, rig):
-        par = np.array(rig.parents, dtype=np.int64)
-        J = len(par)
-        depth = np.zeros(J, dtype=np.int64)
-        for _ in range(J):
-            for j in range(J):
-                depth[j] = 0 if par[j] < 0 else depth[par[j]] + 1
-        self.order = np.argsort(depth, kind="stable").astype(np.int64)
-        self.parents = par
-        self.bones = np.array(rig.bones, dtype=np.int64)
-        self.bone_w = np.array(rig.bone_w, dtype=np.float64)
-        M, K = self.bones.shape
-        self.posedirs = np.zeros((M, 3, 0)) if rig.posedirs is None else np.array(rig.posedirs, dtype=np.float64)
-        A = max(len(act) for _, act, _ in rig.groups)
-        self.act = np.zeros((M, A), dtype=np.int64)
-        self.nact = np.zeros(M, dtype=np.int64)
-        self.coef = np.zeros((M, A, K))
-        self.W = np.zeros((M, A))
-        for mids, act, coef in rig.groups:  # the same joints and weights as MarkerRig.jacobian_blocks
-            Wg = coef.sum(axis=2)
-            for row, m in enumerate(mids):
-                keep = np.flatnonzero(np.any(coef[row] != 0, axis=1))
-                self.nact[m] = len(keep)
-                self.act[m, :len(keep)] = act[keep]
-                self.coef[m, :len(keep)] = coef[row, keep]
-                self.W[m, :len(keep)] = Wg[row, keep]
-        self.has_nb = rig.neighbors is not None
-        self.nb = np.array(rig.neighbors if self.has_nb else np.zeros((1, 1)), dtype=np.float64)
+        pk = _packed(rig)
+        self.order, self.parents, self.bones, self.bone_w, self.posedirs = (pk.order, pk.parents, pk.bones,
+                                                                             pk.bone_w, pk.posedirs)
+        self.act, self.nact, self.coef, self.W, _pairs, self.nb, self.has_nb, _perm = pk.jac()
 
     def kin(self, rig):
         return (self.order, self.parents, _c(rig.rest_joints), _c(rig.points), self.bones, self.bone_w,
