@@ -143,10 +143,19 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
     anchors = lay.copy()
     tang = np.zeros((M, 3))  # tangent slide (2) and change of the skin distance (1), metres
 
-    def geometry(betas, anchors, tang, normals):
-        basis = _tangent_basis(normals[anchors])
-        surf = shape.rest_vertices(betas, anchors) + np.einsum("mct,mt->mc", basis, tang[:, :2])
-        return surf + (skin + tang[:, 2])[:, None] * normals[anchors], surf, basis
+    def geometry_at(anchors, normals):
+        """(geometry, tangent bases (M, 3, 2), normals (M, 3), shape rows (M, 3, S)) for markers skinned like
+        `anchors` on a mesh with these vertex normals: geometry(b, t) -> rest marker points, their surface
+        points (M, 3) and the bases, for betas b and placement t (M, 3); the bases and rows gathered once."""
+        nrm = normals[anchors]
+        basis = _tangent_basis(nrm)
+        vt, sd = shape.model.v_template[anchors], np.asarray(shape.model.shapedirs)[anchors, :, :S]
+
+        def geometry(b, t):
+            surf = vt + sd @ b + np.einsum("mct,mt->mc", basis, t[:, :2])  # = shape.rest_vertices(b, anchors) + slide
+            return surf + (skin + t[:, 2])[:, None] * nrm, surf, basis
+
+        return geometry, basis, nrm, sd
 
     use_compiled = cfg.solver == "compiled"
     vt_lay, sd_lay = shape.model.v_template[lay], np.asarray(shape.model.shapedirs)[lay, :, :S]
@@ -167,7 +176,7 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
 
     # Quick track of every trial with the template body (subsampled to <= ~300 frames each).
     normals = normals_of(betas)
-    pts, _, _ = geometry(betas, anchors, tang, normals)
+    pts, _, _ = geometry_at(anchors, normals)[0](betas, tang)
     rig = build_marker_rig(shape, betas, anchors, pts)
     tracks, subs = [], []
     # the quick track only picks and seeds calibration frames on the template body: no restarts there
@@ -211,7 +220,7 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
         c += a * np.sum((surf - lay_pts) ** 2) / cfg.drift_sigma_m ** 2
         return c + np.sum(tang[:, 2] ** 2) / cfg.skin_sigma_m ** 2
 
-    def reference_system(betas, anchors, tang, normals, pts, R, tr, a):
+    def reference_system(betas, anchors, tang, geometry, pts, R, tr, a):
         """The numpy reference: frame blocks from fit.solver.assemble, the global Jacobian by central
         differences."""
         rig = build_marker_rig(shape, betas, anchors, pts)
@@ -233,15 +242,15 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
             e[s] = eps_b
             xs = []
             for sign in (1.0, -1.0):
-                p2, _, _ = geometry(betas + sign * e, anchors, tang, normals)
+                p2, _, _ = geometry(betas + sign * e, tang)
                 rg = dataclasses.replace(rig, rest_joints=shape.rest_joints(betas + sign * e), points=p2)
                 xs.append(markers(rg, R, tr, cfg))
             Jg[..., s] = (xs[0] - xs[1]) / (2 * eps_b)
         for c in range(3):
             e = np.zeros((M, 3))
             e[:, c] = eps_t
-            rp = dataclasses.replace(rig, points=geometry(betas, anchors, tang + e, normals)[0])
-            rm = dataclasses.replace(rig, points=geometry(betas, anchors, tang - e, normals)[0])
+            rp = dataclasses.replace(rig, points=geometry(betas, tang + e)[0])
+            rm = dataclasses.replace(rig, points=geometry(betas, tang - e)[0])
             xp, xm = markers(rp, R, tr, cfg), markers(rm, R, tr, cfg)
             dx = (xp - xm) / (2 * eps_t)                       # (F, M, 3): marker m w.r.t. its own t_c
             Jg[:, np.arange(M), :, S + 3 * np.arange(M) + c] = np.swapaxes(dx, 0, 1)
@@ -258,31 +267,22 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
     for a in cfg.anneal:
         normals = normals_of(betas)
         lam = 1e-3
+        # held for the anneal step: anchors, normals, tangent bases (so the rig's skinning and the placement
+        # directions), and the shape directions at the anchors
+        geometry, basis_a, nrm_a, sd = geometry_at(anchors, normals)
         if use_compiled:
-            # held for the anneal step: anchors, normals, tangent bases (so the rig's skinning and the
-            # placement directions), and the shape directions at the anchors
-            basis_a = _tangent_basis(normals[anchors])
-            cols = np.concatenate([basis_a, normals[anchors][:, :, None]], axis=2)
-            sd = np.asarray(shape.model.shapedirs)[anchors, :, :S]
-            vt_a = shape.model.v_template[anchors]  # rest_vertices(b, anchors) = vt_a + sd @ b, gathered once
-            pts, _, _ = geometry(betas, anchors, tang, normals)
-            rig_a = build_marker_rig(shape, betas, anchors, pts)
+            cols = np.concatenate([basis_a, nrm_a[:, :, None]], axis=2)
+            rig_a = build_marker_rig(shape, betas, anchors, geometry(betas, tang)[0])
             lay_a = cc.layout(rig_a)
-
-            def geometry_held(b, t):
-                """`geometry` with this step's anchors and normals (their tangent bases computed once)."""
-                surf = vt_a + sd @ b + np.einsum("mct,mt->mc", basis_a, t[:, :2])
-                return surf + (skin + t[:, 2])[:, None] * normals[anchors], surf, basis_a
         for _ in range(cfg.calib_iters):
-            pts, surf, basis = (geometry_held(betas, tang) if use_compiled
-                                else geometry(betas, anchors, tang, normals))
+            pts, surf, basis = geometry(betas, tang)
             lay_pts = at_layout(betas)
             if use_compiled:
                 rig = dataclasses.replace(rig_a, rest_joints=shape.rest_joints(betas), points=pts)
                 H, g, r, w, Hug, Hgg, gg = cc.system(lay_a, rig, R, tr, obs0, vis, sd, cols, shape.joints_dirs,
                                                       prior, cfg, a)
             else:
-                rig, H, g, r, w, Hug, Hgg, gg = reference_system(betas, anchors, tang, normals, pts, R, tr, a)
+                rig, H, g, r, w, Hug, Hgg, gg = reference_system(betas, anchors, tang, geometry, pts, R, tr, a)
             # priors on the globals
             Hgg[np.arange(S), np.arange(S)] += a * cfg.betas_weight
             gg[:S] += a * cfg.betas_weight * betas
@@ -321,7 +321,7 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
                 t2[:, 2] = np.maximum(t2[:, 2], -skin)
                 R2 = R @ rotvec_to_rotmat(du[:, : 3 * J].reshape(F, J, 3))
                 tr2 = tr + du[:, 3 * J:]
-                p2, s2, _ = geometry_held(b2, t2) if use_compiled else geometry(b2, anchors, t2, normals)
+                p2, s2, _ = geometry(b2, t2)
                 rig2 = dataclasses.replace(rig, rest_joints=shape.rest_joints(b2), points=p2)
                 cost1 = total(rig2, R2, tr2, w, b2, t2, s2, at_layout(b2), a)
                 if cost1 <= cost0:
@@ -331,7 +331,7 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
                 lam = min(lam * 5.0, 1e4)
             advance()
         # Re-anchor each marker to the vertex nearest its slid surface point.
-        _, surf, _ = geometry(betas, anchors, tang, normals)
+        _, surf, _ = geometry(betas, tang)
         verts = shape.rest_vertices(betas)
         new = np.argmin(cdist(surf, verts, "sqeuclidean"), axis=1)  # no (M, V, 3) temporary: 12 ms -> 1
         normals = normals_of(betas)
@@ -339,11 +339,10 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
         tang = np.concatenate([np.einsum("mct,mc->mt", basis, surf - verts[new]), tang[:, 2:]], axis=1)
         anchors = new
 
-    normals = normals_of(betas)
-    pts, surf, _ = geometry(betas, anchors, tang, normals)
+    pts, surf, _ = geometry_at(anchors, normals_of(betas))[0](betas, tang)
     rig = build_marker_rig(shape, betas, anchors, pts)
     res = np.linalg.norm(rig.forward(R, tr) - obs0, axis=-1)[vis]
-    drift = np.linalg.norm(surf - shape.rest_vertices(betas, lay), axis=1)
+    drift = np.linalg.norm(surf - at_layout(betas), axis=1)
     return SubjectCalibration(
         betas=betas, labels=tuple(labels), anchors=anchors, points=pts, layout_vertex_ids=lay, skin_m=skin + tang[:, 2],
         drift_m=drift, frames=frames, residual_mm=float(np.median(res) * 1000), seconds=time.perf_counter() - t_start,
