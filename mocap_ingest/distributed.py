@@ -27,7 +27,6 @@ import hashlib
 import json
 import logging
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -45,17 +44,11 @@ IN_FLIGHT_PER_WORKER = 4
 
 
 # ---------------------------------------------------------------- the tasks (run on workers)
-_THREAD = threading.local()  # a worker with several threads runs parses side by side: one parser process each
-
-
 def _reader(timeout_s: float | None, memory_mb: int | None):
-    from mocap_ingest.safe_read import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S, SafeReader
+    """This worker thread's capped parser (a worker with several threads parses side by side, one each)."""
+    from mocap_ingest.safe_read import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S, shared_reader
 
-    key = (float(timeout_s or DEFAULT_TIMEOUT_S), int(memory_mb or DEFAULT_MEMORY_MB))
-    readers = _THREAD.__dict__.setdefault("readers", {})
-    if key not in readers:  # its process ends with the worker (its stdin closes)
-        readers[key] = SafeReader(timeout_s=key[0], memory_mb=key[1])
-    return readers[key]
+    return shared_reader(timeout_s or DEFAULT_TIMEOUT_S, memory_mb or DEFAULT_MEMORY_MB)
 
 
 def _parse(data: bytes, allow_truncated: bool, labels: tuple[tuple[str, str], ...], timeout_s: float | None,

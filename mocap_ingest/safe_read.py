@@ -19,6 +19,7 @@ import signal
 import struct
 import subprocess
 import sys
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -193,23 +194,32 @@ def _death_reason(code: int | None, memory_mb: int) -> str:
     return f"parser exited unexpectedly (exit code {code})"
 
 
-_DEFAULT: dict[tuple[float, int], SafeReader] = {}
+# A SafeReader serves one caller at a time (one pipe to its process): one per thread and limits, closed at exit.
+_LOCAL = threading.local()
+_STARTED: list[SafeReader] = []
+
+
+def shared_reader(timeout_s: float = DEFAULT_TIMEOUT_S, memory_mb: int = DEFAULT_MEMORY_MB) -> SafeReader:
+    """This thread's reader for these limits, started on first use and kept (a parser process is ~0.1 s to
+    start; a batch of files reuses it)."""
+    key = (float(timeout_s), int(memory_mb))
+    readers = _LOCAL.__dict__.setdefault("readers", {})
+    if key not in readers:
+        readers[key] = SafeReader(timeout_s=key[0], memory_mb=key[1])
+        _STARTED.append(readers[key])
+    return readers[key]
 
 
 def safe_parse(path: str | Path, *, timeout_s: float = DEFAULT_TIMEOUT_S, memory_mb: int = DEFAULT_MEMORY_MB,
                reader: SafeReader | None = None, allow_truncated: bool = False) -> dict[str, Any]:
-    """Parse one file safely; reuses a per-process worker for these limits unless `reader` is given."""
-    if reader is None:
-        key = (float(timeout_s), int(memory_mb))
-        reader = _DEFAULT.get(key)
-        if reader is None:
-            reader = _DEFAULT[key] = SafeReader(timeout_s=timeout_s, memory_mb=memory_mb)
+    """Parse one file safely; reuses this thread's reader for these limits unless `reader` is given."""
+    reader = reader or shared_reader(timeout_s, memory_mb)
     return reader.parse(path, allow_truncated=allow_truncated)
 
 
 @atexit.register
-def _close_defaults() -> None:
-    for r in _DEFAULT.values():
+def _close_started() -> None:
+    for r in _STARTED:
         r.close()
 
 
