@@ -149,8 +149,8 @@ def worker(args_json: str) -> dict:
                "faults": {name: evaluate(res.bundle, d, sp)["label"] for name, d in faulted.items()},
                "extra": {}, "load_end": os.getloadavg()}
         for name, d in extra.items():      # per source (fit / truth) rows of the extra data sets
-            for src in sorted(set(d.source.tolist())):
-                row["extra"][f"{name} {src}"] = evaluate(res.bundle, d.subset(d.source == src), sp)
+            for src, r in by_source(res.bundle, d, sp).items():
+                row["extra"][f"{name} {src}"] = r
         key = _key(streams, head, samb_input)
         out["runs"][key] = row
         if a.get("models"):
@@ -162,11 +162,18 @@ def worker(args_json: str) -> dict:
     return out
 
 
+def by_source(bundle, data, space) -> dict:
+    """{row source (fit / truth): the scores of `bundle` on those rows}, sources in sorted order."""
+    from parsing.training import evaluate
+
+    return {src: evaluate(bundle, data.subset(data.source == src), space) for src in sorted(set(data.source.tolist()))}
+
+
 def rescore(models: Path, fit_data: Path, prior: str) -> None:
     """Score models kept by an earlier run (`--models`) on a through-fit data set, per row source."""
     import priors
     from parsing.data import read_data
-    from parsing.training import evaluate, load_parser
+    from parsing.training import load_parser
 
     d = read_data(fit_data)
     space = priors.load(prior)
@@ -177,9 +184,7 @@ def rescore(models: Path, fit_data: Path, prior: str) -> None:
     print(f"{'model':34s} {'rows':6s} " + " ".join(f"{c[:12]:>12s}" for c in cols))
     for folder in sorted(p for p in models.iterdir() if (p / "parser.pt").is_file()):
         b = load_parser(folder)
-        sp = space if b.prior else None
-        for src in srcs:
-            r = evaluate(b, d.subset(d.source == src), sp)
+        for src, r in by_source(b, d, space if b.prior else None).items():
             print(f"{folder.name:34s} {src:6s} " + " ".join(f"{r[c]:12.3f}" if c in r else f"{'-':>12s}" for c in cols))
 
 
