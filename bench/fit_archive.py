@@ -15,7 +15,6 @@ Run: python bench/fit_archive.py [--sessions 2 --athletes 3 --trials 2 --frames 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import pickle
 import shutil
@@ -52,6 +51,7 @@ def main() -> None:
 
     from body.loaders import load_body_arrays
     from body.testing import make_toy_smpl_arrays
+    from core.cluster import local_client
     from fit import FitConfig
     from fit.distributed import fit_cluster
     from fit.fit_io import read_fit, write_fit
@@ -91,7 +91,7 @@ def main() -> None:
     for n in args.workers:
         store = fresh(f"w{n}")
         t_start = time.perf_counter()
-        with _cluster(n) as client:
+        with local_client(n) as client:
             t_up = time.perf_counter() - t_start
             t0 = time.perf_counter()
             rep = fit_cluster(store, ar.sessions, layout=ar.layout, cfg=cfg, model=model, client=client)
@@ -170,17 +170,6 @@ def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-@contextlib.contextmanager
-def _cluster(n: int):
-    """A client on a fresh LocalCluster of n worker processes (as `--workers n` starts one), its workers up;
-    closed with the cluster after the block."""
-    from core.cluster import own_client
-
-    with own_client(workers=n) as client:
-        client.wait_for_workers(n, timeout=300)
-        yield client
-
-
 def _noop(x):
     return x
 
@@ -197,6 +186,7 @@ def bench_ingest(tmp: Path, ar, args) -> None:
 
     import mocap_ingest.distributed as dist
     import mocap_ingest.ingest as ingest_mod
+    from core.cluster import local_client
     from mocap_ingest.ingest import ingest_paths
     from mocap_ingest.store import Store
 
@@ -226,7 +216,7 @@ def bench_ingest(tmp: Path, ar, args) -> None:
     datas = [f.read_bytes() for f in files]
     try:
         for n in args.ingest_workers:
-            with _cluster(n) as client:
+            with local_client(n) as client:
                 # each worker's parser process started (as after its first file): one parse on each
                 client.gather([client.submit(dist._parse, datas[0], False, (), None, None, workers=[w], pure=False)
                                for w in client.scheduler_info()["workers"]])
@@ -285,6 +275,7 @@ def bench_priors_build(store_src: Path, tmp: Path, args) -> None:
     import cProfile
     import pstats
 
+    from core.cluster import local_client
     from mocap_ingest.store import Store
     from priors.artifact import write_artifact
     from priors.bins import BinningConfig
@@ -329,7 +320,7 @@ def bench_priors_build(store_src: Path, tmp: Path, args) -> None:
     n = args.read_workers
     with Store.open(store, create=False) as st:
         items = [(str(st.fit_path(r.fit_id)), r, st.trial(r.trial_id, r.revision)) for r in st.latest_fits().values()]
-    with _cluster(n) as client:
+    with local_client(n) as client:
         client.gather(client.map(_read_one, *zip(*items[:n]), pure=False))  # imports loaded on the workers
         t0 = time.perf_counter()
         got = client.gather(client.map(_read_one, *zip(*items), pure=False))

@@ -8,12 +8,14 @@ the order it was submitted (among those that finished together), once.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 from typing import Any, Callable, Iterator
 
 from core.errors import SportscapError, UserInputError
 
-__all__ = ["POLL_S", "TaskPool", "check_workers", "connect", "failure_reason", "own_client", "reruns"]
+__all__ = ["POLL_S", "TaskPool", "check_workers", "connect", "failure_reason", "local_client", "own_client",
+           "reruns"]
 
 POLL_S = 0.25  # the client's wait for the next finished task, between looks at Ctrl-C
 
@@ -66,6 +68,15 @@ class own_client:
             self.client.close()
             if self._cluster is not None:
                 self._cluster.close()
+
+
+@contextlib.contextmanager
+def local_client(workers: int, wait_s: float = 300.0):
+    """`with local_client(n) as c:` a client on a fresh LocalCluster of n processes (as `--workers n` starts
+    one) whose n workers are up (waited for up to wait_s), closed with its cluster after the block."""
+    with own_client(workers=workers) as client:
+        client.wait_for_workers(workers, timeout=wait_s)
+        yield client
 
 
 class TaskPool:

@@ -1179,12 +1179,13 @@ def track_keys(rig, prior, cfg, obs_v, vis_v, tim_v, stiff_v, hidden_v, hscale_v
     are (the unused cold starts are wasted)."""
     J = R_v.shape[1]
     kin, jac, pri, sc = _kernel_args(rig, prior, cfg)
+    obs_v, vis_v, stiff_v, keys = _c(obs_v), _c(vis_v, np.bool_), _c(stiff_v), _c(keys, np.int64)
+    hypR, hypT = _c(hypR), _c(hypT)
     nk = len(keys) if cold_ahead else 0
     aR, aT, aC = np.empty((nk, J, 3, 3)), np.empty((nk, 3)), np.empty(nk)
     if cold_ahead:
         with numba.parallel_chunksize(1):
-            _cold_keys(_c(obs_v), _c(vis_v, np.bool_), _c(stiff_v), _c(keys, np.int64), _c(hypR), _c(hypT),
-                       int(cfg.cold_iters), kin, jac, pri, sc, aR, aT, aC)
+            _cold_keys(obs_v, vis_v, stiff_v, keys, hypR, hypT, int(cfg.cold_iters), kin, jac, pri, sc, aR, aT, aC)
     if carry is None:
         cR, cT, ctime = np.zeros((2, J, 3, 3)), np.zeros((2, 3)), np.zeros(2)
     else:
@@ -1195,8 +1196,8 @@ def track_keys(rig, prior, cfg, obs_v, vis_v, tim_v, stiff_v, hidden_v, hscale_v
     # segments one at a time to whichever thread is free (a static split of five segments over two threads
     # would give one of them three)
     with numba.parallel_chunksize(1):
-        _track_keys(_c(obs_v), _c(vis_v, np.bool_), _c(tim_v), _c(stiff_v), _c(hidden_v), _c(hscale_v),
-                    _c(keys, np.int64), _c(seg_lo, np.int64), _c(cold_first, np.bool_), _c(hypR), _c(hypT),
+        _track_keys(obs_v, vis_v, _c(tim_v), stiff_v, _c(hidden_v), _c(hscale_v),
+                    keys, _c(seg_lo, np.int64), _c(cold_first, np.bool_), hypR, hypT,
                     carry is not None, cR, cT, ctime, knobs, flags, kin, jac, pri, sc, R_v, t_v, cold_ahead, aR, aT,
                     aC)
 

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -75,17 +74,6 @@ def stop_at(monkeypatch):
     return install
 
 
-@contextmanager
-def _local_dask_client():
-    """A Client on a fresh LocalCluster of 2 worker processes, one thread each, started the way `--workers 2`
-    starts one (core.cluster.connect), and closed with it."""
-    from core.cluster import own_client
-
-    with own_client(workers=2) as c:
-        c.wait_for_workers(2, timeout=CLUSTER_WAIT_S)
-        yield c
-
-
 # A generous bound on a starting cluster's workers: two CPU-bound jobs beside the suite slow a worker's start
 # (it imports the project) far past distributed's defaults.
 CLUSTER_WAIT_S = 900
@@ -94,7 +82,9 @@ CLUSTER_WAIT_S = 900
 @pytest.fixture(scope="module")
 def dask_client():
     """A real Dask client on a 2-process LocalCluster shared by one test module."""
-    with _local_dask_client() as c:
+    from core.cluster import local_client
+
+    with local_client(2, CLUSTER_WAIT_S) as c:
         yield c
 
 
@@ -102,5 +92,7 @@ def dask_client():
 def fresh_dask_client():
     """A 2-process LocalCluster of its own for one test: cold workers with nothing in memory. A new cluster
     rather than Client.restart: beside two CPU-bound jobs a restart's nannies did not bring the workers back."""
-    with _local_dask_client() as c:
+    from core.cluster import local_client
+
+    with local_client(2, CLUSTER_WAIT_S) as c:
         yield c

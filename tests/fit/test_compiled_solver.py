@@ -137,7 +137,7 @@ def test_cold_starts_solved_ahead_give_the_same_track(lost_mm):
     from fit.track import track_frames
 
     rig, obs, vis, times, prior = _toy_walk(120, 0.002, 4)
-    cfg = FitConfig(lost_mm=lost_mm, segment_keys=4)   # 15 keys in 3 segments, each cold-started
+    cfg = FitConfig(lost_mm=lost_mm, segment_keys=4)   # 16 keys in 4 segments, each cold-started
     out = [track_frames(rig, obs, vis, times, prior, cfg, cold_ahead=a) for a in (False, True)]
     assert out[0].valid.all()
     assert np.array_equal(out[0].R, out[1].R) and np.array_equal(out[0].trans, out[1].trans)
