@@ -4,6 +4,8 @@ speed (stage 2 frames/s, ratio to 120 Hz real time, stage 1 seconds) and the sta
     python bench/fit_accuracy.py            # everything (a few minutes on the 2-core lab machine)
     python bench/fit_accuracy.py --quick    # shorter simulated trials, real files cut to 1,200 frames
     python bench/fit_accuracy.py --solvers compiled   # one solver only (default: numpy,compiled side by side)
+    python bench/fit_accuracy.py --solvers compiled --set calib_frames=48 --set pose_prior_weight=0.5,calib_iters=12
+                                            # a row per set of FitConfig changes beside the defaults' row
 
 Prints one table, a row per data set and solver (FitConfig.solver: the numpy reference and the compiled
 numba one fit the same data in the same run), then per data set the compiled/numpy speed ratio and the largest
@@ -168,17 +170,26 @@ def main() -> None:
     ap.add_argument("--sim-athletes", type=int, default=3, help="simulated athletes per sport (faulty data)")
     ap.add_argument("--solvers", default="numpy,compiled", help="FitConfig.solver values, side by side")
     ap.add_argument("--skip-compile-time", action="store_true", help="do not time the first compile")
+    ap.add_argument("--set", action="append", metavar="KEY=VALUE[,KEY=VALUE]",
+                    help="an extra row per use: the compiled solver with these FitConfig changes (e.g. "
+                         "--set pose_prior_weight=0.5,calib_frames=48), beside the defaults")
     args = ap.parse_args()
     import logging
 
     logging.basicConfig(level=logging.WARNING)
     from body.loaders import load_body_arrays
     from fit import FitConfig, warmup
+    from fit.config import parse_changes
+    from core.errors import SportscapError
 
+    try:  # before anything slow: a mistyped change fails at once
+        cfgs = {name: FitConfig(solver=name) for name in args.solvers.split(",")}
+        cfgs.update({kvs: FitConfig(**parse_changes(kvs)) for kvs in args.set or []})
+    except SportscapError as exc:
+        raise SystemExit(f"fit_accuracy: {exc}") from None
     compile_s = None if args.skip_compile_time else compile_times()
     warm = warmup.warm_up()  # this process: load the kernels before any timed fit
     model = load_body_arrays("default")
-    cfgs = {name: FitConfig(solver=name) for name in args.solvers.split(",")}
     rows = []
     if not args.skip_sim:
         # faulty data: several athletes of two sports, so that swaps and heights are counted over many
@@ -194,7 +205,7 @@ def main() -> None:
             else:
                 print(f"(missing {p}, skipped)")
     f = lambda v, d=1: "-" if v is None else (f"{v:.{d}f}" if isinstance(v, float) else str(v))  # noqa: E731
-    head = ["data", "solver", "joint mm", "vertex mm", "height err mm", "swaps flagged", "residual median mm",
+    head = ["data", "solver" if not args.set else "solver or change", "joint mm", "vertex mm", "height err mm", "swaps flagged", "residual median mm",
             "residual p95 mm", "frames without fit", "stage 2 frames/s (x 120 Hz)", "cpu frames/s", "stage 1 s"]
     table = [[r["data"], r["solver"], f(r["joint_mm"]), f(r["vertex_mm"]), f(r["height_mm"]), r["swaps"],
               f(r["median"]), f(r["p95"]), r["lost"], f"{r['fps']:.0f} ({r['fps'] / 120:.1f}x)",
@@ -218,8 +229,9 @@ def main() -> None:
                               "largest accuracy difference mm", "frames without fit, swaps equal"]))
     # drift table: how far stage 1 moved each marker from its layout vertex (mm), per real file (one solver)
     by_layout: dict[str, list[tuple[str, dict]]] = {}
+    drift_of = "compiled" if "compiled" in names else names[-1]
     for r in rows:
-        if r["drift"] and r["solver"] == names[-1]:
+        if r["drift"] and r["solver"] == drift_of:
             by_layout.setdefault(r["drift"][0], []).append((r["data"].split(" (")[0], r["drift"][1]))
     for lay, items in by_layout.items():
         labels = list(items[0][1])

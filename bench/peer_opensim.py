@@ -507,15 +507,10 @@ def _main(args) -> int:
 
     logging.basicConfig(level=logging.WARNING)
     from fit import FitConfig
+    from fit.config import parse_changes
     from mocap_ingest.c3d_read import read_trials
 
-    overrides = {}
-    for kv in args.fit:
-        k, sep, v = kv.partition("=")
-        if not sep:
-            raise BenchError(f"--fit {kv!r}: expected KEY=VALUE")
-        overrides[k] = _value(v)
-    cfg = FitConfig.from_dict({**FitConfig().to_dict(), **overrides})
+    cfg = FitConfig(**parse_changes(",".join(args.fit)))
     files = args.files or FILES
     solver, compiled = solver_of(cfg)
     print(f"opensim {osim.GetVersion()}, model {model_dir / MODEL_FILE}; sportscap solver: {solver}; "
@@ -594,15 +589,6 @@ def _main(args) -> int:
     for n in notes:
         print("  " + n)
     return 0
-
-
-def _value(v: str):
-    for conv in (int, float):
-        try:
-            return conv(v)
-        except ValueError:
-            pass
-    return {"true": True, "false": False}.get(v.lower(), v)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from peer_opensim import FILES, _value, map_labels, run_sportscap  # noqa: E402  (the peer bench's own pieces)
+from peer_opensim import FILES, map_labels, run_sportscap  # noqa: E402  (the peer bench's own pieces)
 
 # one knob at a time, each about twice or half its default: the data term's robust scale, the priors and the
 # temporal term of stage 2, stage 1's frames, shape space and placement freedom, the iterations
@@ -34,13 +34,18 @@ def main(argv=None) -> int:
                     help=f"a row's overrides, comma-separated (default: one row each of {' '.join(KNOBS)})")
     args = ap.parse_args(argv)
     from fit import FitConfig
+    from fit.config import parse_changes
     from fit.warmup import warm_up
     from mocap_ingest.c3d_read import read_trials
 
     warm_up()
-    base = FitConfig().to_dict()
-    rows = [("defaults", {})] + [(kvs, {kv.partition("=")[0]: _value(kv.partition("=")[2]) for kv in kvs.split(",")})
-                                 for kvs in args.set or KNOBS]
+    from core.errors import SportscapError
+
+    try:
+        rows = [("defaults", {})] + [(kvs, parse_changes(kvs)) for kvs in args.set or KNOBS]
+    except SportscapError as exc:
+        print(f"peer_rms_knobs: {exc}", file=sys.stderr)
+        return 2
     print("| file | FitConfig change | RMS median mm, OpenSim's markers | RMS median mm, all markers | stage 1 s |")
     print("|---|---|---|---|---|")
     for path in args.files or FILES:
@@ -48,7 +53,7 @@ def main(argv=None) -> int:
         mapped = [a for a, _ in map_labels(trial.labels)[0]]
         medians = []
         for name, change in rows:
-            run = run_sportscap(trial, FitConfig.from_dict({**base, **change}), mapped)
+            run = run_sportscap(trial, FitConfig(**change), mapped)
             medians.append(float(np.nanmedian(run.rms_mapped)))
             print(f"| {path.name} | {name} | {medians[-1]:.2f} | {np.nanmedian(run.rms_all):.2f} | "
                   f"{run.stage1.wall_s:.2f} |", flush=True)

@@ -8,7 +8,7 @@ from typing import Any
 from body.markers.layouts import DEFAULT_OFFSET_M
 from core.errors import UserInputError
 
-__all__ = ["FitConfig", "SOLVERS"]
+__all__ = ["FitConfig", "SOLVERS", "parse_changes"]
 
 SOLVERS = ("compiled", "numpy")
 # Keys older fit configs carried that no longer change anything: dropped when such a config is read back.
@@ -85,3 +85,31 @@ class FitConfig:
         d = self.to_dict()
         d.pop("solver")
         return d
+
+
+def parse_changes(text: str) -> dict[str, Any]:
+    """"calib_iters=12,robust_sigma_m=0.05" -> {"calib_iters": 12, "robust_sigma_m": 0.05}: FitConfig changes
+    typed as the fields they set (anneal: "1/0.5/0.25"); a bad pair, an unknown key or a value of the wrong
+    type is a UserInputError naming it."""
+    fields = {f.name: f for f in dataclasses.fields(FitConfig)}
+    defaults = FitConfig()
+    out: dict[str, Any] = {}
+    for kv in (x.strip() for x in text.split(",") if x.strip()):
+        key, sep, value = (y.strip() for y in kv.partition("="))
+        if not sep or not key:
+            raise UserInputError(f"fit config change {kv!r}: expected KEY=VALUE")
+        if key not in fields:
+            raise UserInputError(f"fit config change {kv!r}: unknown key {key!r}")
+        kind = type(getattr(defaults, key))
+        try:
+            if kind is tuple:
+                out[key] = tuple(float(a) for a in value.split("/"))
+            elif kind is bool:
+                out[key] = {"true": True, "false": False}[value.lower()]
+            else:
+                out[key] = kind(value)
+        except (KeyError, ValueError):
+            want = {tuple: "numbers separated by '/'", bool: "true or false", int: "a whole number",
+                    float: "a number"}.get(kind, "text")
+            raise UserInputError(f"fit config change {kv!r}: {key} must be {want}") from None
+    return out
