@@ -205,8 +205,8 @@ def main() -> None:
             else:
                 print(f"(missing {p}, skipped)")
     f = lambda v, d=1: "-" if v is None else (f"{v:.{d}f}" if isinstance(v, float) else str(v))  # noqa: E731
-    head = ["data", "solver" if not args.set else "solver or change", "joint mm", "vertex mm", "height err mm", "swaps flagged", "residual median mm",
-            "residual p95 mm", "frames without fit", "stage 2 frames/s (x 120 Hz)", "cpu frames/s", "stage 1 s"]
+    head = ["data", "solver or change" if args.set else "solver", "joint mm", "vertex mm", "height err mm",
+            "swaps flagged", "residual median mm", "residual p95 mm", "frames without fit", "stage 2 frames/s (x 120 Hz)", "cpu frames/s", "stage 1 s"]
     table = [[r["data"], r["solver"], f(r["joint_mm"]), f(r["vertex_mm"]), f(r["height_mm"]), r["swaps"],
               f(r["median"]), f(r["p95"]), r["lost"], f"{r['fps']:.0f} ({r['fps'] / 120:.1f}x)",
               f"{r['cpu_fps']:.0f}", f(r["stage1"])] for r in rows]
