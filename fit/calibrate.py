@@ -9,7 +9,10 @@ Gauss-Newton with the frame blocks eliminated (Schur complement onto the S + 3M 
 Jacobian comes from central differences (a marker's placement moves only that marker, so the placement
 columns of all markers cost six evaluations). Prior weights are annealed (cfg.anneal, MoSh++'s
 x[1, .5, .25, .125]); between solves every marker is re-anchored to the vertex nearest its slid position,
-so it can travel a few cm over a curved surface with the right skinning weights.
+so it can travel a few cm over a curved surface with the right skinning weights. Last, `placement_refits`
+times, the trials are tracked as stage 2 tracks them and each marker's point re-solved with those poses
+fixed (`fit.placement`): the placement stage 2 will use, fitted under stage 2's priors, from every frame
+of the trials (up to `refit_frames`) instead of 24 loosely posed ones.
 """
 from __future__ import annotations
 
@@ -27,6 +30,7 @@ from fit.config import FitConfig
 from fit.prior import PosePrior
 from body.kinematics import BodyShape, build_marker_rig, vertex_normals
 from body.rotations import rotmat_to_rotvec, rotvec_to_rotmat
+from fit.placement import refit_placement
 from fit.solver import _sub, assemble, robust_weights
 from fit.track import markers, track_frames
 
@@ -49,8 +53,9 @@ class SubjectCalibration:
 
     betas (S,); labels (M,); anchors (M,) vertex each marker is skinned like; points (M, 3) m rest-pose marker
     positions (shaped body); layout_vertex_ids (M,); skin_m (M,); drift_m (M,) how far the marker slid from its
-    layout vertex (m) (skin_m is the fitted height above the skin); frames: (trial index, frame) pairs used;
-    seconds: wall time of the calibration.
+    layout vertex (m) (skin_m is the fitted height above the skin); frames: (trial index, frame) pairs of the
+    joint solve; residual_mm: median marker residual of the frames the placement was last solved on (the
+    tracked frames of the re-solve, `fit.placement`; without one, the joint solve's frames); seconds: wall time.
     """
 
     betas: np.ndarray
@@ -66,8 +71,9 @@ class SubjectCalibration:
 
 
 def calibration_steps(num_trials: int, cfg: FitConfig) -> int:
-    """The steps `calibrate_subject` reports: one quick track per trial, then every Gauss-Newton iteration."""
-    return num_trials + len(cfg.anneal) * cfg.calib_iters
+    """The steps `calibrate_subject` reports: one quick track per trial, every Gauss-Newton iteration, then
+    each placement re-solve."""
+    return num_trials + len(cfg.anneal) * cfg.calib_iters + cfg.placement_refits
 
 
 def _tangent_basis(n: np.ndarray) -> np.ndarray:
@@ -341,9 +347,23 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
 
     pts, surf, _ = geometry_at(anchors, normals_of(betas))[0](betas, tang)
     rig = build_marker_rig(shape, betas, anchors, pts)
-    res = np.linalg.norm(rig.forward(R, tr) - obs0, axis=-1)[vis]
+    residual = float(np.median(np.linalg.norm(rig.forward(R, tr) - obs0, axis=-1)[vis]) * 1000)
+    # the placement re-solved from the trials tracked as stage 2 tracks them (fit.placement); the stage-1
+    # point counts as much as the calibration frames that saw the marker
+    seen = np.maximum(vis.sum(axis=0), 1).astype(np.float64)
+    for _ in range(cfg.placement_refits):
+        new, residual = refit_placement(rig, [i.obs for i in inputs], [i.vis for i in inputs],
+                                        [i.times for i in inputs], prior, cfg, seen)
+        rig = dataclasses.replace(rig, points=new)
+        advance()
+    # what the re-solve moved, split along the anchor's normal (height above the skin) and across it (slide)
+    nrm = normals_of(betas)[anchors]
+    moved = rig.points - pts
+    up = np.einsum("mc,mc->m", moved, nrm)
+    surf = surf + moved - up[:, None] * nrm
     drift = np.linalg.norm(surf - at_layout(betas), axis=1)
     return SubjectCalibration(
-        betas=betas, labels=tuple(labels), anchors=anchors, points=pts, layout_vertex_ids=lay, skin_m=skin + tang[:, 2],
-        drift_m=drift, frames=frames, residual_mm=float(np.median(res) * 1000), seconds=time.perf_counter() - t_start,
+        betas=betas, labels=tuple(labels), anchors=anchors, points=rig.points, layout_vertex_ids=lay,
+        skin_m=skin + tang[:, 2] + up, drift_m=drift, frames=frames, residual_mm=residual,
+        seconds=time.perf_counter() - t_start,
     )

@@ -769,10 +769,28 @@ def _rcost(R, t, obs, vis, kin):
 
 
 @njit(**_NB)
-def _cold_one(hypR, hypT, obs, vis, stiff, iters, kin, jac, pri, sc, outR, outT):
+def _unwound(R, lo, hi, oor, out):
+    """out = R with every joint that lies more than oor past one of its limits back at rest (identity)."""
+    th = np.empty(3)
+    for j in range(R.shape[0]):
+        _log(R[j], th)
+        big = 0.0
+        for a in range(3):
+            ov = max(th[a] - hi[j, a], 0.0) + min(th[a] - lo[j, a], 0.0)
+            if np.isnan(ov):
+                ov = 0.0
+            big = max(big, abs(ov))
+        for a in range(3):
+            for b in range(3):
+                out[j, a, b] = (1.0 if a == b else 0.0) if big > oor else R[j, a, b]
+
+
+@njit(**_NB)
+def _cold_one(hypR, hypT, obs, vis, stiff, iters, kin, jac, pri, sc, outR, outT, oor, sch):
     """fit.track's cold start of one frame: the four heading hypotheses (root hypR (4,3,3), trans hypT (4,3)),
     `iters` iterations each without a temporal term; the lowest robust cost is kept (the first on a tie, as
-    argmin) and returned."""
+    argmin) and returned. oor > 0: a result more than oor past a limit is re-solved from itself with those
+    joints at rest under the hard-limit scalars sch, and that kept where in range and no costlier."""
     J = outR.shape[0]
     R0 = np.zeros((J, 3, 3))
     Rt = np.empty((J, 3, 3))
@@ -792,6 +810,15 @@ def _cold_one(hypR, hypT, obs, vis, stiff, iters, kin, jac, pri, sc, outR, outT)
             best = c
             outR[:] = Rt
             outT[:] = tt
+    lo, hi, inv_s2, lw = pri[2], pri[3], sc[0], sc[3]
+    if oor > 0.0 and _limit_excess(outR, lo, hi)[0] > oor:
+        _unwound(outR, lo, hi, oor, R0)
+        _solve_k(R0, outT, obs, vis, stiff, iters, False, dR, dT, dI, 0.0, kin, jac, pri, sch, Rt, tt)
+        if _limit_excess(Rt, lo, hi)[0] <= oor and (_limited_cost_one(Rt, tt, obs, vis, kin, lo, hi, inv_s2, lw)
+                                                     <= _limited_cost_one(outR, outT, obs, vis, kin, lo, hi, inv_s2, lw)):
+            outR[:] = Rt
+            outT[:] = tt
+            best = _rcost(Rt, tt, obs, vis, kin)
     return best
 
 
@@ -807,26 +834,29 @@ def _limited_cost_one(R, t, obs, vis, kin, lo, hi, inv_s2, lw):
 
 
 @njit(parallel=True, **_NB)
-def _cold_keys(obs, vis, stiff, keys, hypR, hypT, cold_iters, kin, jac, pri, sc, aR, aT, aC):
+def _cold_keys(obs, vis, stiff, keys, hypR, hypT, cold_iters, kin, jac, pri, sc, aR, aT, aC, oor, sch):
     """Every key's cold start (`_cold_one`) side by side: aR (nk, J, 3, 3), aT (nk, 3), aC (nk,) robust cost."""
     for k in prange(keys.shape[0]):
         p = keys[k]
-        aC[k] = _cold_one(hypR[k], hypT[k], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, aR[k], aT[k])
+        aC[k] = _cold_one(hypR[k], hypT[k], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, aR[k], aT[k],
+                          oor, sch)
 
 
 @njit(parallel=True, **_NB)
 def _track_keys(obs, vis, tim, stiff, hidden, hscale, keys, seg_lo, cold_first, hypR, hypT,
-                has_carry, cR, cT, ctime, knobs, flags, kin, jac, pri, sc, R_v, t_v, ahead, aR, aT, aC):
+                has_carry, cR, cT, ctime, knobs, flags, kin, jac, pri, sc, R_v, t_v, ahead, aR, aT, aC, sch):
     """The key-frame phase of fit.track.track_frames: segment s holds keys[seg_lo[s]:seg_lo[s+1]] (frame
     positions), cold-started at its first key where cold_first[s] (hypotheses hypR (nk,4,3,3), hypT (nk,4,3)
     per key), else continued from the carry (cR (2,J,3,3), cT (2,3), ctime (2,)). knobs: chain_iters,
     cold_iters; flags (lost threshold m^2, hidden_velocity_tau_s, temporal_rot_rad_s, temporal_trans_m_s,
-    OUT_OF_RANGE_RAD, restart_out_of_range). Writes R_v, t_v at the keys."""
+    OUT_OF_RANGE_RAD, restart_out_of_range); sch: the scalars with the limits held hard (restarts out of a
+    far-out-of-range basin). Writes R_v, t_v at the keys."""
     J = R_v.shape[1]
     chain_iters, cold_iters = knobs[0], knobs[1]
     lost2, tau, rot_s, trans_s, oor, restart = flags[0], flags[1], flags[2], flags[3], flags[4], flags[5] != 0.0
     inv_s2, lw = sc[0], sc[3]
     lo, hi = pri[2], pri[3]
+    oor_cold = oor if restart else -1.0
     for s in prange(seg_lo.shape[0] - 1):
         Rp = np.empty((J, 3, 3))
         tp = np.empty(3)
@@ -852,7 +882,8 @@ def _track_keys(obs, vis, tim, stiff, hidden, hscale, keys, seg_lo, cold_first, 
                 R_v[p] = aR[k0]
                 t_v[p] = aT[k0]
             else:
-                _cold_one(hypR[k0], hypT[k0], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, R_v[p], t_v[p])
+                _cold_one(hypR[k0], hypT[k0], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, R_v[p], t_v[p],
+                          oor_cold, sch)
             h1 = p
             nh = 1
             k0 += 1
@@ -906,7 +937,8 @@ def _track_keys(obs, vis, tim, stiff, hidden, hscale, keys, seg_lo, cold_first, 
                     Rk[:] = aR[k]
                     tk[:] = aT[k]
                 else:
-                    cc = _cold_one(hypR[k], hypT[k], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, Rk, tk)
+                    cc = _cold_one(hypR[k], hypT[k], obs[p], vis[p], stiff[p], cold_iters, kin, jac, pri, sc, Rk, tk,
+                                   oor_cold, sch)
                 if cc < cost:
                     R_v[p] = Rk
                     t_v[p] = tk
@@ -920,6 +952,13 @@ def _track_keys(obs, vis, tim, stiff, hidden, hscale, keys, seg_lo, cold_first, 
                 if not worse:
                     R_v[p] = Rr
                     t_v[p] = tr
+                else:  # the restart found the wound basin too: once more from the last key, limits held hard
+                    _solve_k(R_v[h1], t_v[h1], obs[p], vis[p], stiff[p], cold_iters, False, dR, dT, dI, 0.0, kin,
+                             jac, pri, sch, Rr, tr)
+                    if _limit_excess(Rr, lo, hi)[0] <= oor and (
+                            _limited_cost_one(Rr, tr, obs[p], vis[p], kin, lo, hi, inv_s2, lw) <= c_keep):
+                        R_v[p] = Rr
+                        t_v[p] = tr
             h0 = h1
             h1 = p
             nh += 1
@@ -1171,21 +1210,26 @@ def _kernel_args(rig, prior, cfg):
 
 
 def track_keys(rig, prior, cfg, obs_v, vis_v, tim_v, stiff_v, hidden_v, hscale_v, keys, seg_lo, cold_first,
-               hypR, hypT, carry, R_v, t_v, out_of_range_rad: float, cold_ahead: bool = False) -> None:
+               hypR, hypT, carry, R_v, t_v, out_of_range_rad: float, hard_limits: float,
+               cold_ahead: bool = False) -> None:
     """fit.track's key-frame phase in one call (see `_track_keys`): writes R_v (n, J, 3, 3), t_v (n, 3) at the
-    keys. carry: (R (2, J, 3, 3), trans (2, 3), time (2,)) or None. cold_ahead: every key's cold start is
+    keys. carry: (R (2, J, 3, 3), trans (2, 3), time (2,)) or None. hard_limits: the limit weight's factor in
+    the re-solves out of a far-out-of-range basin (fit.track.HARD_LIMITS). cold_ahead: every key's cold start is
     solved first, all side by side, and the sequential phase takes it from there when it needs it: the same
     results (a cold start depends on its key's markers only), faster when most keys are lost, slower when few
     are (the unused cold starts are wasted)."""
     J = R_v.shape[1]
     kin, jac, pri, sc = _kernel_args(rig, prior, cfg)
+    sch = (sc[0], sc[1], sc[2], sc[3] * float(hard_limits))
+    oor_cold = out_of_range_rad if cfg.restart_out_of_range else -1.0
     obs_v, vis_v, stiff_v, keys = _c(obs_v), _c(vis_v, np.bool_), _c(stiff_v), _c(keys, np.int64)
     hypR, hypT = _c(hypR), _c(hypT)
     nk = len(keys) if cold_ahead else 0
     aR, aT, aC = np.empty((nk, J, 3, 3)), np.empty((nk, 3)), np.empty(nk)
     if cold_ahead:
         with numba.parallel_chunksize(1):
-            _cold_keys(obs_v, vis_v, stiff_v, keys, hypR, hypT, int(cfg.cold_iters), kin, jac, pri, sc, aR, aT, aC)
+            _cold_keys(obs_v, vis_v, stiff_v, keys, hypR, hypT, int(cfg.cold_iters), kin, jac, pri, sc, aR, aT, aC,
+                       oor_cold, sch)
     if carry is None:
         cR, cT, ctime = np.zeros((2, J, 3, 3)), np.zeros((2, 3)), np.zeros(2)
     else:
@@ -1199,7 +1243,7 @@ def track_keys(rig, prior, cfg, obs_v, vis_v, tim_v, stiff_v, hidden_v, hscale_v
         _track_keys(obs_v, vis_v, _c(tim_v), stiff_v, _c(hidden_v), _c(hscale_v),
                     keys, _c(seg_lo, np.int64), _c(cold_first, np.bool_), hypR, hypT,
                     carry is not None, cR, cT, ctime, knobs, flags, kin, jac, pri, sc, R_v, t_v, cold_ahead, aR, aT,
-                    aC)
+                    aC, sch)
 
 
 def fill_level(rig, prior, cfg, a, b, mid, frac, sr, st, iters: int, skip: bool, need, obs_v, vis_v, stiff_v,

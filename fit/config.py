@@ -28,6 +28,8 @@ class FitConfig:
     drift_sigma_m: float = 0.01         # marker slide on the surface costs 1 at this distance from its layout vertex
     skin_sigma_m: float = 0.01          # fitted height above the skin costs 1 at this change from the layout's
     betas_weight: float = 1.0           # weight of |betas|^2 (unit-variance shape space)
+    placement_refits: int = 1           # then: track the trials as stage 2 does, re-solve each marker's point
+    refit_frames: int = 4000            # ... from at most this many frames in all (evenly spaced windows beyond)
     # both stages
     data_sigma_m: float = 0.01          # a marker residual of this size costs 1
     robust_sigma_m: float = 0.03        # Geman-McClure scale: residuals well above it are down-weighted
@@ -56,9 +58,11 @@ class FitConfig:
     solver: str = "compiled"            # "compiled" (numba, fit.compiled) or "numpy" (fit.solver, the reference)
 
     def __post_init__(self) -> None:
-        for name in ("num_betas", "calib_frames", "key_stride", "chunk_frames", "min_markers"):
+        for name in ("num_betas", "calib_frames", "key_stride", "chunk_frames", "min_markers", "refit_frames"):
             if getattr(self, name) < 1:
                 raise UserInputError(f"fit config: {name} must be >= 1, got {getattr(self, name)}")
+        if self.placement_refits < 0:
+            raise UserInputError(f"fit config: placement_refits must be >= 0, got {self.placement_refits}")
         if self.solver not in SOLVERS:
             raise UserInputError(f"fit config: solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
 

@@ -19,6 +19,7 @@ Each step is a batched `solve_frames` call, so the cost is a handful of big arra
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -169,6 +170,7 @@ def _robust_cost(rig, R, trans, obs, vis, cfg: FitConfig) -> np.ndarray:
 
 
 OUT_OF_RANGE_RAD = 0.3  # past a joint's soft limit by this much: a wrong basin, not a body
+HARD_LIMITS = 100.0     # a re-solve out of such a basin holds the limits this many times harder
 
 
 def _limit_excess(R: np.ndarray, prior: PosePrior) -> np.ndarray:
@@ -306,6 +308,13 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress, cold_ahead)
     obs_v, vis_v = obs[vidx], vis[vidx]
     tim_v, stiff_v = times[vidx], stiff_all[vidx]
 
+    hard = dataclasses.replace(cfg, limit_weight=cfg.limit_weight * HARD_LIMITS)
+
+    def _in_range_cheaper(R1, T1, R0, T0, o, v):
+        """(B,) where the candidate R1, T1 is within the limits and costs less (markers + limits) than R0, T0."""
+        return ~out_of_range(R1, prior) & (_limited_cost(rig, R1, T1, o, v, prior, cfg)
+                                           <= _limited_cost(rig, R0, T0, o, v, prior, cfg))
+
     def cold(pos):
         """Rigid init + four heading hypotheses, many iterations; best robust cost per frame."""
         P = len(pos)
@@ -319,7 +328,21 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress, cold_ahead)
                                 stiff_all[vidx[rep]])
         cost = _robust_cost(rig, Rc, Tc, obs_v[rep], vis_v[rep], cfg).reshape(P, 4)
         best = np.argmin(cost, axis=1) + 4 * np.arange(P)
-        return Rc[best], Tc[best], cost.min(axis=1)
+        Rb, Tb, cb = Rc[best], Tc[best], cost.min(axis=1)
+        if cfg.restart_out_of_range:
+            # a cold start far past a limit (a forearm wound through 180 deg from the rest pose): re-solved with
+            # those joints back at rest and the limits held hard; kept where in range and cheaper
+            bad = np.flatnonzero(out_of_range(Rb, prior))
+            if len(bad):
+                pb = np.asarray(pos)[bad]
+                R0 = Rb[bad].copy()
+                R0[_limit_excess(R0, prior).max(axis=2) > OUT_OF_RANGE_RAD] = np.eye(3)
+                R1, T1 = _solve_batched(rig, R0, Tb[bad], obs_v[pb], vis_v[pb], prior, hard, cfg.cold_iters, None,
+                                        stiff_all[vidx[pb]])
+                ok = _in_range_cheaper(R1, T1, Rb[bad], Tb[bad], obs_v[pb], vis_v[pb])
+                Rb[bad[ok]], Tb[bad[ok]] = R1[ok], T1[ok]
+                cb[bad[ok]] = _robust_cost(rig, R1[ok], T1[ok], obs_v[pb[ok]], vis_v[pb[ok]], cfg)
+        return Rb, Tb, cb
 
     if cfg.solver == "compiled":
         # the whole phase in one compiled call: each segment's keys in order on one thread, segments side by side
@@ -330,7 +353,7 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress, cold_ahead)
         compiled.track_keys(rig, prior, cfg, obs_v, vis_v, tim_v, stiff_v, hidden_v, hscale_v,
                             keys, seg_lo, cold_first, hypR, hypT,
                             None if carry is None else (carry.R, carry.trans, carry.time), R_v, t_v, OUT_OF_RANGE_RAD,
-                            cold_ahead)
+                            HARD_LIMITS, cold_ahead)
         solved[keys] = True
         if progress is not None:
             progress(int(solved.sum()), n)
@@ -405,6 +428,14 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress, cold_ahead)
                     worse = out_of_range(R_v[pb], prior) | (
                         _limited_cost(rig, R_v[pb], t_v[pb], obs_v[pb], vis_v[pb], prior, cfg) > c_keep)
                     R_v[pb[worse]], t_v[pb[worse]] = R_keep[worse], t_keep[worse]
+                    if np.any(worse):
+                        # the restart found the wound basin too: once more from the last key, limits held hard
+                        pw, lw_ = pb[worse], last[bad][worse]
+                        f = vidx[pw]
+                        Rh, Th = _solve_batched(rig, R_v[lw_], t_v[lw_], obs[f], vis[f], prior, hard, cfg.cold_iters,
+                                                None, stiff_all[f])
+                        ok = _in_range_cheaper(Rh, Th, R_v[pw], t_v[pw], obs_v[pw], vis_v[pw])
+                        R_v[pw[ok]], t_v[pw[ok]] = Rh[ok], Th[ok]
             for i, p in todo:
                 hist[i].append(p)
             if progress is not None:

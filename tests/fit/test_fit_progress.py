@@ -35,7 +35,7 @@ def calibrated():
 def test_calibration_reports_every_step(calibrated):
     *_, seen = calibrated
     total = calibration_steps(1, FAST)
-    assert total == 1 + 2 * 4  # one quick track, then 4 Gauss-Newton iterations per anneal step
+    assert total == 1 + 2 * 4 + 1  # one quick track, 4 Gauss-Newton iterations per anneal step, one re-solve
     assert seen == [(d, total) for d in range(1, total + 1)]
 
 
