@@ -29,7 +29,7 @@ class FitConfig:
     skin_sigma_m: float = 0.01          # fitted height above the skin costs 1 at this change from the layout's
     betas_weight: float = 1.0           # weight of |betas|^2 (unit-variance shape space)
     placement_refits: int = 1           # then: track the trials as stage 2 does, re-solve each marker's point
-    refit_frames: int = 4000            # ... from at most this many frames in all (evenly spaced windows beyond)
+    refit_frames: int = 6000            # ... from at most this many frames in all (evenly spaced windows beyond)
     # both stages
     data_sigma_m: float = 0.01          # a marker residual of this size costs 1
     robust_sigma_m: float = 0.03        # Geman-McClure scale: residuals well above it are down-weighted
