@@ -38,7 +38,7 @@ __all__ = ["FITTER_VERSION", "FitOutcome", "BodyPlan", "session_layout", "fit_tr
            "target_records", "split_bodies", "subject_key", "trial_inputs"]
 
 log = logging.getLogger(__name__)
-FITTER_VERSION = 1          # bump when the same inputs and config would give different numbers
+FITTER_VERSION = 2          # bump when the same inputs and config would give different numbers
 Progress = Callable[[int, int], None]
 
 
