@@ -790,7 +790,8 @@ def _cold_one(hypR, hypT, obs, vis, stiff, iters, kin, jac, pri, sc, outR, outT,
     """fit.track's cold start of one frame: the four heading hypotheses (root hypR (4,3,3), trans hypT (4,3)),
     `iters` iterations each without a temporal term; the lowest robust cost is kept (the first on a tie, as
     argmin) and returned. oor > 0: a result more than oor past a limit is re-solved from itself with those
-    joints at rest under the hard-limit scalars sch, and that kept where in range and no costlier."""
+    joints at rest under the hard-limit scalars sch, and that kept where in range and no costlier with the
+    limits held hard."""
     J = outR.shape[0]
     R0 = np.zeros((J, 3, 3))
     Rt = np.empty((J, 3, 3))
@@ -810,12 +811,12 @@ def _cold_one(hypR, hypT, obs, vis, stiff, iters, kin, jac, pri, sc, outR, outT,
             best = c
             outR[:] = Rt
             outT[:] = tt
-    lo, hi, inv_s2, lw = pri[2], pri[3], sc[0], sc[3]
+    lo, hi, inv_s2, lwh = pri[2], pri[3], sc[0], sch[3]
     if oor > 0.0 and _limit_excess(outR, lo, hi)[0] > oor:
         _unwound(outR, lo, hi, oor, R0)
         _solve_k(R0, outT, obs, vis, stiff, iters, False, dR, dT, dI, 0.0, kin, jac, pri, sch, Rt, tt)
-        if _limit_excess(Rt, lo, hi)[0] <= oor and (_limited_cost_one(Rt, tt, obs, vis, kin, lo, hi, inv_s2, lw)
-                                                     <= _limited_cost_one(outR, outT, obs, vis, kin, lo, hi, inv_s2, lw)):
+        if _limit_excess(Rt, lo, hi)[0] <= oor and (_limited_cost_one(Rt, tt, obs, vis, kin, lo, hi, inv_s2, lwh)
+                                                     <= _limited_cost_one(outR, outT, obs, vis, kin, lo, hi, inv_s2, lwh)):
             outR[:] = Rt
             outT[:] = tt
             best = _rcost(Rt, tt, obs, vis, kin)
@@ -956,7 +957,8 @@ def _track_keys(obs, vis, tim, stiff, hidden, hscale, keys, seg_lo, cold_first, 
                     _solve_k(R_v[h1], t_v[h1], obs[p], vis[p], stiff[p], cold_iters, False, dR, dT, dI, 0.0, kin,
                              jac, pri, sch, Rr, tr)
                     if _limit_excess(Rr, lo, hi)[0] <= oor and (
-                            _limited_cost_one(Rr, tr, obs[p], vis[p], kin, lo, hi, inv_s2, lw) <= c_keep):
+                            _limited_cost_one(Rr, tr, obs[p], vis[p], kin, lo, hi, inv_s2, sch[3])
+                            <= _limited_cost_one(R_v[p], t_v[p], obs[p], vis[p], kin, lo, hi, inv_s2, sch[3])):
                         R_v[p] = Rr
                         t_v[p] = tr
             h0 = h1

@@ -9,7 +9,9 @@ Order of work inside a chunk of frames (all frames with enough markers; the othe
    an uninterrupted one); a key whose robust residual says the track was lost is re-initialized cold and
    the better solution kept; a key with a joint far outside its limits (`restart_out_of_range`) is re-solved
    from the previous key's pose without the temporal term and the restart kept where it is in range and
-   costs less;
+   costs less, and where that finds the same basin, once more with the limits held hard (`HARD_LIMITS`),
+   kept where in range and no costlier with them; a cold start far outside a limit is re-solved the same
+   way with those joints at rest;
 2. the frames between solved ones are filled in by bisection: every midpoint of every gap is solved in one
    batch, started from and pulled toward the geodesic interpolation of its two solved neighbours; on the
    last levels (gaps <= `interp_max_gap`) a midpoint whose interpolated pose already fits its markers as
@@ -311,9 +313,10 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress, cold_ahead)
     hard = dataclasses.replace(cfg, limit_weight=cfg.limit_weight * HARD_LIMITS)
 
     def _in_range_cheaper(R1, T1, R0, T0, o, v):
-        """(B,) where the candidate R1, T1 is within the limits and costs less (markers + limits) than R0, T0."""
-        return ~out_of_range(R1, prior) & (_limited_cost(rig, R1, T1, o, v, prior, cfg)
-                                           <= _limited_cost(rig, R0, T0, o, v, prior, cfg))
+        """(B,) where the candidate R1, T1 is within the limits and costs no more than R0, T0 (markers plus the
+        limits held hard: a joint far past its range is a wrong basin unless the markers insist)."""
+        return ~out_of_range(R1, prior) & (_limited_cost(rig, R1, T1, o, v, prior, hard)
+                                           <= _limited_cost(rig, R0, T0, o, v, prior, hard))
 
     def cold(pos):
         """Rigid init + four heading hypotheses, many iterations; best robust cost per frame."""
@@ -331,7 +334,8 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress, cold_ahead)
         Rb, Tb, cb = Rc[best], Tc[best], cost.min(axis=1)
         if cfg.restart_out_of_range:
             # a cold start far past a limit (a forearm wound through 180 deg from the rest pose): re-solved with
-            # those joints back at rest and the limits held hard; kept where in range and cheaper
+            # those joints back at rest and the limits held hard; kept where in range and no costlier with the
+            # limits held hard
             bad = np.flatnonzero(out_of_range(Rb, prior))
             if len(bad):
                 pb = np.asarray(pos)[bad]

@@ -31,3 +31,35 @@ def test_no_joint_leaves_its_range_on_real_serves(c3d_dir):
     assert int((over.max(axis=(1, 2)) > OUT_OF_RANGE_RAD).sum()) == 0
     r = fit.marker_residual_mm[np.isfinite(fit.marker_residual_mm)]
     assert np.median(r) < 6.0 and np.percentile(r, 95) < 20.0
+
+
+def test_re_solves_out_of_a_wound_basin_agree_between_solvers_and_are_needed(c3d_dir, monkeypatch):
+    """The serve with NaN samples: with stage 1's re-solved placement the serving elbow wound through its
+    twist (frames 260-288) and the restart from the last key found the same basin; the retry with the limits
+    held hard, judged with them, takes it out. Both solvers take the same ways out; with the hard limits no
+    harder (HARD_LIMITS = 1, in stage 1's tracking too) 89 frames stay wound."""
+    from body import load_body_arrays
+    from body.kinematics import BodyShape
+    from body.markers import resolve_layout
+    from mocap_ingest.c3d_read import read_trial
+    from fit import FitConfig, track
+    from fit.pipeline import calibrate_trials, fit_trial
+
+    prior = default_pose_prior(24)
+    model = load_body_arrays("default")
+    trial = read_trial(c3d_dir / "kineticstoolkit" / "kinematics_tennis_serve_nan.c3d")
+    shape = BodyShape.from_model(model, 10)
+    spec = resolve_layout(None, model, labels=trial.labels)
+
+    def wound(cfg, calib=None):
+        calib = calib or calibrate_trials(shape, [trial], spec, prior, cfg)   # its re-solve tracks as well
+        fit = fit_trial(shape, calib, trial, spec, prior, cfg)
+        return fit, calib, int(out_of_range(rotvec_to_rotmat(fit.poses[fit.frame_valid]), prior).sum())
+
+    a, calib, na = wound(FitConfig())
+    b, _, nb = wound(FitConfig(solver="numpy"), calib)
+    assert na == nb == 0
+    assert np.abs(a.poses - b.poses).max() < 1e-6
+    monkeypatch.setattr(track, "HARD_LIMITS", 1.0)
+    *_, soft = wound(FitConfig())
+    assert soft > 10, soft
