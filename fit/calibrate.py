@@ -11,8 +11,8 @@ columns of all markers cost six evaluations). Prior weights are annealed (cfg.an
 x[1, .5, .25, .125]); between solves every marker is re-anchored to the vertex nearest its slid position,
 so it can travel a few cm over a curved surface with the right skinning weights. Last, `placement_refits`
 times, the trials are tracked as stage 2 tracks them and each marker's point re-solved with those poses
-fixed (`fit.placement`): the placement stage 2 will use, fitted under stage 2's priors, from every frame
-of the trials (up to `refit_frames`) instead of 24 loosely posed ones.
+fixed (`fit.placement`): the placement stage 2 will use, fitted under stage 2's priors, from stage 2's key
+frames of the trials (up to `refit_frames` frames) instead of 24 loosely posed ones.
 """
 from __future__ import annotations
 
