@@ -345,7 +345,8 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
         tang = np.concatenate([np.einsum("mct,mc->mt", basis, surf - verts[new]), tang[:, 2:]], axis=1)
         anchors = new
 
-    pts, surf, _ = geometry_at(anchors, normals_of(betas))[0](betas, tang)
+    geometry, _, nrm, _ = geometry_at(anchors, normals_of(betas))
+    pts, surf, _ = geometry(betas, tang)
     rig = build_marker_rig(shape, betas, anchors, pts)
     residual = float(np.median(np.linalg.norm(rig.forward(R, tr) - obs0, axis=-1)[vis]) * 1000)
     # the placement re-solved from the trials tracked as stage 2 tracks them (fit.placement); the stage-1
@@ -357,7 +358,6 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
         rig = dataclasses.replace(rig, points=new)
         advance()
     # what the re-solve moved, split along the anchor's normal (height above the skin) and across it (slide)
-    nrm = normals_of(betas)[anchors]
     moved = rig.points - pts
     up = np.einsum("mc,mc->m", moved, nrm)
     surf = surf + moved - up[:, None] * nrm

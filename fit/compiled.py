@@ -739,20 +739,26 @@ def _interp(Ra, Rb, t, out):
 
 
 @njit(**_NB)
+def _joint_excess(Rj, loj, hij, th, acc):
+    """Adds joint rotation Rj's limit excess to acc: acc[0] = max(acc[0], largest |excess|), acc[1] += its
+    excess^2 (component by component); th (3,) scratch."""
+    _log(Rj, th)
+    for a in range(3):
+        ov = max(th[a] - hij[a], 0.0) + min(th[a] - loj[a], 0.0)
+        if np.isnan(ov):
+            ov = 0.0
+        acc[0] = max(acc[0], abs(ov))
+        acc[1] += ov * ov
+
+
+@njit(**_NB)
 def _limit_excess(R, lo, hi):
     """fit.track._limit_excess of one frame over all joints: (largest |excess|, sum of excess^2) rad, rad^2."""
     th = np.empty(3)
-    big = 0.0
-    sq = 0.0
+    acc = np.zeros(2)
     for j in range(R.shape[0]):
-        _log(R[j], th)
-        for a in range(3):
-            ov = max(th[a] - hi[j, a], 0.0) + min(th[a] - lo[j, a], 0.0)
-            if np.isnan(ov):
-                ov = 0.0
-            big = max(big, abs(ov))
-            sq += ov * ov
-    return big, sq
+        _joint_excess(R[j], lo[j], hi[j], th, acc)
+    return acc[0], acc[1]
 
 
 @njit(**_NB)
@@ -772,17 +778,13 @@ def _rcost(R, t, obs, vis, kin):
 def _unwound(R, lo, hi, oor, out):
     """out = R with every joint that lies more than oor past one of its limits back at rest (identity)."""
     th = np.empty(3)
+    acc = np.empty(2)
     for j in range(R.shape[0]):
-        _log(R[j], th)
-        big = 0.0
-        for a in range(3):
-            ov = max(th[a] - hi[j, a], 0.0) + min(th[a] - lo[j, a], 0.0)
-            if np.isnan(ov):
-                ov = 0.0
-            big = max(big, abs(ov))
+        acc[:] = 0.0
+        _joint_excess(R[j], lo[j], hi[j], th, acc)
         for a in range(3):
             for b in range(3):
-                out[j, a, b] = (1.0 if a == b else 0.0) if big > oor else R[j, a, b]
+                out[j, a, b] = (1.0 if a == b else 0.0) if acc[0] > oor else R[j, a, b]
 
 
 @njit(**_NB)

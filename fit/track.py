@@ -312,7 +312,7 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress, cold_ahead)
 
     hard = dataclasses.replace(cfg, limit_weight=cfg.limit_weight * HARD_LIMITS)
 
-    def _in_range_cheaper(R1, T1, R0, T0, o, v):
+    def _in_range_no_costlier(R1, T1, R0, T0, o, v):
         """(B,) where the candidate R1, T1 is within the limits and costs no more than R0, T0 (markers plus the
         limits held hard: a joint far past its range is a wrong basin unless the markers insist)."""
         return ~out_of_range(R1, prior) & (_limited_cost(rig, R1, T1, o, v, prior, hard)
@@ -343,7 +343,7 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress, cold_ahead)
                 R0[_limit_excess(R0, prior).max(axis=2) > OUT_OF_RANGE_RAD] = np.eye(3)
                 R1, T1 = _solve_batched(rig, R0, Tb[bad], obs_v[pb], vis_v[pb], prior, hard, cfg.cold_iters, None,
                                         stiff_all[vidx[pb]])
-                ok = _in_range_cheaper(R1, T1, Rb[bad], Tb[bad], obs_v[pb], vis_v[pb])
+                ok = _in_range_no_costlier(R1, T1, Rb[bad], Tb[bad], obs_v[pb], vis_v[pb])
                 Rb[bad[ok]], Tb[bad[ok]] = R1[ok], T1[ok]
                 cb[bad[ok]] = _robust_cost(rig, R1[ok], T1[ok], obs_v[pb[ok]], vis_v[pb[ok]], cfg)
         return Rb, Tb, cb
@@ -438,7 +438,7 @@ def _track_frames(rig, obs, vis, times, prior, cfg, carry, progress, cold_ahead)
                         f = vidx[pw]
                         Rh, Th = _solve_batched(rig, R_v[lw_], t_v[lw_], obs[f], vis[f], prior, hard, cfg.cold_iters,
                                                 None, stiff_all[f])
-                        ok = _in_range_cheaper(Rh, Th, R_v[pw], t_v[pw], obs_v[pw], vis_v[pw])
+                        ok = _in_range_no_costlier(Rh, Th, R_v[pw], t_v[pw], obs_v[pw], vis_v[pw])
                         R_v[pw[ok]], t_v[pw[ok]] = Rh[ok], Th[ok]
             for i, p in todo:
                 hist[i].append(p)
