@@ -485,11 +485,11 @@ def _data_cost(x, obs, vis, w, inv_s2):
 
 
 @njit(**_NB)
-def _chol_solve(H, g, perm, U, step, tmp, nz, nzc, rk):
-    """step = -H^-1 g by a right-looking Cholesky (H = U^T U, rows contiguous) of H permuted by `perm`
-    (leaves first, so a joint's row meets only its chains); rows whose multiplier is exactly zero are skipped,
-    and so are they in the triangular solves (row k's nonzero columns nz[k, :nzc[k]]; rk: row k, gathered).
-    Returns False when H is not positive definite (the caller then rejects the step)."""
+def _chol_factor(H, perm, U, nz, nzc, rk):
+    """A right-looking Cholesky of H permuted by `perm` (P H P^T = U^T U, U upper with rows contiguous; perm
+    leaves first, so a joint's row meets only its chains): entries whose multiplier is exactly zero are
+    skipped, and row k's nonzero columns right of the diagonal are listed in nz[k, :nzc[k]] for the triangular
+    solves (rk: scratch (n,), row k gathered). Returns False when H is not positive definite."""
     n = H.shape[0]
     for i in range(n):
         pi = perm[i]
@@ -516,6 +516,16 @@ def _chol_solve(H, g, perm, U, step, tmp, nz, nzc, rk):
             u = rk[a]
             for b in range(a, cnt):
                 U[i, nz[k, b]] -= u * rk[b]
+    return True
+
+
+@njit(**_NB)
+def _chol_solve(H, g, perm, U, step, tmp, nz, nzc, rk):
+    """step = -H^-1 g by `_chol_factor` and its two sparse triangular solves. Returns False when H is not
+    positive definite (the caller then rejects the step)."""
+    n = H.shape[0]
+    if not _chol_factor(H, perm, U, nz, nzc, rk):
+        return False
     for i in range(n):
         tmp[i] = g[perm[i]]
     for k in range(n):  # U^T z = P g

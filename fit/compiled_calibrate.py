@@ -13,9 +13,10 @@ central differences of the global Jacobian), `system` builds in one pass over fr
     dx_m/dplacement = A_m [tangent_1, tangent_2, normal]_m
   with A_m = sum_k w_mk Rw_k (the marker's blended world rotation), P_a the world rotation of a's parent
   (identity for the root) and W_ma the marker's skinning weight on a and the bones below it.
-The dense Schur-complement algebra stays in numpy (batched LAPACK/BLAS, one thread), as in the reference.
-The frame loops run on the calling thread: stage 1 has a few dozen frames, and waking worker threads costs
-more than they save at that size (milliseconds on a loaded machine).
+`schur_step` eliminates the frame blocks with the tracker's sparse Cholesky (leaves first: a joint's row holds
+its chain only), the Schur complement's product over frames stays one BLAS call (one thread). The system and
+the eliminations run frames side by side on numba's threads: at 24 frames of ~60 us each that halves them,
+while the joint solve's single thread left the second core idle (stage 1's serve 0.35 -> 0.25 s with both).
 Kernels are cached on disk (`cache=True`; see `fit.compiled` for where numba writes).
 """
 from __future__ import annotations
@@ -24,12 +25,11 @@ import time
 import weakref
 
 import numpy as np
-from numba import njit
-from scipy.linalg.lapack import dtrtrs
+from numba import njit, prange
 
 # fit.compiled's per-frame kernels (forward pass, robust weights, prior); importing it also points numba's cache
 # at a writable folder when the install is read-only
-from fit.compiled import _c, _forward, _lever, _packed, _prior, _prior_arrays, _robust, toy_rig
+from fit.compiled import _c, _chol_factor, _forward, _lever, _packed, _prior, _prior_arrays, _robust, toy_rig
 
 __all__ = ["system", "schur_step", "costs", "vertex_normals", "warm_up"]
 
@@ -152,14 +152,68 @@ def _system_one(Rl, t, obs, vis, order, parents, rest, points, bones, bone_w, po
     _prior(Rl, mean, prec, lo, hi, sw, lw, H, g, True)
 
 
-@njit(**_NB)
+@njit(parallel=True, **_NB)
 def _system_all(R, trans, obs, vis, order, parents, rest, points, bones, bone_w, posedirs, act, nact, coef, W, sd,
                 cols, jd, nb, has_nb, sigma, inv_s2, mean, prec, lo, hi, sw, lw,
                 H, g, r, w, Hug, Hbb, Hbt, Htt, gb, gt):
-    for f in range(R.shape[0]):
+    for f in prange(R.shape[0]):  # frames side by side: each writes its own blocks, summed afterwards in order
         _system_one(R[f], trans[f], obs[f], vis[f], order, parents, rest, points, bones, bone_w, posedirs, act,
                     nact, coef, W, sd, cols, jd, nb, has_nb, sigma, inv_s2, mean, prec, lo, hi, sw, lw,
                     H[f], g[f], r[f], w[f], Hug[f], Hbb[f], Hbt[f], Htt[f], gb[f], gt[f])
+
+
+@njit(**_NB)
+def _eliminate_one(H, perm, U, nz, nzc, rk, Hug, g, Zu, zg):
+    """One frame block of `schur_step`: P H P^T = U^T U (`fit.compiled._chol_factor`, leaves first), then
+    U^T [Zu | zg] = P [Hug | g]: a row of U holds its joint's chain only, so each step updates a few rows.
+    False: H not positive definite."""
+    if not _chol_factor(H, perm, U, nz, nzc, rk):
+        return False
+    n, G = Hug.shape
+    for i in range(n):
+        pi = perm[i]
+        for c in range(G):
+            Zu[i, c] = Hug[pi, c]
+        zg[i] = g[pi]
+    for k in range(n):
+        d = U[k, k]
+        cnt = nzc[k]
+        zk = Zu[k]
+        for c in range(G):
+            zk[c] /= d
+        for a in range(cnt):  # whole rows: contiguous, vectorized (skipping zeros column by column was slower)
+            i = nz[k, a]
+            u = U[k, i]
+            zi = Zu[i]
+            for c in range(G):
+                zi[c] -= u * zk[c]
+        z = zg[k] / d
+        zg[k] = z
+        for a in range(cnt):
+            i = nz[k, a]
+            zg[i] -= U[k, i] * z
+    return True
+
+
+@njit(parallel=True, **_NB)
+def _eliminate_all(H, perm, U, nz, nzc, rk, Hug, g, Zu, zg, ok):
+    for f in prange(H.shape[0]):
+        ok[f] = _eliminate_one(H[f], perm, U[f], nz[f], nzc[f], rk[f], Hug[f], g[f], Zu[f], zg[f])
+
+
+@njit(parallel=True, **_NB)
+def _back_all(U, nz, nzc, perm, v, du):
+    """du[f] = -P^T U^-1 v[f] per frame (v overwritten)."""
+    F, n = v.shape
+    for f in prange(F):
+        for i in range(n - 1, -1, -1):
+            s = v[f, i]
+            for a in range(nzc[f, i]):
+                j = nz[f, i, a]
+                s -= U[f, i, j] * v[f, j]
+            v[f, i] = s / U[f, i, i]
+        for i in range(n):
+            du[f, perm[i]] = -v[f, i]
 
 
 @njit(**_NB)
@@ -225,7 +279,7 @@ class _Layout:
         pk = _packed(rig)
         self.order, self.parents, self.bones, self.bone_w, self.posedirs = (pk.order, pk.parents, pk.bones,
                                                                              pk.bone_w, pk.posedirs)
-        self.act, self.nact, self.coef, self.W, _pairs, self.nb, self.has_nb, _perm = pk.jac()
+        self.act, self.nact, self.coef, self.W, _pairs, self.nb, self.has_nb, self.perm = pk.jac()
 
     def kin(self, rig):
         return (self.order, self.parents, _c(rig.rest_joints), _c(rig.points), self.bones, self.bone_w,
@@ -284,32 +338,32 @@ def system(lay: _Layout, rig, R, trans, obs0, vis, sd, cols, joints_dirs, prior,
     return H, g, r, w, Hug, Hgg, gg
 
 
-def schur_step(Hf, g, Hug, A, gg):
+def schur_step(Hf, g, Hug, A, gg, perm):
     """The damped Gauss-Newton step (dg (G,), du (F, n)) of the frame-blocked system [Hf Hug; Hug^T A], or None
     when a frame block is not positive definite (then the caller's LU path solves it).
 
-    Per frame Hf = L L^T (Cholesky); Z = L^-1 [Hug | g] (triangular solves); the Schur complement
-    A - sum Z_u^T Z_u is one symmetric product over all frames (half the work of the LU path's products), and
-    du = -L^-T (z_g + Z_u dg)."""
+    Per frame, side by side: P Hf P^T = U^T U (a sparse Cholesky, perm (n,) the elimination order of
+    `layout(rig).perm`, leaves first) and Z = U^-T P [Hug | g]; the Schur complement A - sum Z_u^T Z_u is one
+    symmetric product over all frames, and du = -P^T U^-1 (z_g + Z_u dg)."""
     F, n = g.shape
     G = gg.shape[0]
-    try:
-        L = np.linalg.cholesky(Hf)
-    except np.linalg.LinAlgError:
+    U = np.empty((F, n, n))
+    nz = np.empty((F, n, n), dtype=np.int64)
+    nzc = np.empty((F, n), dtype=np.int64)
+    rk = np.empty((F, n))
+    Zu = np.empty((F, n, G))
+    zg = np.empty((F, n))
+    ok = np.empty(F, dtype=np.bool_)
+    perm = _c(perm, np.int64)
+    _eliminate_all(_c(Hf), perm, U, nz, nzc, rk, _c(Hug), _c(g), Zu, zg, ok)
+    if not ok.all():
         return None
-    rhs = np.concatenate([Hug, g[..., None]], axis=2)
-    Z = np.empty_like(rhs)
-    for f in range(F):  # LAPACK's triangular solve directly: scipy's checked wrapper costs more than the solve
-        Z[f] = dtrtrs(L[f], rhs[f], lower=1)[0]
-    Zu = np.ascontiguousarray(Z[..., :G]).reshape(-1, G)
-    zg = Z[..., G]
-    S = A - Zu.T @ Zu
-    bg = gg - Zu.T @ zg.reshape(-1)
-    dg = -np.linalg.solve(S, bg)
-    v = zg + (Zu @ dg).reshape(F, n)
+    Zf = Zu.reshape(-1, G)
+    S = A - Zf.T @ Zf
+    dg = -np.linalg.solve(S, gg - Zf.T @ zg.reshape(-1))
+    v = zg + (Zf @ dg).reshape(F, n)
     du = np.empty((F, n))
-    for f in range(F):
-        du[f] = -dtrtrs(L[f], v[f], lower=1, trans=1)[0]
+    _back_all(U, nz, nzc, perm, v, du)
     return dg, du
 
 
@@ -330,7 +384,7 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 def kernels() -> tuple:
     """The compiled functions of this module (see `fit.compiled.kernels`)."""
-    return (_system_all, _costs_all, _normals)
+    return (_system_all, _costs_all, _normals, _eliminate_all, _back_all)
 
 
 def warm_up() -> float:
@@ -350,7 +404,9 @@ def warm_up() -> float:
     lay = layout(rig)
     sd = np.asarray(toy.shapedirs)[ids]
     cols = np.zeros((M, 3, 3))
-    _, _, _, w, _, _, _ = system(lay, rig, R, tr, obs, vis, sd, cols, shape.joints_dirs, prior, cfg, 1.0)
+    H, g, _, w, Hug, Hgg, gg = system(lay, rig, R, tr, obs, vis, sd, cols, shape.joints_dirs, prior, cfg, 1.0)
+    G = len(gg)
+    schur_step(H + np.eye(H.shape[1]), g, Hug, Hgg + np.eye(G), gg, lay.perm)
     costs(lay, rig, R, tr, obs, vis, w, prior, cfg, 1.0)
     vertex_normals(shape.rest_vertices(np.zeros(S)), np.asarray(toy.faces))
     return time.perf_counter() - t0

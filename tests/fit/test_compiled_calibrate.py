@@ -144,7 +144,7 @@ def test_schur_step_and_normals_match_numpy(toy):
     g = rng.normal(size=(F, n))
     A = 50.0 * np.eye(G) + 0.1
     gg = rng.normal(size=G)
-    dg, du = cc.schur_step(Hf, g, Hug, A, gg)
+    dg, du = cc.schur_step(Hf, g, Hug, A, gg, rng.permutation(n))   # any elimination order: the same step
     # the full system [Hf Hug; Hug^T A] [du; dg] = -[g; gg], solved densely
     N = F * n + G
     K = np.zeros((N, N))
@@ -158,6 +158,6 @@ def test_schur_step_and_normals_match_numpy(toy):
     np.testing.assert_allclose(dg, x[F * n:], rtol=1e-9, atol=1e-12)
     bad = Hf.copy()
     bad[0] = -np.eye(n)
-    assert cc.schur_step(bad, g, Hug, A, gg) is None       # not positive definite: the caller's LU path
+    assert cc.schur_step(bad, g, Hug, A, gg, np.arange(n)) is None       # not positive definite: the caller's LU path
     v = BodyShape.from_model(toy).rest_vertices(rng.normal(size=toy.num_betas) * 0.5)
     np.testing.assert_allclose(cc.vertex_normals(v, toy.faces), vertex_normals(v, toy.faces), rtol=0, atol=1e-14)
