@@ -485,46 +485,77 @@ def _data_cost(x, obs, vis, w, inv_s2):
 
 
 @njit(**_NB)
-def _chol_factor(H, perm, U, nz, nzc, rk):
+def _chol_factor(H, perm, U, nz, nzc, rk, cols, pp):
     """A right-looking Cholesky of H permuted by `perm` (P H P^T = U^T U, U upper with rows contiguous; perm
-    leaves first, so a joint's row meets only its chains): entries whose multiplier is exactly zero are
-    skipped, and row k's nonzero columns right of the diagonal are listed in nz[k, :nzc[k]] for the triangular
-    solves (rk: scratch (n,), row k gathered). Returns False when H is not positive definite."""
+    moves whole 3-blocks, a joint's axes and then trans, leaves first, so a joint's rows meet only its chains):
+    entries whose multiplier is exactly zero are skipped, and row k's nonzero columns right of the diagonal
+    are listed in nz[k, :nzc[k]] for the triangular solves (scratch: rk (n,), cols (n,) int, pp (3, n)).
+    A joint's three rows are eliminated as one panel: its own rows step by step, the rows below it with the
+    panel's three updates fused (the same subtractions in the same order: the same factor to the bit as row
+    by row, with a third of the indexing). Returns False when H is not positive definite."""
     n = H.shape[0]
-    for i in range(n):
-        pi = perm[i]
-        for j in range(i, n):
-            U[i, j] = H[pi, perm[j]]
-    for k in range(n):
-        d = U[k, k]
-        if not d > 0.0:
-            return False
-        d = np.sqrt(d)
-        U[k, k] = d
-        cnt = 0
-        for j in range(k + 1, n):
-            v = U[k, j]
-            if v != 0.0:
-                v /= d
-                U[k, j] = v
-                nz[k, cnt] = j
-                rk[cnt] = v
-                cnt += 1
-        nzc[k] = cnt
-        for a in range(cnt):
-            i = nz[k, a]
-            u = rk[a]
-            for b in range(a, cnt):
-                U[i, nz[k, b]] -= u * rk[b]
+    nb = n // 3
+    for bi in range(nb):  # gathered block by block
+        hi = perm[3 * bi]
+        for bj in range(bi, nb):
+            hj = perm[3 * bj]
+            for a in range(3):
+                for b in range(3):
+                    U[3 * bi + a, 3 * bj + b] = H[hi + a, hj + b]
+    p0 = pp[0]  # the panel's three rows at its nonzero columns right of it (cols)
+    p1 = pp[1]
+    p2 = pp[2]
+    for blk in range(nb):
+        k0 = 3 * blk
+        for k in range(k0, k0 + 3):
+            d = U[k, k]
+            if not d > 0.0:
+                return False
+            d = np.sqrt(d)
+            U[k, k] = d
+            cnt = 0
+            for j in range(k + 1, n):
+                v = U[k, j]
+                if v != 0.0:
+                    v /= d
+                    U[k, j] = v
+                    nz[k, cnt] = j
+                    rk[cnt] = v
+                    cnt += 1
+            nzc[k] = cnt
+            for a in range(cnt):  # this step's updates of the panel's own later rows
+                i = nz[k, a]
+                if i >= k0 + 3:
+                    break
+                u = rk[a]
+                for b in range(a, cnt):
+                    U[i, nz[k, b]] -= u * rk[b]
+        c = 0
+        for j in range(k0 + 3, n):
+            if U[k0, j] != 0.0 or U[k0 + 1, j] != 0.0 or U[k0 + 2, j] != 0.0:
+                cols[c] = j
+                p0[c] = U[k0, j]
+                p1[c] = U[k0 + 1, j]
+                p2[c] = U[k0 + 2, j]
+                c += 1
+        for a in range(c):
+            i = cols[a]
+            u0 = p0[a]
+            u1 = p1[a]
+            u2 = p2[a]
+            Ui = U[i]
+            for b in range(a, c):
+                j = cols[b]
+                Ui[j] = ((Ui[j] - u0 * p0[b]) - u1 * p1[b]) - u2 * p2[b]
     return True
 
 
 @njit(**_NB)
-def _chol_solve(H, g, perm, U, step, tmp, nz, nzc, rk):
+def _chol_solve(H, g, perm, U, step, tmp, nz, nzc, rk, cols, pp):
     """step = -H^-1 g by `_chol_factor` and its two sparse triangular solves. Returns False when H is not
     positive definite (the caller then rejects the step)."""
     n = H.shape[0]
-    if not _chol_factor(H, perm, U, nz, nzc, rk):
+    if not _chol_factor(H, perm, U, nz, nzc, rk, cols, pp):
         return False
     for i in range(n):
         tmp[i] = g[perm[i]]
@@ -576,6 +607,8 @@ def _solve_one(Rl0, t0, obs, vis, stiff, iters, robust, has_pred, pR, pt, ir, it
     nz = np.empty((n, n), dtype=np.int64)
     nzc = np.empty(n, dtype=np.int64)
     rk = np.empty(n)
+    cols = np.empty(n, dtype=np.int64)
+    pp = np.empty((3, n))
     G = np.empty((J, J, 3, 3))
     S = np.empty((J, 3))
     q = np.empty((J, 3))
@@ -598,7 +631,7 @@ def _solve_one(Rl0, t0, obs, vis, stiff, iters, robust, has_pred, pR, pt, ir, it
             cost0 += _temporal(Rc, tc, pR, pt, ir, it, H, g, True)
         for i in range(n):
             H[i, i] = H[i, i] * (1.0 + lam) + 1e-9
-        ok = _chol_solve(H, g, perm, L, step, tmp, nz, nzc, rk)
+        ok = _chol_solve(H, g, perm, L, step, tmp, nz, nzc, rk, cols, pp)
         if ok:
             for j in range(J):
                 _exp(step[3 * j], step[3 * j + 1], step[3 * j + 2], E)

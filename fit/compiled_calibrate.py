@@ -163,11 +163,11 @@ def _system_all(R, trans, obs, vis, order, parents, rest, points, bones, bone_w,
 
 
 @njit(**_NB)
-def _eliminate_one(H, perm, U, nz, nzc, rk, Hug, g, Zu, zg):
+def _eliminate_one(H, perm, U, nz, nzc, rk, cols, pp, Hug, g, Zu, zg):
     """One frame block of `schur_step`: P H P^T = U^T U (`fit.compiled._chol_factor`, leaves first), then
     U^T [Zu | zg] = P [Hug | g]: a row of U holds its joint's chain only, so each step updates a few rows.
     False: H not positive definite."""
-    if not _chol_factor(H, perm, U, nz, nzc, rk):
+    if not _chol_factor(H, perm, U, nz, nzc, rk, cols, pp):
         return False
     n, G = Hug.shape
     for i in range(n):
@@ -196,9 +196,9 @@ def _eliminate_one(H, perm, U, nz, nzc, rk, Hug, g, Zu, zg):
 
 
 @njit(parallel=True, **_NB)
-def _eliminate_all(H, perm, U, nz, nzc, rk, Hug, g, Zu, zg, ok):
+def _eliminate_all(H, perm, U, nz, nzc, rk, cols, pp, Hug, g, Zu, zg, ok):
     for f in prange(H.shape[0]):
-        ok[f] = _eliminate_one(H[f], perm, U[f], nz[f], nzc[f], rk[f], Hug[f], g[f], Zu[f], zg[f])
+        ok[f] = _eliminate_one(H[f], perm, U[f], nz[f], nzc[f], rk[f], cols[f], pp[f], Hug[f], g[f], Zu[f], zg[f])
 
 
 @njit(parallel=True, **_NB)
@@ -351,11 +351,13 @@ def schur_step(Hf, g, Hug, A, gg, perm):
     nz = np.empty((F, n, n), dtype=np.int64)
     nzc = np.empty((F, n), dtype=np.int64)
     rk = np.empty((F, n))
+    cols = np.empty((F, n), dtype=np.int64)
+    pp = np.empty((F, 3, n))
     Zu = np.empty((F, n, G))
     zg = np.empty((F, n))
     ok = np.empty(F, dtype=np.bool_)
     perm = _c(perm, np.int64)
-    _eliminate_all(_c(Hf), perm, U, nz, nzc, rk, _c(Hug), _c(g), Zu, zg, ok)
+    _eliminate_all(_c(Hf), perm, U, nz, nzc, rk, cols, pp, _c(Hug), _c(g), Zu, zg, ok)
     if not ok.all():
         return None
     Zf = Zu.reshape(-1, G)

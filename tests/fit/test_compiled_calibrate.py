@@ -144,7 +144,8 @@ def test_schur_step_and_normals_match_numpy(toy):
     g = rng.normal(size=(F, n))
     A = 50.0 * np.eye(G) + 0.1
     gg = rng.normal(size=G)
-    dg, du = cc.schur_step(Hf, g, Hug, A, gg, rng.permutation(n))   # any elimination order: the same step
+    blocks = rng.permutation(n // 3)                           # any order of whole 3-blocks: the same step
+    dg, du = cc.schur_step(Hf, g, Hug, A, gg, (3 * blocks[:, None] + np.arange(3)).ravel())
     # the full system [Hf Hug; Hug^T A] [du; dg] = -[g; gg], solved densely
     N = F * n + G
     K = np.zeros((N, N))
