@@ -15,8 +15,8 @@ central differences of the global Jacobian), `system` builds in one pass over fr
   (identity for the root) and W_ma the marker's skinning weight on a and the bones below it.
 `schur_step` eliminates the frame blocks with the tracker's sparse Cholesky (leaves first: a joint's row holds
 its chain only), the Schur complement's product over frames stays one BLAS call (one thread). The system and
-the eliminations run frames side by side on numba's threads: at 24 frames of ~60 us each that halves them,
-while the joint solve's single thread left the second core idle (stage 1's serve 0.35 -> 0.25 s with both).
+the eliminations run frames side by side on numba's threads (24 frames of ~60 us each: worth waking them;
+on the calling thread alone the joint solve left the second core idle).
 Kernels are cached on disk (`cache=True`; see `fit.compiled` for where numba writes).
 """
 from __future__ import annotations
