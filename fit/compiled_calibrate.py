@@ -201,11 +201,11 @@ def _eliminate_all(H, perm, U, nz, nzc, rk, cols, pp, Hug, g, Zu, zg, ok):
         ok[f] = _eliminate_one(H[f], perm, U[f], nz[f], nzc[f], rk[f], cols[f], pp[f], Hug[f], g[f], Zu[f], zg[f])
 
 
-@njit(parallel=True, **_NB)
+@njit(**_NB)
 def _back_all(U, nz, nzc, perm, v, du):
-    """du[f] = -P^T U^-1 v[f] per frame (v overwritten)."""
+    """du[f] = -P^T U^-1 v[f] per frame (v overwritten); on the calling thread (microseconds of work)."""
     F, n = v.shape
-    for f in prange(F):
+    for f in range(F):
         for i in range(n - 1, -1, -1):
             s = v[f, i]
             for a in range(nzc[f, i]):
