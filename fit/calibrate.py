@@ -314,7 +314,7 @@ def _calibrate(shape, inputs, labels, layout_vertex_ids, skin_m, prior, cfg, pro
                 A = Hgg * 1.0
                 A[np.arange(G), np.arange(G)] *= 1.0 + lam
                 A[np.arange(G), np.arange(G)] += 1e-9
-                step = cc.schur_step(Hf, g, Hug, A, gg, lay_a.perm) if use_compiled else None
+                step = cc.schur_step(Hf, g, Hug, A, gg, lay_a.elim) if use_compiled else None
                 if step is not None:
                     dg, du = step
                 else:

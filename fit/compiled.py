@@ -485,14 +485,17 @@ def _data_cost(x, obs, vis, w, inv_s2):
 
 
 @njit(**_NB)
-def _chol_factor(H, perm, U, nz, nzc, rk, cols, pp):
-    """A right-looking Cholesky of H permuted by `perm` (P H P^T = U^T U, U upper with rows contiguous; perm
-    moves whole 3-blocks, a joint's axes and then trans, leaves first, so a joint's rows meet only its chains):
-    entries whose multiplier is exactly zero are skipped, and row k's nonzero columns right of the diagonal
-    are listed in nz[k, :nzc[k]] for the triangular solves (scratch: rk (n,), cols (n,) int, pp (3, n)).
-    A joint's three rows are eliminated as one panel: its own rows step by step, the rows below it with the
-    panel's three updates fused (the same subtractions in the same order: the same factor to the bit as row
-    by row, with a third of the indexing). Returns False when H is not positive definite."""
+def _chol_factor(H, elim, U, pp):
+    """A right-looking Cholesky of H permuted by elim's perm (P H P^T = U^T U, U upper with rows contiguous).
+
+    elim = (perm, pc, pn, bc, bn) from `elimination`: perm moves whole 3-blocks (a joint's axes, then trans),
+    leaves first, so a joint's rows meet only its chains; pc[k, :pn[k]] are the columns right of the diagonal
+    where row k of U can be nonzero (H's coupling and the fill-in, known from the rig), bc[b, :bn[b]] those
+    right of block b. Only they are touched (entries off them stay zero: every skipped product is an exact
+    zero). A joint's three rows are eliminated as one panel: its own rows step by step, the rows below it with
+    the panel's three updates fused, subtracted in the row-by-row order (the same factor to the bit, with a
+    third of the indexing). pp: scratch (3, n). Returns False when H is not positive definite."""
+    perm, pc, pn, bc, bn = elim
     n = H.shape[0]
     nb = n // 3
     for bi in range(nb):  # gathered block by block
@@ -502,7 +505,7 @@ def _chol_factor(H, perm, U, nz, nzc, rk, cols, pp):
             for a in range(3):
                 for b in range(3):
                     U[3 * bi + a, 3 * bj + b] = H[hi + a, hj + b]
-    p0 = pp[0]  # the panel's three rows at its nonzero columns right of it (cols)
+    p0 = pp[0]  # the panel's three rows at the columns right of it
     p1 = pp[1]
     p2 = pp[2]
     for blk in range(nb):
@@ -513,62 +516,55 @@ def _chol_factor(H, perm, U, nz, nzc, rk, cols, pp):
                 return False
             d = np.sqrt(d)
             U[k, k] = d
-            cnt = 0
-            for j in range(k + 1, n):
-                v = U[k, j]
-                if v != 0.0:
-                    v /= d
-                    U[k, j] = v
-                    nz[k, cnt] = j
-                    rk[cnt] = v
-                    cnt += 1
-            nzc[k] = cnt
+            cnt = pn[k]
+            for a in range(cnt):
+                U[k, pc[k, a]] /= d
             for a in range(cnt):  # this step's updates of the panel's own later rows
-                i = nz[k, a]
+                i = pc[k, a]
                 if i >= k0 + 3:
                     break
-                u = rk[a]
+                u = U[k, i]
                 for b in range(a, cnt):
-                    U[i, nz[k, b]] -= u * rk[b]
-        c = 0
-        for j in range(k0 + 3, n):
-            if U[k0, j] != 0.0 or U[k0 + 1, j] != 0.0 or U[k0 + 2, j] != 0.0:
-                cols[c] = j
-                p0[c] = U[k0, j]
-                p1[c] = U[k0 + 1, j]
-                p2[c] = U[k0 + 2, j]
-                c += 1
+                    j = pc[k, b]
+                    U[i, j] -= u * U[k, j]
+        c = bn[blk]
         for a in range(c):
-            i = cols[a]
+            j = bc[blk, a]
+            p0[a] = U[k0, j]
+            p1[a] = U[k0 + 1, j]
+            p2[a] = U[k0 + 2, j]
+        for a in range(c):
+            i = bc[blk, a]
             u0 = p0[a]
             u1 = p1[a]
             u2 = p2[a]
             Ui = U[i]
             for b in range(a, c):
-                j = cols[b]
+                j = bc[blk, b]
                 Ui[j] = ((Ui[j] - u0 * p0[b]) - u1 * p1[b]) - u2 * p2[b]
     return True
 
 
 @njit(**_NB)
-def _chol_solve(H, g, perm, U, step, tmp, nz, nzc, rk, cols, pp):
+def _chol_solve(H, g, elim, U, step, tmp, pp):
     """step = -H^-1 g by `_chol_factor` and its two sparse triangular solves. Returns False when H is not
     positive definite (the caller then rejects the step)."""
+    perm, pc, pn = elim[0], elim[1], elim[2]
     n = H.shape[0]
-    if not _chol_factor(H, perm, U, nz, nzc, rk, cols, pp):
+    if not _chol_factor(H, elim, U, pp):
         return False
     for i in range(n):
         tmp[i] = g[perm[i]]
     for k in range(n):  # U^T z = P g
         z = tmp[k] / U[k, k]
         tmp[k] = z
-        for a in range(nzc[k]):
-            i = nz[k, a]
+        for a in range(pn[k]):
+            i = pc[k, a]
             tmp[i] -= U[k, i] * z
     for i in range(n - 1, -1, -1):  # U u = z
         s = tmp[i]
-        for a in range(nzc[i]):
-            j = nz[i, a]
+        for a in range(pn[i]):
+            j = pc[i, a]
             s -= U[i, j] * tmp[j]
         tmp[i] = s / U[i, i]
     for i in range(n):
@@ -580,7 +576,7 @@ def _chol_solve(H, g, perm, U, step, tmp, nz, nzc, rk, cols, pp):
 @njit(**_NB)
 def _solve_one(Rl0, t0, obs, vis, stiff, iters, robust, has_pred, pR, pt, ir, it,
                order, parents, rest, points, bones, bone_w, posedirs, act, nact, coef, W, pairs, nb, has_nb, perm,
-               mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR, outT):
+               pc, pn, bc, bn, mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR, outT):
     J = Rl0.shape[0]
     M, K = bones.shape
     n = 3 * J + 3
@@ -604,11 +600,8 @@ def _solve_one(Rl0, t0, obs, vis, stiff, iters, robust, has_pred, pR, pt, ir, it
     L = np.empty((n, n))
     step = np.empty(n)
     tmp = np.empty(n)
-    nz = np.empty((n, n), dtype=np.int64)
-    nzc = np.empty(n, dtype=np.int64)
-    rk = np.empty(n)
-    cols = np.empty(n, dtype=np.int64)
     pp = np.empty((3, n))
+    elim = (perm, pc, pn, bc, bn)
     G = np.empty((J, J, 3, 3))
     S = np.empty((J, 3))
     q = np.empty((J, 3))
@@ -631,7 +624,7 @@ def _solve_one(Rl0, t0, obs, vis, stiff, iters, robust, has_pred, pR, pt, ir, it
             cost0 += _temporal(Rc, tc, pR, pt, ir, it, H, g, True)
         for i in range(n):
             H[i, i] = H[i, i] * (1.0 + lam) + 1e-9
-        ok = _chol_solve(H, g, perm, L, step, tmp, nz, nzc, rk, cols, pp)
+        ok = _chol_solve(H, g, elim, L, step, tmp, pp)
         if ok:
             for j in range(J):
                 _exp(step[3 * j], step[3 * j + 1], step[3 * j + 2], E)
@@ -663,25 +656,25 @@ def _solve_one(Rl0, t0, obs, vis, stiff, iters, robust, has_pred, pR, pt, ir, it
 @njit(parallel=True, **_NB)
 def _solve_all(R, trans, obs, vis, stiff, iters, robust, has_pred, pR, pT, ir, it,
                order, parents, rest, points, bones, bone_w, posedirs, act, nact, coef, W, pairs, nb, has_nb, perm,
-               mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR, outT):
+               pc, pn, bc, bn, mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR, outT):
     B = R.shape[0]
     for b in prange(B):
         bp = np.int64(b) if has_pred else np.int64(0)
         _solve_one(R[b], trans[b], obs[b], vis[b], stiff[b], iters, robust, has_pred, pR[bp], pT[bp], ir[bp],
                    it[bp], order, parents, rest, points, bones, bone_w, posedirs, act, nact, coef, W, pairs, nb,
-                   has_nb, perm, mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR[b], outT[b])
+                   has_nb, perm, pc, pn, bc, bn, mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR[b], outT[b])
 
 
 @njit(**_NB)
 def _solve_all_serial(R, trans, obs, vis, stiff, iters, robust, has_pred, pR, pT, ir, it,
                order, parents, rest, points, bones, bone_w, posedirs, act, nact, coef, W, pairs, nb, has_nb, perm,
-               mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR, outT):
+               pc, pn, bc, bn, mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR, outT):
     B = R.shape[0]
     for b in range(B):
         bp = np.int64(b) if has_pred else np.int64(0)
         _solve_one(R[b], trans[b], obs[b], vis[b], stiff[b], iters, robust, has_pred, pR[bp], pT[bp], ir[bp],
                    it[bp], order, parents, rest, points, bones, bone_w, posedirs, act, nact, coef, W, pairs, nb,
-                   has_nb, perm, mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR[b], outT[b])
+                   has_nb, perm, pc, pn, bc, bn, mean, prec, lo, hi, inv_s2, rsig, pw_prior, lw, outR[b], outT[b])
 
 
 @njit(**_NB)
@@ -808,8 +801,8 @@ def _limit_excess(R, lo, hi):
 def _solve_k(R0, t0, obs, vis, stiff, iters, has_pred, pR, pT, ir, it, kin, jac, pri, sc, outR, outT):
     """_solve_one with the rig, Jacobian layout, prior and scalars as tuples (robust weights on)."""
     _solve_one(R0, t0, obs, vis, stiff, iters, True, has_pred, pR, pT, ir, it, kin[0], kin[1], kin[2], kin[3],
-               kin[4], kin[5], kin[6], jac[0], jac[1], jac[2], jac[3], jac[4], jac[5], jac[6], jac[7], pri[0], pri[1],
-               pri[2], pri[3], sc[0], sc[1], sc[2], sc[3], outR, outT)
+               kin[4], kin[5], kin[6], jac[0], jac[1], jac[2], jac[3], jac[4], jac[5], jac[6], jac[7], jac[8], jac[9],
+               jac[10], jac[11], pri[0], pri[1], pri[2], pri[3], sc[0], sc[1], sc[2], sc[3], outR, outT)
 
 
 @njit(**_NB)
@@ -1051,6 +1044,34 @@ def _fill_level(a, b, mid, frac, sr, st, iters, skip, tol_m, need, obs, vis, sti
 _ORDERS: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}  # parents -> (chain order, elimination permutation)
 
 
+def elimination(perm: np.ndarray, blocks: np.ndarray) -> tuple:
+    """`_chol_factor`'s pattern: (perm, pc, pn, bc, bn) for n = 3 nb unknowns in 3-blocks.
+
+    perm (n,) moves whole 3-blocks (block b of the factor is H's block perm[3 b] // 3); blocks (nb, nb) bool: H's
+    blocks that can be nonzero (symmetric, the diagonal set). The fill-in is found by eliminating the blocks in
+    order (each couples all later blocks it is coupled with); pc[k, :pn[k]] lists row k's columns right of the
+    diagonal (the rest of its block, then the coupled later blocks), bc[b, :bn[b]] the columns right of block b."""
+    n = len(perm)
+    nb = n // 3
+    at = perm[0::3] // 3                                     # H's block at each factor position
+    B = np.asarray(blocks, dtype=bool)[np.ix_(at, at)].copy()
+    for k in range(nb):
+        later = k + 1 + np.flatnonzero(B[k, k + 1:])
+        B[np.ix_(later, later)] = True
+    pc = np.zeros((n, n), dtype=np.int64)
+    pn = np.zeros(n, dtype=np.int64)
+    bc = np.zeros((nb, n), dtype=np.int64)
+    bn = np.zeros(nb, dtype=np.int64)
+    for b in range(nb):
+        right = (3 * (b + 1 + np.flatnonzero(B[b, b + 1:]))[:, None] + np.arange(3)).ravel()
+        bc[b, :len(right)], bn[b] = right, len(right)
+        for r in range(3):
+            k = 3 * b + r
+            cols = np.concatenate([np.arange(k + 1, 3 * b + 3), right])
+            pc[k, :len(cols)], pn[k] = cols, len(cols)
+    return np.ascontiguousarray(perm, dtype=np.int64), pc, pn, bc, bn
+
+
 class _Packed:
     """A MarkerRig's arrays in the layout the kernels want (per-marker active joints, elimination order)."""
 
@@ -1082,7 +1103,8 @@ class _Packed:
         self._jac = None
 
     def jac(self):
-        """(act, nact, coef, W, pairs, nb, has_nb, perm): the Jacobian's layout, built on first use (a rig
+        """(act, nact, coef, W, pairs, nb, has_nb, perm, pc, pn, bc, bn): the Jacobian's layout and the
+        Cholesky's pattern (`elimination`), built on first use (a rig
         only evaluated, as in stage 1's finite differences, never needs it)."""
         if self._jac is None:
             self._jac = self._build_jac(self._rig())
@@ -1113,7 +1135,14 @@ class _Packed:
         pairs = np.argwhere(np.triu(co)).astype(np.int64)
         has_nb = rig.neighbors is not None
         nb = np.array(rig.neighbors if has_nb else np.zeros((1, 1)), dtype=np.float64)
-        return act_, nact, coef_, W, pairs, nb, has_nb, self.perm
+        # H's blocks: the data term's coupled pairs, each moved joint with trans, every joint's own block (the
+        # pose prior, the temporal term), trans with itself
+        blocks = np.zeros((J + 1, J + 1), dtype=bool)
+        blocks[:J, :J] = co | co.T
+        moved = co.any(axis=1)
+        blocks[:J, J] = blocks[J, :J] = moved
+        blocks[np.arange(J + 1), np.arange(J + 1)] = True
+        return (act_, nact, coef_, W, pairs, nb, has_nb, *elimination(self.perm, blocks))
 
     def kin(self):
         return (self.order, self.parents, self.rest, self.points, self.bones, self.bone_w, self.posedirs)

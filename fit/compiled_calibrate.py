@@ -163,12 +163,13 @@ def _system_all(R, trans, obs, vis, order, parents, rest, points, bones, bone_w,
 
 
 @njit(**_NB)
-def _eliminate_one(H, perm, U, nz, nzc, rk, cols, pp, Hug, g, Zu, zg):
+def _eliminate_one(H, elim, U, pp, Hug, g, Zu, zg):
     """One frame block of `schur_step`: P H P^T = U^T U (`fit.compiled._chol_factor`, leaves first), then
     U^T [Zu | zg] = P [Hug | g]: a row of U holds its joint's chain only, so each step updates a few rows.
     False: H not positive definite."""
-    if not _chol_factor(H, perm, U, nz, nzc, rk, cols, pp):
+    if not _chol_factor(H, elim, U, pp):
         return False
+    perm, pc, pn = elim[0], elim[1], elim[2]
     n, G = Hug.shape
     for i in range(n):
         pi = perm[i]
@@ -177,12 +178,12 @@ def _eliminate_one(H, perm, U, nz, nzc, rk, cols, pp, Hug, g, Zu, zg):
         zg[i] = g[pi]
     for k in range(n):
         d = U[k, k]
-        cnt = nzc[k]
+        cnt = pn[k]
         zk = Zu[k]
         for c in range(G):
             zk[c] /= d
         for a in range(cnt):  # whole rows: contiguous, vectorized (skipping zeros column by column was slower)
-            i = nz[k, a]
+            i = pc[k, a]
             u = U[k, i]
             zi = Zu[i]
             for c in range(G):
@@ -190,26 +191,27 @@ def _eliminate_one(H, perm, U, nz, nzc, rk, cols, pp, Hug, g, Zu, zg):
         z = zg[k] / d
         zg[k] = z
         for a in range(cnt):
-            i = nz[k, a]
+            i = pc[k, a]
             zg[i] -= U[k, i] * z
     return True
 
 
 @njit(parallel=True, **_NB)
-def _eliminate_all(H, perm, U, nz, nzc, rk, cols, pp, Hug, g, Zu, zg, ok):
+def _eliminate_all(H, elim, U, pp, Hug, g, Zu, zg, ok):
     for f in prange(H.shape[0]):
-        ok[f] = _eliminate_one(H[f], perm, U[f], nz[f], nzc[f], rk[f], cols[f], pp[f], Hug[f], g[f], Zu[f], zg[f])
+        ok[f] = _eliminate_one(H[f], elim, U[f], pp[f], Hug[f], g[f], Zu[f], zg[f])
 
 
 @njit(**_NB)
-def _back_all(U, nz, nzc, perm, v, du):
+def _back_all(U, elim, v, du):
     """du[f] = -P^T U^-1 v[f] per frame (v overwritten); on the calling thread (microseconds of work)."""
+    perm, pc, pn = elim[0], elim[1], elim[2]
     F, n = v.shape
     for f in range(F):
         for i in range(n - 1, -1, -1):
             s = v[f, i]
-            for a in range(nzc[f, i]):
-                j = nz[f, i, a]
+            for a in range(pn[i]):
+                j = pc[i, a]
                 s -= U[f, i, j] * v[f, j]
             v[f, i] = s / U[f, i, i]
         for i in range(n):
@@ -279,7 +281,9 @@ class _Layout:
         pk = _packed(rig)
         self.order, self.parents, self.bones, self.bone_w, self.posedirs = (pk.order, pk.parents, pk.bones,
                                                                              pk.bone_w, pk.posedirs)
-        self.act, self.nact, self.coef, self.W, _pairs, self.nb, self.has_nb, self.perm = pk.jac()
+        jac = pk.jac()
+        self.act, self.nact, self.coef, self.W, _pairs, self.nb, self.has_nb = jac[:7]
+        self.elim = jac[7:]                                # the frame blocks' Cholesky pattern
 
     def kin(self, rig):
         return (self.order, self.parents, _c(rig.rest_joints), _c(rig.points), self.bones, self.bone_w,
@@ -338,26 +342,21 @@ def system(lay: _Layout, rig, R, trans, obs0, vis, sd, cols, joints_dirs, prior,
     return H, g, r, w, Hug, Hgg, gg
 
 
-def schur_step(Hf, g, Hug, A, gg, perm):
+def schur_step(Hf, g, Hug, A, gg, elim):
     """The damped Gauss-Newton step (dg (G,), du (F, n)) of the frame-blocked system [Hf Hug; Hug^T A], or None
     when a frame block is not positive definite (then the caller's LU path solves it).
 
-    Per frame, side by side: P Hf P^T = U^T U (a sparse Cholesky, perm (n,) the elimination order of
-    `layout(rig).perm`, leaves first) and Z = U^-T P [Hug | g]; the Schur complement A - sum Z_u^T Z_u is one
-    symmetric product over all frames, and du = -P^T U^-1 (z_g + Z_u dg)."""
+    Per frame, side by side: P Hf P^T = U^T U (the tracker's sparse Cholesky; elim: `layout(rig).elim`, or
+    `fit.compiled.elimination` of the frame blocks' pattern) and Z = U^-T P [Hug | g]; the Schur complement
+    A - sum Z_u^T Z_u is one symmetric product over all frames, and du = -P^T U^-1 (z_g + Z_u dg)."""
     F, n = g.shape
     G = gg.shape[0]
     U = np.empty((F, n, n))
-    nz = np.empty((F, n, n), dtype=np.int64)
-    nzc = np.empty((F, n), dtype=np.int64)
-    rk = np.empty((F, n))
-    cols = np.empty((F, n), dtype=np.int64)
     pp = np.empty((F, 3, n))
     Zu = np.empty((F, n, G))
     zg = np.empty((F, n))
     ok = np.empty(F, dtype=np.bool_)
-    perm = _c(perm, np.int64)
-    _eliminate_all(_c(Hf), perm, U, nz, nzc, rk, cols, pp, _c(Hug), _c(g), Zu, zg, ok)
+    _eliminate_all(_c(Hf), elim, U, pp, _c(Hug), _c(g), Zu, zg, ok)
     if not ok.all():
         return None
     Zf = Zu.reshape(-1, G)
@@ -365,7 +364,7 @@ def schur_step(Hf, g, Hug, A, gg, perm):
     dg = -np.linalg.solve(S, gg - Zf.T @ zg.reshape(-1))
     v = zg + (Zf @ dg).reshape(F, n)
     du = np.empty((F, n))
-    _back_all(U, nz, nzc, perm, v, du)
+    _back_all(U, elim, v, du)
     return dg, du
 
 
@@ -408,7 +407,7 @@ def warm_up() -> float:
     cols = np.zeros((M, 3, 3))
     H, g, _, w, Hug, Hgg, gg = system(lay, rig, R, tr, obs, vis, sd, cols, shape.joints_dirs, prior, cfg, 1.0)
     G = len(gg)
-    schur_step(H + np.eye(H.shape[1]), g, Hug, Hgg + np.eye(G), gg, lay.perm)
+    schur_step(H + np.eye(H.shape[1]), g, Hug, Hgg + np.eye(G), gg, lay.elim)
     costs(lay, rig, R, tr, obs, vis, w, prior, cfg, 1.0)
     vertex_normals(shape.rest_vertices(np.zeros(S)), np.asarray(toy.faces))
     return time.perf_counter() - t0

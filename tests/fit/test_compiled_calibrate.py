@@ -12,6 +12,7 @@ from body.rotations import rotmat_to_rotvec, rotvec_to_rotmat
 from body.testing import make_toy_smpl_arrays
 from fit import calibrate, compiled_calibrate as cc
 from fit.calibrate import CalibrationInput, calibrate_subject
+from fit.compiled import elimination
 from fit.config import FitConfig
 from fit.prior import default_pose_prior
 from fit.solver import _sub
@@ -144,8 +145,9 @@ def test_schur_step_and_normals_match_numpy(toy):
     g = rng.normal(size=(F, n))
     A = 50.0 * np.eye(G) + 0.1
     gg = rng.normal(size=G)
-    blocks = rng.permutation(n // 3)                           # any order of whole 3-blocks: the same step
-    dg, du = cc.schur_step(Hf, g, Hug, A, gg, (3 * blocks[:, None] + np.arange(3)).ravel())
+    order = rng.permutation(n // 3)                            # any order of whole 3-blocks: the same step
+    dense = elimination((3 * order[:, None] + np.arange(3)).ravel(), np.ones((n // 3, n // 3), dtype=bool))
+    dg, du = cc.schur_step(Hf, g, Hug, A, gg, dense)
     # the full system [Hf Hug; Hug^T A] [du; dg] = -[g; gg], solved densely
     N = F * n + G
     K = np.zeros((N, N))
@@ -159,6 +161,6 @@ def test_schur_step_and_normals_match_numpy(toy):
     np.testing.assert_allclose(dg, x[F * n:], rtol=1e-9, atol=1e-12)
     bad = Hf.copy()
     bad[0] = -np.eye(n)
-    assert cc.schur_step(bad, g, Hug, A, gg, np.arange(n)) is None       # not positive definite: the caller's LU path
+    assert cc.schur_step(bad, g, Hug, A, gg, dense) is None       # not positive definite: the caller's LU path
     v = BodyShape.from_model(toy).rest_vertices(rng.normal(size=toy.num_betas) * 0.5)
     np.testing.assert_allclose(cc.vertex_normals(v, toy.faces), vertex_normals(v, toy.faces), rtol=0, atol=1e-14)
