@@ -3,9 +3,9 @@
 The numpy solver spends its time on numpy call overhead over small batched arrays (a 41-marker frame is a
 (75, 75) system); here each frame runs its whole LM loop in compiled code: forward kinematics at the markers,
 the analytic Jacobian marker by marker (only the joints that move it), robust weights (the same median and
-neighbour rules), prior + limits, temporal term, and a Cholesky solve of the damped normal equations that
-skips exact zeros (a joint couples only to the joints on its chains, so the factor stays sparse when the
-leaves are eliminated first). Frames are independent: `prange` spreads them over the threads and every
+neighbour rules), prior + limits, temporal term, and a Cholesky solve of the damped normal equations on the
+pattern the rig fixes (`elimination`: a joint couples only to the joints on its chains, so the factor stays
+sparse when the leaves are eliminated first). Frames are independent: `prange` spreads them over the threads and every
 frame's arithmetic is the same whichever thread runs it, so results do not depend on the thread count.
 
 The numpy solver stays the reference (`FitConfig.solver = "numpy"`); `tests/fit/test_compiled_solver.py`
