@@ -555,21 +555,33 @@ def _chol_solve(H, g, elim, U, step, tmp, pp):
         return False
     for i in range(n):
         tmp[i] = g[perm[i]]
-    for k in range(n):  # U^T z = P g
-        z = tmp[k] / U[k, k]
-        tmp[k] = z
-        for a in range(pn[k]):
-            i = pc[k, a]
-            tmp[i] -= U[k, i] * z
-    for i in range(n - 1, -1, -1):  # U u = z
-        s = tmp[i]
-        for a in range(pn[i]):
-            j = pc[i, a]
-            s -= U[i, j] * tmp[j]
-        tmp[i] = s / U[i, i]
+    _forward_sub(U, pc, pn, tmp)
+    _back_sub(U, pc, pn, tmp)
     for i in range(n):
         step[perm[i]] = -tmp[i]
     return True
+
+
+@njit(**_NB)
+def _forward_sub(U, pc, pn, z):
+    """z <- U^-T z in place, U from `_chol_factor` (row k's columns pc[k, :pn[k]])."""
+    for k in range(z.shape[0]):
+        v = z[k] / U[k, k]
+        z[k] = v
+        for a in range(pn[k]):
+            i = pc[k, a]
+            z[i] -= U[k, i] * v
+
+
+@njit(**_NB)
+def _back_sub(U, pc, pn, z):
+    """z <- U^-1 z in place, U from `_chol_factor`."""
+    for i in range(z.shape[0] - 1, -1, -1):
+        s = z[i]
+        for a in range(pn[i]):
+            j = pc[i, a]
+            s -= U[i, j] * z[j]
+        z[i] = s / U[i, i]
 
 
 # --------------------------------------------------------------------------------------------- one frame
@@ -824,6 +836,14 @@ def _unwound(R, lo, hi, oor, out):
 
 
 @njit(**_NB)
+def _in_range_no_costlier(R1, t1, R0, t0, obs, vis, kin, lo, hi, inv_s2, lwh, oor):
+    """fit.track's test of the same name for one frame: R1, t1 within oor of the limits and costing no more
+    than R0, t0 (markers plus the limits held hard, weight lwh)."""
+    return _limit_excess(R1, lo, hi)[0] <= oor and (_limited_cost_one(R1, t1, obs, vis, kin, lo, hi, inv_s2, lwh)
+                                                    <= _limited_cost_one(R0, t0, obs, vis, kin, lo, hi, inv_s2, lwh))
+
+
+@njit(**_NB)
 def _cold_one(hypR, hypT, obs, vis, stiff, iters, kin, jac, pri, sc, outR, outT, oor, sch):
     """fit.track's cold start of one frame: the four heading hypotheses (root hypR (4,3,3), trans hypT (4,3)),
     `iters` iterations each without a temporal term; the lowest robust cost is kept (the first on a tie, as
@@ -853,8 +873,7 @@ def _cold_one(hypR, hypT, obs, vis, stiff, iters, kin, jac, pri, sc, outR, outT,
     if oor > 0.0 and _limit_excess(outR, lo, hi)[0] > oor:
         _unwound(outR, lo, hi, oor, R0)
         _solve_k(R0, outT, obs, vis, stiff, iters, False, dR, dT, dI, 0.0, kin, jac, pri, sch, Rt, tt)
-        if _limit_excess(Rt, lo, hi)[0] <= oor and (_limited_cost_one(Rt, tt, obs, vis, kin, lo, hi, inv_s2, lwh)
-                                                     <= _limited_cost_one(outR, outT, obs, vis, kin, lo, hi, inv_s2, lwh)):
+        if _in_range_no_costlier(Rt, tt, outR, outT, obs, vis, kin, lo, hi, inv_s2, lwh, oor):
             outR[:] = Rt
             outT[:] = tt
             best = _rcost(Rt, tt, obs, vis, kin)
@@ -994,9 +1013,7 @@ def _track_keys(obs, vis, tim, stiff, hidden, hscale, keys, seg_lo, cold_first, 
                 else:  # the restart found the wound basin too: once more from the last key, limits held hard
                     _solve_k(R_v[h1], t_v[h1], obs[p], vis[p], stiff[p], cold_iters, False, dR, dT, dI, 0.0, kin,
                              jac, pri, sch, Rr, tr)
-                    if _limit_excess(Rr, lo, hi)[0] <= oor and (
-                            _limited_cost_one(Rr, tr, obs[p], vis[p], kin, lo, hi, inv_s2, sch[3])
-                            <= _limited_cost_one(R_v[p], t_v[p], obs[p], vis[p], kin, lo, hi, inv_s2, sch[3])):
+                    if _in_range_no_costlier(Rr, tr, R_v[p], t_v[p], obs[p], vis[p], kin, lo, hi, inv_s2, sch[3], oor):
                         R_v[p] = Rr
                         t_v[p] = tr
             h0 = h1

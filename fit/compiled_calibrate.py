@@ -29,7 +29,8 @@ from numba import njit, prange
 
 # fit.compiled's per-frame kernels (forward pass, robust weights, prior); importing it also points numba's cache
 # at a writable folder when the install is read-only
-from fit.compiled import _c, _chol_factor, _forward, _lever, _packed, _prior, _prior_arrays, _robust, toy_rig
+from fit.compiled import (_back_sub, _c, _chol_factor, _forward, _forward_sub, _lever, _packed, _prior,
+                          _prior_arrays, _robust, toy_rig)
 
 __all__ = ["system", "schur_step", "costs", "vertex_normals", "warm_up"]
 
@@ -188,11 +189,7 @@ def _eliminate_one(H, elim, U, pp, Hug, g, Zu, zg):
             zi = Zu[i]
             for c in range(G):
                 zi[c] -= u * zk[c]
-        z = zg[k] / d
-        zg[k] = z
-        for a in range(cnt):
-            i = pc[k, a]
-            zg[i] -= U[k, i] * z
+    _forward_sub(U, pc, pn, zg)
     return True
 
 
@@ -208,12 +205,7 @@ def _back_all(U, elim, v, du):
     perm, pc, pn = elim[0], elim[1], elim[2]
     F, n = v.shape
     for f in range(F):
-        for i in range(n - 1, -1, -1):
-            s = v[f, i]
-            for a in range(pn[i]):
-                j = pc[i, a]
-                s -= U[f, i, j] * v[f, j]
-            v[f, i] = s / U[f, i, i]
+        _back_sub(U[f], pc, pn, v[f])
         for i in range(n):
             du[f, perm[i]] = -v[f, i]
 
